@@ -1,0 +1,33 @@
+# Quick start: `make demo` (simulated fleet on the fake driver) and `make test` (the whole suite).
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+DEMO_OUT ?= demo-out
+
+.PHONY: demo test lint typecheck bench clean venv
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/qbotd demo --out $(DEMO_OUT)
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q -p no:cacheprovider tests
+
+typecheck: $(STAMP)
+	$(BIN)/mypy qbotd drivers behaviors
+
+bench: $(STAMP)
+	$(BIN)/qbotd bench render
+	$(BIN)/qbotd bench vision
+	$(BIN)/qbotd bench loop
+
+clean:
+	rm -rf $(VENV) $(DEMO_OUT) build *.egg-info

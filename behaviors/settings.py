@@ -1,0 +1,30 @@
+"""Control settings (the ``[control]`` table of ``robot.toml``)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+import msgspec
+
+NonNegative = Annotated[float, msgspec.Meta(ge=0.0)]
+Positive = Annotated[float, msgspec.Meta(gt=0.0)]
+
+
+class ControlSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """Gains and set-points of the vision-based laws (SI units)."""
+
+    rate_hz: Annotated[float, msgspec.Meta(gt=0.0, le=1000.0)] = 50.0
+    turn_gain: NonNegative = 1.5
+    """Turn-in-place gain (seed eq. 3–4): wheel speed per unit of normalised bearing, m/s."""
+    k_omega: NonNegative = 2.0
+    """Pursuit heading gain K_ω, 1/s (ω = −K_ω atan(ξx/f))."""
+    k_v: NonNegative = 0.8
+    """Pursuit speed gain K_v, 1/s (v = K_v (d − d_goal))."""
+    standoff_m: Annotated[float, msgspec.Meta(ge=0.3, le=4.0)] = 0.8
+    max_linear_mps: Annotated[float, msgspec.Meta(gt=0.0, le=0.7)] = 0.5
+    obstacle_stop_m: NonNegative = 0.35
+    """Stop forward motion when the corridor is blocked closer than this, m."""
+    obstacle_slow_m: NonNegative = 0.9
+    """Start slowing and steering around obstacles at this range, m."""
+    search_direction: Literal["ccw", "cw", "last_seen"] = "last_seen"
+    search_rate_radps: Annotated[float, msgspec.Meta(gt=0.0, le=3.14)] = 0.6

@@ -1,0 +1,1 @@
+"""The QBot2 driver: Kobuki base over serial, Kinect v1 through libfreenect."""

@@ -1,0 +1,63 @@
+"""Driver registry: drivers are found by name through the ``qbotd.drivers`` entry-point group.
+
+Built-in drivers (``fake``, ``qbot2``) are registered in qbotd's own ``pyproject.toml``; a
+third-party package adds one with::
+
+    [project.entry-points."qbotd.drivers"]
+    mybot = "mybot.driver:MyBotDriver"
+
+The entry point names a factory ``(config: RobotConfig) -> Driver``.  Two distributions claiming
+the same name is an error, never a silent pick.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from importlib.metadata import EntryPoint, entry_points
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from qbotd.config.robot import RobotConfig
+    from qbotd.drivers.contracts import Driver
+
+GROUP = "qbotd.drivers"
+
+DriverFactory = Callable[["RobotConfig"], "Driver"]
+
+
+class DriverRegistryError(Exception):
+    """A driver name is unknown, duplicated, or its entry point cannot be loaded."""
+
+
+def _entry_points() -> list[EntryPoint]:
+    return list(entry_points(group=GROUP))
+
+
+def available(eps: list[EntryPoint] | None = None) -> dict[str, EntryPoint]:
+    """Map driver name → entry point; raises on a name registered twice."""
+    found: dict[str, EntryPoint] = {}
+    for ep in _entry_points() if eps is None else eps:
+        if ep.name in found and found[ep.name].value != ep.value:
+            raise DriverRegistryError(
+                f"driver {ep.name!r} is registered twice: {found[ep.name].value} and {ep.value}"
+            )
+        found[ep.name] = ep
+    return found
+
+
+def load_factory(name: str, eps: list[EntryPoint] | None = None) -> DriverFactory:
+    """Return the factory registered as ``name``."""
+    drivers = available(eps)
+    if name not in drivers:
+        known = ", ".join(sorted(drivers)) or "none"
+        raise DriverRegistryError(f"unknown driver {name!r} (installed: {known})")
+    try:
+        factory: Any = drivers[name].load()
+    except ImportError as exc:
+        raise DriverRegistryError(f"driver {name!r} cannot be loaded: {exc}") from None
+    return factory  # type: ignore[no-any-return]
+
+
+def create_driver(config: RobotConfig, eps: list[EntryPoint] | None = None) -> Driver:
+    """Build the driver named by ``config.robot.driver``."""
+    return load_factory(config.robot.driver, eps)(config)

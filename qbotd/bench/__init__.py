@@ -1,0 +1,1 @@
+"""Benchmarks behind ``qbotd bench``; each module registers one sub-command."""

@@ -1,0 +1,163 @@
+"""The ``robot.toml`` schema: everything one robot's daemon needs."""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import msgspec
+
+from qbotd.behaviors.settings import ControlSettings
+from qbotd.camera_model import CameraIntrinsics, CameraMount
+from qbotd.config.loader import ConfigError, load_struct
+from qbotd.drivers.contracts import DriverLimits
+from qbotd.perception.settings import VisionSettings
+
+Positive = Annotated[float, msgspec.Meta(gt=0.0)]
+NonNegative = Annotated[float, msgspec.Meta(ge=0.0)]
+RobotId = Annotated[str, msgspec.Meta(pattern=r"^[a-z][a-z0-9_-]{0,31}$")]
+
+
+class _Table(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """Base for config tables: immutable, keyword-only, unknown keys rejected."""
+
+
+class RobotSection(_Table):
+    id: RobotId = "qbot1"
+    driver: Annotated[str, msgspec.Meta(min_length=1)] = "fake"
+    log_level: Literal["debug", "info", "warning", "error"] = "info"
+    socket_path: str = ""
+    """Control socket; "" = ``$QBOTD_RUNTIME_DIR`` or ``$RUNTIME_DIRECTORY`` or /tmp, + ``qbotd-<id>.sock``."""
+
+
+class LimitsSection(_Table):
+    max_wheel_speed_mps: Annotated[float, msgspec.Meta(gt=0.0, le=0.7)] = 0.7
+    wheel_base_m: Annotated[float, msgspec.Meta(gt=0.1, lt=0.5)] = 0.235
+    wheel_radius_m: Annotated[float, msgspec.Meta(gt=0.0, lt=0.2)] = 0.035
+    robot_radius_m: Annotated[float, msgspec.Meta(gt=0.0, lt=1.0)] = 0.175
+    max_angular_speed_radps: Annotated[float, msgspec.Meta(gt=0.0, le=math.pi)] = math.pi
+    max_linear_accel_mps2: Annotated[float, msgspec.Meta(gt=0.0, le=5.0)] = 0.5
+    max_angular_accel_radps2: Annotated[float, msgspec.Meta(gt=0.0, le=20.0)] = 3.5
+    command_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=2.0)] = 0.2
+
+    def to_limits(self) -> DriverLimits:
+        return DriverLimits(**msgspec.structs.asdict(self))
+
+
+class CameraSection(_Table):
+    kind: Literal["fake", "kinect", "none"] = "fake"
+    device_index: Annotated[int, msgspec.Meta(ge=0)] = 0
+    width_px: Annotated[int, msgspec.Meta(ge=16, le=4096)] = 640
+    height_px: Annotated[int, msgspec.Meta(ge=16, le=4096)] = 480
+    fx_px: Positive = 525.0
+    fy_px: Positive = 525.0
+    cx_px: float = 319.5
+    cy_px: float = 239.5
+    height_m: Annotated[float, msgspec.Meta(gt=0.0, lt=2.0)] = 0.30
+    forward_m: Annotated[float, msgspec.Meta(ge=-0.5, le=0.5)] = 0.10
+    tilt_deg: Annotated[float, msgspec.Meta(ge=-45.0, le=45.0)] = 0.0
+    rate_hz: Annotated[float, msgspec.Meta(gt=0.0, le=60.0)] = 30.0
+    frame_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 0.5
+
+    def intrinsics(self) -> CameraIntrinsics:
+        return CameraIntrinsics(
+            self.width_px, self.height_px, self.fx_px, self.fy_px, self.cx_px, self.cy_px
+        )
+
+    def mount(self) -> CameraMount:
+        return CameraMount(self.height_m, self.forward_m, math.radians(self.tilt_deg))
+
+
+class ModesSection(_Table):
+    """Mode-machine timing (seed §4.3), seconds on the event loop's clock."""
+
+    detection_timeout_s: Positive = 60.0
+    target_lost_s: Positive = 2.0
+    manual_command_expiry_s: Positive = 0.5
+    startup_frame_timeout_s: Positive = 5.0
+    min_frame_rate_hz: NonNegative = 5.0
+    min_battery_percent: Annotated[float, msgspec.Meta(ge=0.0, le=100.0)] = 10.0
+    initial_mode: Literal["detection", "stopped", "manual"] = "detection"
+
+
+class FakeSection(_Table):
+    """The fake driver: which world, which robot in it, how noisy."""
+
+    scenario: str = ""
+    """Scenario TOML for an in-process world; "" = the default demo scenario."""
+    world_endpoint: str = ""
+    """``tcp://host:port`` of a ``qbotd world`` server; "" = run the world in-process."""
+    name: str = ""
+    """This robot's name in the scenario; "" = the robot id."""
+    seed: Annotated[int, msgspec.Meta(ge=0)] = 0
+
+
+class SerialSection(_Table):
+    device: str = ""
+    """"" = ``/dev/kobuki``, else the first ``/dev/ttyUSB*``."""
+    baud: Literal[115200] = 115200
+    link_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=5.0)] = 0.1
+
+
+class StartPose(_Table):
+    """Where the robot starts in the shared world frame (hardware has no global localization)."""
+
+    x_m: float = 0.0
+    y_m: float = 0.0
+    theta_deg: Annotated[float, msgspec.Meta(ge=-360.0, le=360.0)] = 0.0
+
+
+class RobotConfig(_Table):
+    robot: RobotSection = msgspec.field(default_factory=RobotSection)
+    limits: LimitsSection = msgspec.field(default_factory=LimitsSection)
+    camera: CameraSection = msgspec.field(default_factory=CameraSection)
+    vision: VisionSettings = msgspec.field(default_factory=VisionSettings)
+    control: ControlSettings = msgspec.field(default_factory=ControlSettings)
+    modes: ModesSection = msgspec.field(default_factory=ModesSection)
+    fake: FakeSection = msgspec.field(default_factory=FakeSection)
+    serial: SerialSection = msgspec.field(default_factory=SerialSection)
+    start_pose: StartPose = msgspec.field(default_factory=StartPose)
+
+    def socket_path(self) -> Path:
+        """The control socket's path (one per robot id, so daemons can run side by side)."""
+        if self.robot.socket_path:
+            return Path(self.robot.socket_path)
+        base = os.environ.get("QBOTD_RUNTIME_DIR") or os.environ.get("RUNTIME_DIRECTORY") or "/tmp"
+        return Path(base) / f"qbotd-{self.robot.id}.sock"
+
+    def check(self, source: str) -> RobotConfig:
+        """Cross-field checks msgspec cannot express; returns self."""
+        if self.control.max_linear_mps > self.limits.max_wheel_speed_mps:
+            raise ConfigError(
+                f"{source}: control.max_linear_mps: expected <= limits.max_wheel_speed_mps "
+                f"({self.limits.max_wheel_speed_mps}), got {self.control.max_linear_mps}"
+            )
+        if self.control.obstacle_stop_m > self.control.obstacle_slow_m:
+            raise ConfigError(
+                f"{source}: control.obstacle_stop_m: expected <= control.obstacle_slow_m, "
+                f"got {self.control.obstacle_stop_m} > {self.control.obstacle_slow_m}"
+            )
+        return self
+
+
+DEFAULT_CONFIG_DIR = Path(__file__).resolve().parent.parent.parent / "config"
+
+
+def default_robot_config_path() -> Path:
+    """``$QBOTD_CONFIG`` or ``/etc/qbotd/robot.toml`` or the repository's ``config/robot.toml``."""
+    env = os.environ.get("QBOTD_CONFIG")
+    if env:
+        return Path(env)
+    etc = Path("/etc/qbotd/robot.toml")
+    return etc if etc.exists() else DEFAULT_CONFIG_DIR / "robot.toml"
+
+
+def load_robot_config(
+    path: Path | str | None = None, overrides: Iterable[tuple[str, Any]] = ()
+) -> RobotConfig:
+    """Load and validate a robot config; ``None`` means :func:`default_robot_config_path`."""
+    path = Path(path) if path is not None else default_robot_config_path()
+    return load_struct(path, RobotConfig, overrides).check(str(path))

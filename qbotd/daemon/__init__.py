@@ -1,0 +1,1 @@
+"""qbotd.daemon."""

@@ -1,0 +1,147 @@
+"""Differential-drive kinematics with QBot2 limits: the physics the fake robot obeys.
+
+The wheels follow their commanded rim speeds subject to body acceleration limits and per-wheel
+saturation that keeps the path curvature (both wheels scaled by one factor).  Over one step the
+wheel speeds are held constant, so the pose is integrated exactly along the arc: for constant
+commands the result matches the closed-form unicycle solution to rounding error, whatever the
+step.  Optional actuator noise and wheel slip are drawn from a seeded generator.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from qbotd.drivers.contracts import DriverLimits
+from qbotd.geometry import Pose2D, wrap_angle
+
+
+def wheels_to_body(left_mps: float, right_mps: float, wheel_base_m: float) -> tuple[float, float]:
+    """(v_L, v_R) → (v, ω):  v = (v_R + v_L)/2, ω = (v_R − v_L)/b."""
+    return 0.5 * (right_mps + left_mps), (right_mps - left_mps) / wheel_base_m
+
+
+def body_to_wheels(linear_mps: float, angular_radps: float, wheel_base_m: float) -> tuple[float, float]:
+    """(v, ω) → (v_L, v_R):  v_R = v + ω b/2, v_L = v − ω b/2."""
+    half = 0.5 * angular_radps * wheel_base_m
+    return linear_mps - half, linear_mps + half
+
+
+def saturate_wheels(left_mps: float, right_mps: float, max_mps: float) -> tuple[float, float, bool]:
+    """Scale both wheel speeds by one factor so neither exceeds ``max_mps`` (curvature kept).
+
+    Returns the scaled speeds and whether scaling was needed.  Non-finite input stops the wheels.
+    """
+    if not (math.isfinite(left_mps) and math.isfinite(right_mps)):
+        return 0.0, 0.0, True
+    peak = max(abs(left_mps), abs(right_mps))
+    if peak <= max_mps:
+        return left_mps, right_mps, False
+    scale = max_mps / peak
+    return left_mps * scale, right_mps * scale, True
+
+
+def integrate_arc(pose: Pose2D, linear_mps: float, angular_radps: float, dt_s: float) -> Pose2D:
+    """Exact unicycle motion for constant (v, ω) over ``dt_s``."""
+    theta = pose.theta_rad
+    dtheta = angular_radps * dt_s
+    if abs(dtheta) < 1e-9:
+        # Second-order series of the arc formula: exact to rounding for tiny turns.
+        dx = linear_mps * dt_s * (math.cos(theta) - 0.5 * dtheta * math.sin(theta))
+        dy = linear_mps * dt_s * (math.sin(theta) + 0.5 * dtheta * math.cos(theta))
+    else:
+        radius = linear_mps / angular_radps
+        dx = radius * (math.sin(theta + dtheta) - math.sin(theta))
+        dy = -radius * (math.cos(theta + dtheta) - math.cos(theta))
+    return Pose2D(pose.x_m + dx, pose.y_m + dy, wrap_angle(theta + dtheta))
+
+
+@dataclass(frozen=True, slots=True)
+class ActuatorNoise:
+    """Seeded imperfections of the real base.  All zero = ideal kinematics."""
+
+    speed_noise_std: float = 0.0
+    """Multiplicative Gaussian noise on each wheel's achieved speed (fraction, e.g. 0.02)."""
+    slip_fraction: float = 0.0
+    """Mean fraction of wheel motion lost to slip (0.01 = 1 %)."""
+
+
+@dataclass(frozen=True, slots=True)
+class WheelState:
+    """Achieved wheel rim speeds, m/s."""
+
+    left_mps: float = 0.0
+    right_mps: float = 0.0
+
+
+class DiffDrive:
+    """One differential-drive robot body: commanded wheel speeds in, true pose out."""
+
+    def __init__(
+        self,
+        limits: DriverLimits,
+        pose: Pose2D = Pose2D(),
+        noise: ActuatorNoise = ActuatorNoise(),
+        seed: int = 0,
+    ) -> None:
+        self.limits = limits
+        self.pose = pose
+        self.noise = noise
+        self.wheels = WheelState()
+        self.command = WheelState()
+        self.saturated = False
+        self._rng = np.random.default_rng(seed)
+
+    def command_wheels(self, left_mps: float, right_mps: float) -> None:
+        """Set the wheel speed targets (saturated here, keeping curvature)."""
+        left, right, self.saturated = saturate_wheels(
+            left_mps, right_mps, self.limits.max_wheel_speed_mps
+        )
+        self.command = WheelState(left, right)
+
+    def command_body(self, linear_mps: float, angular_radps: float) -> None:
+        """Set a (v, ω) target; ω is first limited to the base's angular-speed limit."""
+        if math.isfinite(angular_radps):
+            cap = self.limits.max_angular_speed_radps
+            angular_radps = max(-cap, min(cap, angular_radps))
+        self.command_wheels(*body_to_wheels(linear_mps, angular_radps, self.limits.wheel_base_m))
+
+    def _ramp(self, dt_s: float) -> WheelState:
+        """Move the achieved wheel speeds toward the command within the acceleration limits."""
+        b = self.limits.wheel_base_m
+        v0, w0 = wheels_to_body(self.wheels.left_mps, self.wheels.right_mps, b)
+        v1, w1 = wheels_to_body(self.command.left_mps, self.command.right_mps, b)
+        dv_max = self.limits.max_linear_accel_mps2 * dt_s
+        dw_max = self.limits.max_angular_accel_radps2 * dt_s
+        v = v0 + max(-dv_max, min(dv_max, v1 - v0))
+        w = w0 + max(-dw_max, min(dw_max, w1 - w0))
+        left, right = body_to_wheels(v, w, b)
+        left, right, _ = saturate_wheels(left, right, self.limits.max_wheel_speed_mps)
+        return WheelState(left, right)
+
+    def step(self, dt_s: float) -> Pose2D:
+        """Advance ``dt_s`` seconds; returns the new true pose."""
+        if dt_s <= 0.0:
+            return self.pose
+        self.wheels = self._ramp(dt_s)
+        left, right = self.wheels.left_mps, self.wheels.right_mps
+        if self.noise.speed_noise_std > 0.0 or self.noise.slip_fraction > 0.0:
+            gains = 1.0 + self._rng.normal(0.0, self.noise.speed_noise_std, 2)
+            slip = 1.0 - np.abs(self._rng.normal(self.noise.slip_fraction, self.noise.slip_fraction / 2, 2))
+            left *= float(gains[0] * slip[0])
+            right *= float(gains[1] * slip[1])
+        v, w = wheels_to_body(left, right, self.limits.wheel_base_m)
+        self.pose = integrate_arc(self.pose, v, w, dt_s)
+        return self.pose
+
+    def velocity(self) -> tuple[float, float]:
+        """Achieved (v, ω)."""
+        return wheels_to_body(self.wheels.left_mps, self.wheels.right_mps, self.limits.wheel_base_m)
+
+    def teleport(self, pose: Pose2D) -> None:
+        """Place the robot (scenario set-up, tests); wheels stop."""
+        self.pose = replace(pose)
+        self.wheels = WheelState()
+        self.command = WheelState()
