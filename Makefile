@@ -22,7 +22,7 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q -p no:cacheprovider tests
 
 typecheck: $(STAMP)
-	$(BIN)/mypy qbotd drivers behaviors
+	tools/typecheck.sh
 
 bench: $(STAMP)
 	$(BIN)/qbotd bench render

@@ -16,7 +16,7 @@ Positive = Annotated[float, msgspec.Meta(gt=0.0)]
 Endpoint = Annotated[str, msgspec.Meta(pattern=r"^(tcp|ipc|inproc)://.+$")]
 
 
-class Member(_Table):
+class Member(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
     id: RobotId
     pub: Endpoint
     """Where this robot's PUB socket binds (its peers connect here)."""
@@ -27,7 +27,7 @@ class Member(_Table):
     start_pose: StartPose = msgspec.field(default_factory=StartPose)
 
 
-class MeshSection(_Table):
+class MeshSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
     rate_hz: Annotated[float, msgspec.Meta(gt=0.0, le=200.0)] = 20.0
     peer_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=60.0)] = 1.0
     security: Literal["curve", "plain"] = "curve"
@@ -36,13 +36,13 @@ class MeshSection(_Table):
     max_message_bytes: Annotated[int, msgspec.Meta(ge=64, le=1_000_000)] = 4096
 
 
-class FormationSection(_Table):
+class FormationSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
     shape: Literal["line", "triangle", "circle"] = "circle"
     spacing_m: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 0.8
     gain: Positive = 0.8
 
 
-class EncircleSection(_Table):
+class EncircleSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
     radius_m: Annotated[float, msgspec.Meta(gt=0.2, le=10.0)] = 1.0
     angular_speed_radps: Annotated[float, msgspec.Meta(ge=-1.0, le=1.0)] = 0.0
     radial_gain: Positive = 1.0
@@ -51,7 +51,7 @@ class EncircleSection(_Table):
     target_clearance_m: Annotated[float, msgspec.Meta(gt=0.0, le=5.0)] = 0.45
 
 
-class FleetConfig(_Table):
+class FleetConfig(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
     robots: list[Member] = msgspec.field(default_factory=list)
     mesh: MeshSection = msgspec.field(default_factory=MeshSection)
     formation: FormationSection = msgspec.field(default_factory=FormationSection)

@@ -25,7 +25,7 @@ class _Table(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=Tr
     """Base for config tables: immutable, keyword-only, unknown keys rejected."""
 
 
-class RobotSection(_Table):
+class RobotSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
     id: RobotId = "qbot1"
     driver: Annotated[str, msgspec.Meta(min_length=1)] = "fake"
     log_level: Literal["debug", "info", "warning", "error"] = "info"
@@ -33,7 +33,7 @@ class RobotSection(_Table):
     """Control socket; "" = ``$QBOTD_RUNTIME_DIR`` or ``$RUNTIME_DIRECTORY`` or /tmp, + ``qbotd-<id>.sock``."""
 
 
-class LimitsSection(_Table):
+class LimitsSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
     max_wheel_speed_mps: Annotated[float, msgspec.Meta(gt=0.0, le=0.7)] = 0.7
     wheel_base_m: Annotated[float, msgspec.Meta(gt=0.1, lt=0.5)] = 0.235
     wheel_radius_m: Annotated[float, msgspec.Meta(gt=0.0, lt=0.2)] = 0.035
@@ -47,7 +47,7 @@ class LimitsSection(_Table):
         return DriverLimits(**msgspec.structs.asdict(self))
 
 
-class CameraSection(_Table):
+class CameraSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
     kind: Literal["fake", "kinect", "none"] = "fake"
     device_index: Annotated[int, msgspec.Meta(ge=0)] = 0
     width_px: Annotated[int, msgspec.Meta(ge=16, le=4096)] = 640
@@ -71,7 +71,7 @@ class CameraSection(_Table):
         return CameraMount(self.height_m, self.forward_m, math.radians(self.tilt_deg))
 
 
-class ModesSection(_Table):
+class ModesSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
     """Mode-machine timing (seed §4.3), seconds on the event loop's clock."""
 
     detection_timeout_s: Positive = 60.0
@@ -83,7 +83,7 @@ class ModesSection(_Table):
     initial_mode: Literal["detection", "stopped", "manual"] = "detection"
 
 
-class FakeSection(_Table):
+class FakeSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
     """The fake driver: which world, which robot in it, how noisy."""
 
     scenario: str = ""
@@ -95,14 +95,14 @@ class FakeSection(_Table):
     seed: Annotated[int, msgspec.Meta(ge=0)] = 0
 
 
-class SerialSection(_Table):
+class SerialSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
     device: str = ""
     """"" = ``/dev/kobuki``, else the first ``/dev/ttyUSB*``."""
     baud: Literal[115200] = 115200
     link_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=5.0)] = 0.1
 
 
-class StartPose(_Table):
+class StartPose(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
     """Where the robot starts in the shared world frame (hardware has no global localization)."""
 
     x_m: float = 0.0
@@ -110,7 +110,7 @@ class StartPose(_Table):
     theta_deg: Annotated[float, msgspec.Meta(ge=-360.0, le=360.0)] = 0.0
 
 
-class RobotConfig(_Table):
+class RobotConfig(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
     robot: RobotSection = msgspec.field(default_factory=RobotSection)
     limits: LimitsSection = msgspec.field(default_factory=LimitsSection)
     camera: CameraSection = msgspec.field(default_factory=CameraSection)

@@ -1,0 +1,43 @@
+"""``qbotd config check|show``: validate a robot or fleet config and print the effective values."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+import msgspec
+
+from qbotd.cli.common import add_config_options, print_json, robot_config_from_args
+from qbotd.config import load_fleet_config, parse_override
+
+
+def register(sub: Any) -> None:
+    parser: argparse.ArgumentParser = sub.add_parser("config", help="validate and show configuration")
+    config_sub = parser.add_subparsers(dest="config_command", metavar="ACTION", parser_class=type(parser))
+    config_sub.required = True
+    for name, help_text in (("check", "validate; exit 0 when valid"), ("show", "print the effective values as JSON")):
+        p = config_sub.add_parser(name, help=help_text)
+        add_config_options(p)
+        p.add_argument("--fleet", type=Path, default=None, help="also validate this fleet.toml")
+        p.set_defaults(handler=_show if name == "show" else _check)
+
+
+def _load(args: argparse.Namespace) -> dict[str, Any]:
+    robot = robot_config_from_args(args)
+    out: dict[str, Any] = {"robot": msgspec.to_builtins(robot)}
+    if args.fleet is not None:
+        fleet = load_fleet_config(args.fleet, [parse_override(t) for t in args.overrides if t.startswith("fleet.")])
+        out["fleet"] = msgspec.to_builtins(fleet)
+    return out
+
+
+def _check(args: argparse.Namespace) -> int:
+    _load(args)
+    print("config OK")
+    return 0
+
+
+def _show(args: argparse.Namespace) -> int:
+    print_json(_load(args))
+    return 0

@@ -1,0 +1,111 @@
+"""Config loading: defaults validate, every kind of mistake gets one clear, located error."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from qbotd.config import ConfigError, load_fleet_config, load_robot_config, parse_override
+from tests.conftest import REPO, run_qbotd
+
+
+def _write(tmp_path: Path, text: str, name: str = "robot.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_shipped_configs_validate() -> None:
+    robot = load_robot_config(REPO / "config" / "robot.toml")
+    fleet = load_fleet_config(REPO / "config" / "fleet.toml")
+    assert robot.limits.max_wheel_speed_mps == 0.7
+    assert robot.control.rate_hz == 50.0
+    assert [m.id for m in fleet.robots] == ["qbot1", "qbot2", "qbot3"]
+
+
+def test_config_is_immutable() -> None:
+    robot = load_robot_config(REPO / "config" / "robot.toml")
+    with pytest.raises(AttributeError):
+        robot.limits.max_wheel_speed_mps = 1.0  # type: ignore[misc]
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        ("[limits]\nmax_wheel_speed_mps = 0.9\n", "limits.max_wheel_speed_mps: expected a float <= 0.7, got 0.9"),
+        ("[control]\nk_v = -1.0\n", "control.k_v: expected a float >= 0.0, got -1.0"),
+        ("[control]\nkv = 1.0\n", "control.kv: unknown key"),
+        ("[vision]\nconnectivity = 6\n", "vision.connectivity"),
+        ("[vision]\nhsv_lower = [20, 100]\n", "vision.hsv_lower: expected a array of length 3, got 2"),
+        ("[robot]\nid = 7\n", "robot.id: expected a str, got int"),
+        ("[robot]\nid = \"Robot One\"\n", "robot.id"),
+        ("[modes]\ndetection_timeout_s = 0\n", "modes.detection_timeout_s: expected a float > 0.0, got 0"),
+        ("[control]\nmax_linear_mps = 0.6\n[limits]\nmax_wheel_speed_mps = 0.5\n", "control.max_linear_mps: expected <= limits.max_wheel_speed_mps"),
+        ("[limits\n", "invalid TOML"),
+    ],
+)
+def test_bad_robot_config_names_file_key_and_expectation(tmp_path: Path, text: str, expected: str) -> None:
+    path = _write(tmp_path, text)
+    with pytest.raises(ConfigError) as info:
+        load_robot_config(path)
+    message = str(info.value)
+    assert message.startswith(str(path) + ":"), message
+    assert expected in message, message
+
+
+def test_missing_file(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="file not found"):
+        load_robot_config(tmp_path / "nope.toml")
+
+
+def test_overrides_are_validated_like_file_values(tmp_path: Path) -> None:
+    path = _write(tmp_path, "")
+    cfg = load_robot_config(path, [parse_override("control.standoff_m=1.2")])
+    assert cfg.control.standoff_m == 1.2
+    with pytest.raises(ConfigError, match="control.standoff_m"):
+        load_robot_config(path, [parse_override("control.standoff_m=9")])
+    with pytest.raises(ConfigError, match="expected KEY.PATH=VALUE"):
+        parse_override("standoff")
+
+
+def test_bare_word_override_is_a_string(tmp_path: Path) -> None:
+    cfg = load_robot_config(_write(tmp_path, ""), [parse_override("robot.driver=qbot2")])
+    assert cfg.robot.driver == "qbot2"
+
+
+def test_fleet_duplicate_ids_and_endpoints(tmp_path: Path) -> None:
+    member = '[[robots]]\nid = "a"\npub = "tcp://127.0.0.1:1"\nrouter = "tcp://127.0.0.1:2"\n'
+    path = _write(tmp_path, member + member.replace(":1", ":3").replace(":2", ":4"), "fleet.toml")
+    with pytest.raises(ConfigError, match=r"robots\[1\]\.id: duplicate robot id 'a'"):
+        load_fleet_config(path)
+    path = _write(tmp_path, member + member.replace('"a"', '"b"'), "fleet.toml")
+    with pytest.raises(ConfigError, match="used twice"):
+        load_fleet_config(path)
+
+
+def test_fleet_endpoint_must_be_a_zmq_address(tmp_path: Path) -> None:
+    path = _write(tmp_path, '[[robots]]\nid = "a"\npub = "127.0.0.1:1"\nrouter = "tcp://x:2"\n', "fleet.toml")
+    with pytest.raises(ConfigError, match=r"robots\[0\]\.pub"):
+        load_fleet_config(path)
+
+
+@pytest.mark.parametrize(
+    "text",
+    ["[limits]\nmax_wheel_speed_mps = 0.9\n", "[nonsense]\n", "not toml at all ["],
+)
+def test_cli_reports_config_errors_in_one_line(tmp_path: Path, text: str) -> None:
+    path = _write(tmp_path, text)
+    result = run_qbotd(["config", "check", "--config", str(path)])
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith(f"qbotd: error: {path}:")
+    assert "Traceback" not in result.stderr
+
+
+def test_cli_set_flag_overrides_file(tmp_path: Path) -> None:
+    path = _write(tmp_path, "[control]\nstandoff_m = 1.0\n")
+    result = run_qbotd(["config", "show", "--config", str(path), "--set", "control.standoff_m=1.5"])
+    assert result.returncode == 0, result.stderr
+    assert '"standoff_m": 1.5' in result.stdout
