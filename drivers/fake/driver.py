@@ -1,0 +1,283 @@
+"""The fake driver: one robot of the simulated world behind the real driver contracts.
+
+``FakeDriver(config)`` is the registry's factory (``[robot] driver = "fake"``).  Where its world
+lives is ``[fake] world_endpoint``: "" builds an in-process :class:`~qbotd.world.world.World` from
+``[fake] scenario`` (default ``config/scenarios/demo.toml``); ``tcp://…`` joins a ``qbotd world``
+server shared with other robot processes.  ``FakeDriver.in_world(config, world, clock)`` puts
+several drivers into one in-process world (``qbotd sim``).
+
+The base behaves like the Kobuki: commands are saturated keeping curvature and ramped by the
+acceleration limits, the world stops the wheels when commands stop for ``command_timeout_s``, and
+feedback (odometry, safety, battery) is polled at 50 Hz so safety listeners fire as soon as a
+bumper, cliff or wheel-drop sensor changes.  The camera delivers frames on the world's
+``1/rate_hz`` ticks, rendered from the robot's view in a worker thread.  All stamps are world
+time, which is what :meth:`FakeDriver.clock` returns.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+from collections.abc import Callable
+from typing import Any, Protocol
+
+from qbotd.camera_model import CameraIntrinsics
+from qbotd.config.loader import ConfigError
+from qbotd.config.robot import RobotConfig
+from qbotd.drivers.contracts import (
+    BatteryState,
+    DepthImage,
+    DriverLimits,
+    Odometry,
+    RgbdFrame,
+    RgbImage,
+    SafetyListener,
+    SafetyState,
+)
+from qbotd.drivers.fake.link import LocalLink, LoopClock, RemoteLink, WorldLink
+from qbotd.logsetup import get_logger
+from qbotd.world.remote import WorldClient, WorldLinkError
+from qbotd.world.scenario import load_scenario, resolve_scenario_path
+from qbotd.world.scene import CameraPose, Scene
+from qbotd.world.world import World
+
+FEEDBACK_PERIOD_S = 0.02
+"""The Kobuki streams feedback every 20 ms; the fake polls its world as often."""
+
+log = get_logger("driver.fake")
+
+
+class FrameRenderer(Protocol):
+    """What the camera needs from :class:`qbotd.world.render.Renderer`."""
+
+    def render(self, scene: Scene, camera: CameraPose) -> tuple[RgbImage, DepthImage]: ...
+
+
+def _safety_key(state: SafetyState) -> tuple[str, ...]:
+    return tuple(state.active())
+
+
+class FakeBase:
+    """The simulated Kobuki base of one robot."""
+
+    def __init__(self, name: str, limits: DriverLimits, link: WorldLink) -> None:
+        self.name = name
+        self._limits = limits
+        self._link = link
+        self._listeners: list[SafetyListener] = []
+        self._safety = SafetyState()
+        self._closed = False
+        self.commands = 0
+
+    @property
+    def limits(self) -> DriverLimits:
+        return self._limits
+
+    async def set_velocity(self, linear_mps: float, angular_radps: float) -> None:
+        if not (math.isfinite(linear_mps) and math.isfinite(angular_radps)):
+            await self.stop()
+            raise ValueError(f"set_velocity: non-finite command ({linear_mps}, {angular_radps}); wheels stopped")
+        if self._closed:
+            return
+        self.commands += 1
+        await self._link.command_velocity(self.name, linear_mps, angular_radps)
+
+    async def set_wheel_speeds(self, left_mps: float, right_mps: float) -> None:
+        if not (math.isfinite(left_mps) and math.isfinite(right_mps)):
+            await self.stop()
+            raise ValueError(f"set_wheel_speeds: non-finite command ({left_mps}, {right_mps}); wheels stopped")
+        if self._closed:
+            return
+        self.commands += 1
+        await self._link.command_wheels(self.name, left_mps, right_mps)
+
+    async def stop(self) -> None:
+        await self._link.stop(self.name)
+
+    async def read_odometry(self) -> Odometry:
+        return (await self._link.snapshot(self.name)).odometry
+
+    async def read_safety(self) -> SafetyState:
+        state = (await self._link.snapshot(self.name)).safety
+        self._update_safety(state)
+        return state
+
+    async def read_battery(self) -> BatteryState:
+        return (await self._link.snapshot(self.name)).battery
+
+    def add_safety_listener(self, listener: SafetyListener) -> None:
+        self._listeners.append(listener)
+
+    def info(self) -> dict[str, object]:
+        return {
+            "model": "fake QBot2 (simulated Kobuki)",
+            "robot": self.name,
+            "link": "remote" if isinstance(self._link, RemoteLink) else "in-process",
+            "closed": self._closed,
+            "wheel_base_m": self._limits.wheel_base_m,
+            "max_wheel_speed_mps": self._limits.max_wheel_speed_mps,
+        }
+
+    def _update_safety(self, state: SafetyState) -> None:
+        changed = _safety_key(state) != _safety_key(self._safety)
+        self._safety = state
+        if changed:
+            for listener in list(self._listeners):
+                listener(state)
+
+    async def poll(self) -> None:
+        """Feedback loop: read the world every 20 ms and fire listeners on safety changes."""
+        while True:
+            try:
+                await self.read_safety()
+            except WorldLinkError as exc:
+                log.warning("world link", robot=self.name, error=str(exc))
+            await asyncio.sleep(FEEDBACK_PERIOD_S)
+
+    async def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        with contextlib.suppress(WorldLinkError):
+            await self.stop()
+
+
+class FakeCamera:
+    """The synthetic Kinect: frames on the world's ``1/rate_hz`` ticks, rendered off the loop."""
+
+    def __init__(self, name: str, config: RobotConfig, link: WorldLink, renderer: FrameRenderer | None = None) -> None:
+        self.name = name
+        self._intrinsics = config.camera.intrinsics()
+        self._mount = config.camera.mount()
+        self._period_s = 1.0 / config.camera.rate_hz
+        self._link = link
+        self._seed = config.fake.seed
+        self._renderer = renderer
+        self._seq = 0
+        self._last_tick = -1
+        self._lock = asyncio.Lock()
+
+    @property
+    def intrinsics(self) -> CameraIntrinsics:
+        return self._intrinsics
+
+    def _get_renderer(self) -> FrameRenderer:
+        if self._renderer is None:
+            from qbotd.world.render import Renderer  # type: ignore[import-not-found,unused-ignore]
+
+            self._renderer = Renderer(self._intrinsics, seed=self._seed)
+        return self._renderer
+
+    async def read_frame(self) -> RgbdFrame:
+        async with self._lock:
+            tick = max(self._last_tick + 1, math.floor(self._link.now() / self._period_s + 1e-9) + 1)
+            await self._link.wait_until(tick * self._period_s)
+            scene, pose = await self._link.view(self.name, self._mount)
+            self._last_tick = max(tick, math.floor(scene.stamp_s / self._period_s + 1e-9))
+            renderer = self._get_renderer()
+            rgb, depth = await asyncio.to_thread(renderer.render, scene, pose)
+            self._seq += 1
+            return RgbdFrame(rgb, depth, scene.stamp_s, self._seq, self._intrinsics)
+
+
+class FakeDriver:
+    """A simulated QBot2: base + optional camera in a fake world (see the module docstring)."""
+
+    def __init__(
+        self,
+        config: RobotConfig,
+        world: World | None = None,
+        clock: Callable[[], float] | None = None,
+        renderer: FrameRenderer | None = None,
+    ) -> None:
+        self.config = config
+        self.name = config.fake.name or config.robot.id
+        self._limits = config.limits.to_limits()
+        self._remote = bool(config.fake.world_endpoint) and world is None
+        self._owns_world = world is None and not self._remote
+        self.world: World | None = world
+        if self._owns_world:
+            path = resolve_scenario_path(config.fake.scenario)
+            scenario = load_scenario(path, robot_radius_m=self._limits.robot_radius_m)
+            self.world = World(scenario, self._limits, seed=config.fake.seed)
+        link: WorldLink
+        if self.world is not None:
+            if self.name not in self.world.robot_names:
+                source = config.fake.scenario or str(resolve_scenario_path(""))
+                known = ", ".join(self.world.robot_names) or "none"
+                raise ConfigError(f"{source}: robot {self.name!r} is not in the scenario (robots: {known}); set fake.name or robot.id")
+            self.world.set_limits(self.name, self._limits)
+            self._clock: Callable[[], float] = clock or LoopClock(self.world.time_s)
+            link = LocalLink(self.world, self._clock)
+        else:
+            remote = RemoteLink(WorldClient(config.fake.world_endpoint))
+            self._clock = remote.now
+            link = remote
+        self._link = link
+        self._base = FakeBase(self.name, self._limits, link)
+        self._camera = FakeCamera(self.name, config, link, renderer) if config.camera.kind != "none" else None
+        self._poller: asyncio.Task[None] | None = None
+        self._closed = False
+
+    @classmethod
+    def in_world(
+        cls, config: RobotConfig, world: World, clock: Callable[[], float] | None = None, renderer: FrameRenderer | None = None
+    ) -> FakeDriver:
+        """A driver for robot ``config.fake.name or config.robot.id`` in an existing world.
+
+        Give every driver of one world the same ``clock`` (e.g. one :class:`LoopClock`).
+        """
+        return cls(config, world, clock, renderer)
+
+    @property
+    def base(self) -> FakeBase:
+        return self._base
+
+    @property
+    def camera(self) -> FakeCamera | None:
+        return self._camera
+
+    @property
+    def remote(self) -> bool:
+        return self._remote
+
+    def clock(self) -> float:
+        """The driver's time base: world seconds (every stamp it returns is on this clock)."""
+        return self._clock()
+
+    async def start(self) -> None:
+        """Join the world (remote: say hello, check the name) and start the 50 Hz feedback poll."""
+        if self._poller is not None:
+            return
+        if isinstance(self._link, RemoteLink):
+            try:
+                await self._link.hello(self.name, self._limits)
+            except WorldLinkError as exc:
+                if exc.code == "unknown_robot":
+                    raise ConfigError(f"fake.world_endpoint {self.config.fake.world_endpoint}: {exc}") from None
+                raise
+        else:
+            self._clock()  # pins the loop clock's origin now
+        await self._base.read_safety()
+        self._poller = asyncio.get_running_loop().create_task(self._base.poll(), name=f"fake-feedback-{self.name}")
+
+    async def close(self) -> None:
+        """Stop the wheels, end the feedback poll, release the link.  Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._poller is not None:
+            self._poller.cancel()
+            try:
+                await self._poller
+            except asyncio.CancelledError:
+                task = asyncio.current_task()
+                if task is not None and task.cancelling():
+                    raise
+            self._poller = None
+        await self._base.close()
+        await self._link.close()
+
+    def info(self) -> dict[str, Any]:
+        return {**self._base.info(), "scenario": self.config.fake.scenario or "demo"}
