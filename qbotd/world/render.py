@@ -1,0 +1,709 @@
+"""The synthetic Kinect: a fast pinhole RGB-D renderer of a ``Scene``.
+
+``Renderer.render(scene, camera)`` returns what ``freenect`` gives a real QBot2: an H×W×3 uint8 RGB
+image and an H×W uint16 depth image registered to it, in millimetres, 0 = no reading.
+
+Depth convention (the Kinect's): the value is z along the optical axis, not the length of the ray.
+Every pixel's ray is stored with optical z = 1, so the ray parameter t at a hit *is* that depth.
+
+How it stays fast (see docs/render.md for numbers):
+
+* rays are precomputed once per (intrinsics, mount height, tilt).  A camera that only pitches has
+  separable rays: in the camera's level frame (forward, left, up) a pixel's ray is
+  (f[row], l[col], up[row]), so most per-frame work is outer products of a column and a row;
+* the floor (z = 0) seen from a camera at fixed height and tilt is the same whatever the robot's
+  planar pose, so its depth (one value per row) and colour image are cached;
+* vertical walls depend only on the ray's horizontal direction: with no tilt that is one value per
+  column, computed on a 1×W row and broadcast;
+* spheres, cylinders and boxes are ray-cast only inside their projected bounding boxes;
+* Kinect artefacts (projector shadows, edge holes) arise only at object silhouettes, so they are
+  computed only there; Gaussian noise comes from a seeded pool drawn once, sliced at a random offset
+  each frame.
+
+The returned arrays are fresh for every call: the caller may keep or modify them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from functools import lru_cache
+from typing import Literal
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from qbotd.camera_model import CameraIntrinsics
+from qbotd.world.scene import Box, CameraPose, Cylinder, Lighting, Rgb, Scene, Sphere
+
+F32 = npt.NDArray[np.float32]
+F64 = npt.NDArray[np.float64]
+U8 = npt.NDArray[np.uint8]
+U16 = npt.NDArray[np.uint16]
+BoolA = npt.NDArray[np.bool_]
+
+SKY_RGB: Rgb = (228, 230, 234)
+"""What the camera sees where no surface is (above the walls): a bright ceiling."""
+
+# Kinect v1 disparity ↔ depth (OpenKinect, first order): z = 1 / (raw·A + B).
+_RAW_A = -0.0030711016
+_RAW_B = 3.3309495161
+
+# Label values of ``Renderer.render_labels``.
+LABEL_NONE = 0
+LABEL_FLOOR = 1
+LABEL_WALL = 2
+LABEL_SPHERE = 1000
+"""Sphere i of the scene has label LABEL_SPHERE + i."""
+LABEL_CYLINDER = 2000
+LABEL_BOX = 3000
+
+
+@dataclass(frozen=True, slots=True)
+class KinectNoise:
+    """What makes the synthetic Kinect look like a real one.  All randomness is seeded.
+
+    Depth: readings only between ``min_range_m`` and ``max_range_m``; Gaussian range noise with
+    σ = ``depth_sigma_mm_per_m2``·z² (z in m) — in the "disparity" model it is applied to the
+    11-bit disparity the Kinect really measures and then quantised to whole disparity steps, which
+    reproduces the Kinect's z²-growing step size; always whole millimetres.  Holes: the IR
+    projector sits ``projector_baseline_m`` to the right of the IR camera, so background just left
+    of a nearer object gets no reading (a shadow band f·b·(1/z_near − 1/z_far) pixels wide);
+    silhouette pixels (a neighbour differs by more than ``edge_jump_fraction`` of the depth) lose
+    their reading with probability ``edge_hole_probability``; ``dropout_probability`` removes
+    random isolated pixels.
+
+    RGB: additive Gaussian noise of ``rgb_sigma`` grey levels; optional horizontal motion blur
+    from the camera's yaw rate over ``exposure_s`` (needs ``render(..., yaw_rate_radps=...)``).
+    """
+
+    depth_model: Literal["none", "quadratic", "disparity"] = "quadratic"
+    depth_sigma_mm_per_m2: float = 2.0
+    min_range_m: float = 0.5
+    max_range_m: float = 4.0
+    projector_shadow: bool = True
+    projector_baseline_m: float = 0.075
+    edge_holes: bool = True
+    edge_hole_probability: float = 0.5
+    edge_jump_fraction: float = 0.05
+    dropout_probability: float = 0.0
+    rgb_sigma: float = 2.0
+    motion_blur: bool = False
+    exposure_s: float = 0.02
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.min_range_m < self.max_range_m:
+            raise ValueError(f"need 0 <= min_range_m < max_range_m, got {self.min_range_m}, {self.max_range_m}")
+        for name in ("edge_hole_probability", "dropout_probability"):
+            p = getattr(self, name)
+            if not 0.0 <= p <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {p}")
+        for name in ("depth_sigma_mm_per_m2", "rgb_sigma", "exposure_s", "projector_baseline_m", "edge_jump_fraction"):
+            if getattr(self, name) < 0.0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+
+    @classmethod
+    def ideal(cls) -> KinectNoise:
+        """No noise, no holes, no blur — but still the Kinect's 0.5–4 m range and mm quantisation."""
+        return cls(
+            depth_model="none",
+            projector_shadow=False,
+            edge_holes=False,
+            dropout_probability=0.0,
+            rgb_sigma=0.0,
+            motion_blur=False,
+        )
+
+    @classmethod
+    def realistic(cls) -> KinectNoise:
+        """The default: a Kinect v1 as the seed's robots had it."""
+        return cls()
+
+    def with_(self, **changes: object) -> KinectNoise:
+        """A copy with some fields changed."""
+        return replace(self, **changes)  # type: ignore[arg-type]
+
+
+def shade_factor(lighting: Lighting, lambert: float | F64) -> float | F64:
+    """Brightness multiplier of an albedo: level·(ambient + (1 − ambient)·max(0, cos incidence))."""
+    return lighting.level * (lighting.ambient + (1.0 - lighting.ambient) * lambert)
+
+
+def _light_vector(lighting: Lighting) -> tuple[float, float, float]:
+    """Unit vector pointing *towards* the light (world frame)."""
+    dx, dy, dz = lighting.direction
+    n = math.sqrt(dx * dx + dy * dy + dz * dz) or 1.0
+    return -dx / n, -dy / n, -dz / n
+
+
+def _shaded_rgb(color: Rgb, factor: F64) -> U8:
+    """N×3 uint8 colours of an albedo at N brightness factors (hue kept, value varies)."""
+    out = np.asarray(color, dtype=np.float64)[None, :] * factor[:, None]
+    return np.clip(out + 0.5, 0.0, 255.0).astype(np.uint8)
+
+
+def _constant_rgb(color: Rgb, factor: float) -> tuple[int, int, int]:
+    return (
+        int(min(255.0, max(0.0, color[0] * factor + 0.5))),
+        int(min(255.0, max(0.0, color[1] * factor + 0.5))),
+        int(min(255.0, max(0.0, color[2] * factor + 0.5))),
+    )
+
+
+class _Rays:
+    """Per-pixel rays of one (intrinsics, height, tilt), in the camera's level frame.
+
+    Level frame: origin at the optical centre, axes forward / left / up with forward the robot's
+    heading.  The ray of pixel (v, u) is (fwd[v], left[u], up[v]) (optical z = 1), so its
+    parameter is the Kinect depth.  ``fwd`` has shape (1, 1) when the camera is not tilted (all rows
+    equal), else (H, 1): results that depend only on the horizontal direction then come out 1×W.
+    """
+
+    def __init__(self, intr: CameraIntrinsics, height_m: float, tilt_rad: float) -> None:
+        h, w = intr.height_px, intr.width_px
+        self.h, self.w = h, w
+        xn = (np.arange(w, dtype=np.float64) - intr.cx_px) / intr.fx_px
+        yn = (np.arange(h, dtype=np.float64) - intr.cy_px) / intr.fy_px
+        c, s = math.cos(tilt_rad), math.sin(tilt_rad)
+        self.left = (-xn)[None, :]
+        self.up = (-s - c * yn)[:, None]
+        fwd = (c - s * yn)[:, None]
+        self.fwd = fwd[:1] if tilt_rad == 0.0 else fwd
+        self.height_m = height_m
+        self.tilt_rad = tilt_rad
+        self.len2_row = (yn * yn + 1.0)[:, None]
+        self.len2_col = (xn * xn)[None, :]
+        with np.errstate(divide="ignore"):
+            floor_t = np.where(self.up < -1e-12, height_m / -np.minimum(self.up, -1e-12), np.inf)
+        self.floor_t = floor_t.astype(np.float32)  # (H, 1)
+        self.floor_t_full = np.ascontiguousarray(np.broadcast_to(self.floor_t, (h, w)))
+        self.floor_rows = self.floor_t[:, 0] < np.inf
+        self.cols = np.arange(w, dtype=np.float32)[None, :]
+
+    def fwd_rows(self, r0: int, r1: int) -> F64:
+        return self.fwd if self.fwd.shape[0] == 1 else self.fwd[r0:r1]
+
+
+@dataclass(frozen=True, slots=True)
+class _Frame:
+    """The camera for one render, in the numbers the ray casters need."""
+
+    x_m: float
+    y_m: float
+    cos_t: float
+    sin_t: float
+    light: tuple[float, float, float]
+    """Towards-the-light unit vector in the level frame."""
+
+    def to_level(self, wx: float, wy: float) -> tuple[float, float]:
+        dx, dy = wx - self.x_m, wy - self.y_m
+        return self.cos_t * dx + self.sin_t * dy, -self.sin_t * dx + self.cos_t * dy
+
+
+@lru_cache(maxsize=8)
+def _normal_pool(seed: int, size: int) -> F32:
+    """A seeded pool of standard normals (shared by renderers with the same seed)."""
+    pool = np.random.default_rng([seed, 0x4B1]).standard_normal(size, dtype=np.float32)
+    pool.flags.writeable = False
+    return pool
+
+
+@lru_cache(maxsize=8)
+def _rgb_noise_pool(seed: int, size: int, sigma: float) -> tuple[U8, U8]:
+    """Seeded Gaussian RGB noise, split in a positive and a negative uint8 part (cv2 saturates)."""
+    noise = np.rint(np.random.default_rng([seed, 0x4B2]).normal(0.0, sigma, size))
+    pos = np.clip(noise, 0, 255).astype(np.uint8)
+    neg = np.clip(-noise, 0, 255).astype(np.uint8)
+    pos.flags.writeable = False
+    neg.flags.writeable = False
+    return pos, neg
+
+
+_POOL_SLACK = 1 << 16
+
+
+class Renderer:
+    """Renders RGB-D frames of a ``Scene`` as the robot's Kinect would see them.
+
+    One renderer per camera: it owns the seeded noise stream (same seed and the same sequence of
+    calls → identical frames) and caches rays and floor per (height, tilt).  Not thread-safe; the
+    work is numpy/OpenCV, so call it from a worker thread to keep an event loop free.
+    """
+
+    def __init__(self, intrinsics: CameraIntrinsics, noise: KinectNoise | None = None, seed: int = 0) -> None:
+        self.intrinsics = intrinsics
+        self.noise = KinectNoise.realistic() if noise is None else noise
+        self.seed = seed
+        self._rng = np.random.default_rng([seed, 0x4B0])
+        self._rays: dict[tuple[float, float], _Rays] = {}
+        self._floor_rgb: dict[tuple[float, float, Rgb, Lighting], U8] = {}
+        n = intrinsics.width_px * intrinsics.height_px
+        self._npool = _normal_pool(seed, n + _POOL_SLACK)
+        self._rgb_pool: tuple[U8, U8] | None = None
+        if self.noise.rgb_sigma > 0:
+            self._rgb_pool = _rgb_noise_pool(seed, 3 * n + 3 * _POOL_SLACK, self.noise.rgb_sigma)
+        self._labels: npt.NDArray[np.uint16] | None = None
+
+    # ---------------------------------------------------------------------------------- public
+
+    def render(
+        self, scene: Scene, camera: CameraPose, *, yaw_rate_radps: float = 0.0
+    ) -> tuple[U8, U16]:
+        """One RGB-D frame: (H×W×3 uint8 RGB, H×W uint16 depth in mm registered to RGB, 0 = none).
+
+        ``yaw_rate_radps`` (the robot's turn rate) only matters with ``noise.motion_blur``.
+        """
+        self._labels = None
+        return self._render(scene, camera, yaw_rate_radps)
+
+    def render_labels(
+        self, scene: Scene, camera: CameraPose, *, yaw_rate_radps: float = 0.0
+    ) -> tuple[U8, U16, npt.NDArray[np.uint16]]:
+        """``render`` plus ground truth: an H×W uint16 label image saying which surface each pixel
+        shows (LABEL_NONE, LABEL_FLOOR, LABEL_WALL, LABEL_SPHERE + i, LABEL_CYLINDER + i,
+        LABEL_BOX + i with i the object's index in the scene).  Labels ignore noise and holes."""
+        intr = self.intrinsics
+        self._labels = np.zeros((intr.height_px, intr.width_px), dtype=np.uint16)
+        rgb, depth = self._render(scene, camera, yaw_rate_radps)
+        labels = self._labels
+        self._labels = None
+        return rgb, depth, labels
+
+    def depth_m(self, scene: Scene, camera: CameraPose) -> F32:
+        """Noise-free, unlimited z-depth in metres (inf = nothing), for ground truth and tests."""
+        self._labels = None
+        rays = self._rays_for(camera)
+        frame = self._frame(scene, camera)
+        z = self._background_depth(scene, rays, frame, None)
+        self._draw_objects(scene, rays, frame, z, None)
+        return z
+
+    # ---------------------------------------------------------------------------------- stages
+
+    def _render(self, scene: Scene, camera: CameraPose, yaw_rate_radps: float) -> tuple[U8, U16]:
+        rays = self._rays_for(camera)
+        frame = self._frame(scene, camera)
+        rgb = self._floor_image(scene, rays).copy()
+        z = self._background_depth(scene, rays, frame, rgb)
+        region = self._draw_objects(scene, rays, frame, z, rgb)
+        depth = self._kinect_depth(z, region)
+        self._sensor_rgb(rgb, yaw_rate_radps)
+        return rgb, depth
+
+    def _rays_for(self, camera: CameraPose) -> _Rays:
+        key = (camera.height_m, camera.tilt_rad)
+        rays = self._rays.get(key)
+        if rays is None:
+            if len(self._rays) > 16:
+                self._rays.clear()
+            rays = self._rays[key] = _Rays(self.intrinsics, camera.height_m, camera.tilt_rad)
+        return rays
+
+    def _frame(self, scene: Scene, camera: CameraPose) -> _Frame:
+        pose = camera.robot
+        c, s = math.cos(pose.theta_rad), math.sin(pose.theta_rad)
+        lx, ly, lz = _light_vector(scene.lighting)
+        return _Frame(
+            x_m=pose.x_m + c * camera.forward_m,
+            y_m=pose.y_m + s * camera.forward_m,
+            cos_t=c,
+            sin_t=s,
+            light=(c * lx + s * ly, -s * lx + c * ly, lz),
+        )
+
+    def _floor_image(self, scene: Scene, rays: _Rays) -> U8:
+        """Floor below the horizon, sky above: independent of the robot's planar pose, cached."""
+        key = (rays.height_m, rays.tilt_rad, scene.floor_color, scene.lighting)
+        img = self._floor_rgb.get(key)
+        if img is None:
+            if len(self._floor_rgb) > 16:
+                self._floor_rgb.clear()
+            lighting = scene.lighting
+            floor = _constant_rgb(scene.floor_color, float(shade_factor(lighting, max(0.0, _light_vector(lighting)[2]))))
+            sky = _constant_rgb(SKY_RGB, lighting.level)
+            img = np.empty((rays.h, rays.w, 3), dtype=np.uint8)
+            img[:] = sky
+            img[rays.floor_rows] = floor
+            img.flags.writeable = False
+            self._floor_rgb[key] = img
+        if self._labels is not None:
+            self._labels[rays.floor_rows] = LABEL_FLOOR
+        return img
+
+    def _background_depth(self, scene: Scene, rays: _Rays, frame: _Frame, rgb: U8 | None) -> F32:
+        """Depth (float32 m, inf = nothing) of floor and walls; paints the walls into ``rgb``."""
+        z = rays.floor_t_full.copy()
+        walls = self._walls(scene, rays, frame)
+        if walls is None:
+            return z
+        wall_t, wall_rgb = walls
+        # wall_t: (1, W) or (H, W), inf where the ray passes over the wall top.
+        shown = wall_t < z  # (H, W): the wall is in front of the floor
+        np.copyto(z, wall_t, where=shown)
+        if rgb is not None:
+            src = wall_rgb if wall_rgb.shape[0] == rays.h else np.ascontiguousarray(np.broadcast_to(wall_rgb, rgb.shape))
+            cv2.copyTo(src, shown.view(np.uint8), rgb)
+        if self._labels is not None:
+            self._labels[shown] = LABEL_WALL
+        return z
+
+    def _walls(self, scene: Scene, rays: _Rays, frame: _Frame) -> tuple[F32, U8] | None:
+        """Hit depth and shaded colour of the room walls / chamber wall for every ray.
+
+        Computed from the horizontal ray direction (f, l), broadcast with the per-row vertical
+        component only for the wall-top test.  Returns (t, rgb) with t float32 (1|H, W) or (H, W)
+        (inf where no wall is hit below its top) and rgb uint8 of the same leading shape × 3."""
+        if scene.room is None and scene.chamber is None:
+            return None
+        h = rays.height_m
+        fwd, left = rays.fwd, rays.left
+        # world-frame horizontal direction of every ray
+        dx = frame.cos_t * fwd - frame.sin_t * left
+        dy = frame.sin_t * fwd + frame.cos_t * left
+        best_t = np.full(np.broadcast_shapes(dx.shape, (1, rays.w)), np.inf)
+        lambert = np.zeros_like(best_t)
+        top = np.zeros_like(best_t)
+        albedo = np.zeros(best_t.shape + (3,))
+        lx, ly, _ = frame.light
+        # light in world frame for world-frame wall normals
+        wlx = frame.cos_t * lx - frame.sin_t * ly
+        wly = frame.sin_t * lx + frame.cos_t * ly
+        with np.errstate(divide="ignore", invalid="ignore"):
+            if scene.room is not None:
+                room = scene.room
+                for axis, value in ((0, room.min_x_m), (0, room.max_x_m), (1, room.min_y_m), (1, room.max_y_m)):
+                    d = dx if axis == 0 else dy
+                    o = frame.x_m if axis == 0 else frame.y_m
+                    t = (value - o) / d
+                    other = (frame.y_m + t * dy) if axis == 0 else (frame.x_m + t * dx)
+                    lo, hi = (room.min_y_m, room.max_y_m) if axis == 0 else (room.min_x_m, room.max_x_m)
+                    ok = (t > 1e-9) & (other >= lo - 1e-9) & (other <= hi + 1e-9) & (t < best_t)
+                    # the face seen is the one facing the camera: normal against the ray
+                    sign = -np.sign(d)
+                    lam = np.maximum(0.0, sign * (wlx if axis == 0 else wly))
+                    best_t = np.where(ok, t, best_t)
+                    lambert = np.where(ok, lam, lambert)
+                    top = np.where(ok, room.height_m, top)
+                    albedo = np.where(ok[..., None], np.asarray(room.color, dtype=np.float64), albedo)
+            if scene.chamber is not None:
+                ch = scene.chamber
+                ox, oy = frame.x_m - ch.x_m, frame.y_m - ch.y_m
+                a = dx * dx + dy * dy
+                b = ox * dx + oy * dy
+                c = ox * ox + oy * oy - ch.radius_m**2
+                sq = np.sqrt(np.maximum(b * b - a * c, 0.0))
+                t_near, t_far = (-b - sq) / a, (-b + sq) / a
+                t = np.where(t_near > 1e-9, t_near, t_far)
+                ok = (b * b - a * c >= 0) & (t > 1e-9) & (t < best_t)
+                nx, ny = (ox + t * dx) / ch.radius_m, (oy + t * dy) / ch.radius_m
+                facing = np.where(nx * dx + ny * dy > 0, -1.0, 1.0)  # flip the normal to face the ray
+                lam = np.maximum(0.0, facing * (nx * wlx + ny * wly))
+                best_t = np.where(ok, t, best_t)
+                lambert = np.where(ok, lam, lambert)
+                top = np.where(ok, ch.height_m, top)
+                albedo = np.where(ok[..., None], np.asarray(ch.color, dtype=np.float64), albedo)
+        factor = shade_factor(scene.lighting, lambert)
+        colour = np.clip(albedo * np.asarray(factor)[..., None] + 0.5, 0, 255).astype(np.uint8)
+        # Wall top: the hit height h + t·up must not exceed the wall's top.
+        t_full = np.broadcast_to(best_t, (rays.h, rays.w))
+        over = t_full * rays.up > (np.broadcast_to(top, (rays.h, rays.w)) - h)
+        wall_t = np.where(over, np.inf, t_full).astype(np.float32)
+        if colour.shape[0] != rays.h:
+            colour = np.ascontiguousarray(np.broadcast_to(colour, (rays.h, rays.w, 3)))
+        return wall_t, colour
+
+    # ---------------------------------------------------------------------------------- objects
+
+    def _bbox(self, rays: _Rays, frame: _Frame, corners: list[tuple[float, float, float]]) -> tuple[int, int, int, int] | None:
+        """Pixel rectangle (r0, r1, c0, c1) covering world points ``corners``; None if behind."""
+        intr = self.intrinsics
+        c, s = math.cos(rays.tilt_rad), math.sin(rays.tilt_rad)
+        us: list[float] = []
+        vs: list[float] = []
+        behind = 0
+        for wx, wy, wz in corners:
+            f, lft = frame.to_level(wx, wy)
+            up = wz - rays.height_m
+            z_opt = c * f - s * up
+            if z_opt <= 1e-3:
+                behind += 1
+                continue
+            us.append(intr.fx_px * -lft / z_opt + intr.cx_px)
+            vs.append(intr.fy_px * (-s * f - c * up) / z_opt + intr.cy_px)
+        if behind == len(corners):
+            return None
+        if behind:
+            # straddles the camera plane: the projection is unbounded; cast over the whole image
+            return 0, rays.h, 0, rays.w
+        r0 = max(0, int(math.floor(min(vs))) - 1)
+        r1 = min(rays.h, int(math.ceil(max(vs))) + 2)
+        c0 = max(0, int(math.floor(min(us))) - 1)
+        c1 = min(rays.w, int(math.ceil(max(us))) + 2)
+        if r0 >= r1 or c0 >= c1:
+            return None
+        return r0, r1, c0, c1
+
+    def _draw_objects(
+        self, scene: Scene, rays: _Rays, frame: _Frame, z: F32, rgb: U8 | None
+    ) -> tuple[int, int, int, int] | None:
+        """Ray-cast every object inside its bounding box, z-tested against ``z``.  Returns the
+        union of the drawn boxes (where silhouettes, hence Kinect artefacts, can be)."""
+        union: list[int] | None = None
+
+        def grow(box: tuple[int, int, int, int]) -> None:
+            nonlocal union
+            if union is None:
+                union = list(box)
+            else:
+                union = [min(union[0], box[0]), max(union[1], box[1]), min(union[2], box[2]), max(union[3], box[3])]
+
+        for i, sph in enumerate(scene.spheres):
+            r = sph.radius_m
+            corners = [(sph.x_m + a * r, sph.y_m + b * r, sph.z_m + c * r) for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)]
+            box = self._bbox(rays, frame, corners)
+            if box is not None and self._sphere(scene, rays, frame, sph, box, z, rgb, LABEL_SPHERE + i):
+                grow(box)
+        for i, cyl in enumerate(scene.cylinders):
+            r = cyl.radius_m
+            corners = [(cyl.x_m + a * r, cyl.y_m + b * r, hgt) for a in (-1, 1) for b in (-1, 1) for hgt in (0.0, cyl.height_m)]
+            box = self._bbox(rays, frame, corners)
+            if box is not None and self._cylinder(scene, rays, frame, cyl, box, z, rgb, LABEL_CYLINDER + i):
+                grow(box)
+        for i, bx in enumerate(scene.boxes):
+            cy, sy = math.cos(bx.yaw_rad), math.sin(bx.yaw_rad)
+            corners = []
+            for a in (-0.5, 0.5):
+                for b in (-0.5, 0.5):
+                    px, py = a * bx.size_x_m, b * bx.size_y_m
+                    for hgt in (0.0, bx.height_m):
+                        corners.append((bx.x_m + cy * px - sy * py, bx.y_m + sy * px + cy * py, hgt))
+            box = self._bbox(rays, frame, corners)
+            if box is not None and self._box(scene, rays, frame, bx, box, z, rgb, LABEL_BOX + i):
+                grow(box)
+        return None if union is None else (union[0], union[1], union[2], union[3])
+
+    def _commit(
+        self,
+        box: tuple[int, int, int, int],
+        t: F64,
+        lambert: F64,
+        color: Rgb,
+        lighting: Lighting,
+        z: F32,
+        rgb: U8 | None,
+        label: int,
+    ) -> bool:
+        """Z-test the block's hits against the depth buffer and write the winners."""
+        r0, r1, c0, c1 = box
+        zb = z[r0:r1, c0:c1]
+        win = t < zb
+        if not win.any():
+            return False
+        zb[win] = t[win]
+        if rgb is not None:
+            rgb[r0:r1, c0:c1][win] = _shaded_rgb(color, np.asarray(shade_factor(lighting, lambert[win])))
+        if self._labels is not None:
+            self._labels[r0:r1, c0:c1][win] = label
+        return True
+
+    def _block(self, rays: _Rays, box: tuple[int, int, int, int]) -> tuple[F64, F64, F64]:
+        r0, r1, c0, c1 = box
+        return rays.fwd_rows(r0, r1), rays.left[:, c0:c1], rays.up[r0:r1]
+
+    def _sphere(
+        self, scene: Scene, rays: _Rays, frame: _Frame, sph: Sphere, box: tuple[int, int, int, int], z: F32, rgb: U8 | None, label: int
+    ) -> bool:
+        f, lft, up = self._block(rays, box)
+        sf, sl = frame.to_level(sph.x_m, sph.y_m)
+        su = sph.z_m - rays.height_m
+        r0, r1, c0, c1 = box
+        a = rays.len2_row[r0:r1] + rays.len2_col[:, c0:c1]
+        b = f * sf + lft * sl + up * su
+        c = sf * sf + sl * sl + su * su - sph.radius_m**2
+        disc = b * b - a * c
+        hit = disc >= 0.0
+        t = np.where(hit, (b - np.sqrt(np.maximum(disc, 0.0))) / a, np.inf)
+        t[t <= 1e-6] = np.inf
+        lf, ll, lu = frame.light
+        with np.errstate(invalid="ignore"):
+            lam = np.maximum(0.0, ((t * f - sf) * lf + (t * lft - sl) * ll + (t * up - su) * lu) / sph.radius_m)
+        lam[~np.isfinite(lam)] = 0.0
+        return self._commit(box, t, lam, sph.color, scene.lighting, z, rgb, label)
+
+    def _cylinder(
+        self, scene: Scene, rays: _Rays, frame: _Frame, cyl: Cylinder, box: tuple[int, int, int, int], z: F32, rgb: U8 | None, label: int
+    ) -> bool:
+        f, lft, up = self._block(rays, box)
+        pf, pl = frame.to_level(cyl.x_m, cyl.y_m)
+        h = rays.height_m
+        top = cyl.height_m - h
+        a = f * f + lft * lft
+        b = f * pf + lft * pl
+        c = pf * pf + pl * pl - cyl.radius_m**2
+        disc = b * b - a * c
+        with np.errstate(invalid="ignore", divide="ignore"):
+            t_side = (b - np.sqrt(np.maximum(disc, 0.0))) / a
+            zh = t_side * up
+            side_ok = (disc >= 0) & (t_side > 1e-6) & (zh >= -h) & (zh <= top)
+            t_side = np.where(side_ok, t_side, np.inf)
+            t_top = np.where(np.abs(up) > 1e-12, top / up, np.inf)
+            tf, tl = t_top * f - pf, t_top * lft - pl
+            top_ok = (t_top > 1e-6) & (tf * tf + tl * tl <= cyl.radius_m**2)
+            t_top = np.where(top_ok, t_top, np.inf)
+            use_top = t_top < t_side
+            t = np.where(use_top, t_top, t_side)
+            lf, ll, lu = frame.light
+            nf, nl = (t * f - pf) / cyl.radius_m, (t * lft - pl) / cyl.radius_m
+            lam = np.where(use_top, max(0.0, lu), np.maximum(0.0, nf * lf + nl * ll))
+        lam[~np.isfinite(lam)] = 0.0
+        return self._commit(box, t, lam, cyl.color, scene.lighting, z, rgb, label)
+
+    def _box(
+        self, scene: Scene, rays: _Rays, frame: _Frame, bx: Box, box: tuple[int, int, int, int], z: F32, rgb: U8 | None, label: int
+    ) -> bool:
+        f, lft, up = self._block(rays, box)
+        pf, pl = frame.to_level(bx.x_m, bx.y_m)
+        # box yaw relative to the camera heading
+        psi = bx.yaw_rad - math.atan2(frame.sin_t, frame.cos_t)
+        cp, sp = math.cos(psi), math.sin(psi)
+        # rays and origin in the box frame (origin = camera)
+        rx = cp * f + sp * lft
+        ry = -sp * f + cp * lft
+        ox, oy = -(cp * pf + sp * pl), -(-sp * pf + cp * pl)
+        oz = rays.height_m
+        hx, hy = bx.size_x_m / 2, bx.size_y_m / 2
+        with np.errstate(invalid="ignore", divide="ignore"):
+            tx1, tx2 = (-hx - ox) / rx, (hx - ox) / rx
+            ty1, ty2 = (-hy - oy) / ry, (hy - oy) / ry
+            tz1, tz2 = (0.0 - oz) / up, (bx.height_m - oz) / up
+            nx, ny, nz = np.minimum(tx1, tx2), np.minimum(ty1, ty2), np.minimum(tz1, tz2)
+            fx, fy, fz = np.maximum(tx1, tx2), np.maximum(ty1, ty2), np.maximum(tz1, tz2)
+            # rays parallel to a slab: inside it → (−inf, inf), outside → empty
+            nx, fx = _parallel(rx, ox, hx, -hx, nx, fx)
+            ny, fy = _parallel(ry, oy, hy, -hy, ny, fy)
+            nz, fz = _parallel(up, oz, bx.height_m, 0.0, nz, fz)
+            t_near = np.maximum(np.maximum(nx, ny), nz)
+            t_far = np.minimum(np.minimum(fx, fy), fz)
+            hit = (t_near <= t_far) & (t_near > 1e-6)
+            t = np.where(hit, t_near, np.inf)
+        lf, ll, lu = frame.light
+        # light in the box frame
+        blx, bly = cp * lf + sp * ll, -sp * lf + cp * ll
+        lam_x = np.maximum(0.0, -np.sign(rx) * blx)
+        lam_y = np.maximum(0.0, -np.sign(ry) * bly)
+        lam_z = np.maximum(0.0, -np.sign(up) * lu)
+        lam = np.where(t_near == nx, lam_x, np.where(t_near == ny, lam_y, lam_z))
+        lam = np.broadcast_to(lam, t.shape)
+        return self._commit(box, t, lam, bx.color, scene.lighting, z, rgb, label)
+
+    # ---------------------------------------------------------------------------------- sensor
+
+    def _pool_slice(self, n: int) -> F32:
+        off = int(self._rng.integers(0, self._npool.size - n + 1))
+        return self._npool[off : off + n]
+
+    def _kinect_depth(self, z: F32, region: tuple[int, int, int, int] | None) -> U16:
+        """Metres (inf = nothing) → Kinect mm with holes, noise, range limits, quantisation."""
+        nz = self.noise
+        if region is not None and (nz.projector_shadow or nz.edge_holes):
+            r0, r1, c0, c1 = region
+            if nz.projector_shadow:
+                # shadows fall left of objects: widen the region leftwards by the widest band
+                c0 = max(0, c0 - int(math.ceil(self.intrinsics.fx_px * nz.projector_baseline_m / 0.3)))
+            blk = z[r0:r1, c0:c1]
+            holes = np.zeros(blk.shape, dtype=bool)
+            if nz.projector_shadow and nz.projector_baseline_m > 0:
+                holes |= _projector_shadow(blk, self.intrinsics.fx_px * nz.projector_baseline_m)
+            if nz.edge_holes and nz.edge_hole_probability > 0:
+                edges = _silhouette(blk, nz.edge_jump_fraction)
+                u = self._pool_slice(blk.size).reshape(blk.shape)
+                holes |= edges & (u < _normal_quantile(nz.edge_hole_probability))
+            blk[holes] = 0.0
+        np.minimum(z, np.float32(2 * nz.max_range_m + 1.0), out=z)  # inf → finite, still out of range
+        if nz.depth_model != "none" and nz.depth_sigma_mm_per_m2 > 0:
+            n = self._pool_slice(z.size).reshape(z.shape)
+            sigma = nz.depth_sigma_mm_per_m2 * 1e-3
+            if nz.depth_model == "quadratic":
+                z += (z * z) * (n * np.float32(sigma))
+            else:
+                with np.errstate(divide="ignore"):
+                    raw = (np.float32(1.0) / z - np.float32(_RAW_B)) / np.float32(_RAW_A)
+                raw += n * np.float32(sigma / -_RAW_A)
+                np.rint(raw, out=raw)
+                z = (np.float32(1.0) / (raw * np.float32(_RAW_A) + np.float32(_RAW_B))).astype(np.float32)
+                z[~np.isfinite(z) | (z < 0)] = 0.0
+        if nz.dropout_probability > 0:
+            u = self._pool_slice(z.size).reshape(z.shape)
+            z[u < _normal_quantile(nz.dropout_probability)] = 0.0
+        z[(z < np.float32(nz.min_range_m)) | (z > np.float32(nz.max_range_m))] = 0.0
+        mm = z * np.float32(1000.0)
+        mm += np.float32(0.5)
+        return mm.astype(np.uint16)
+
+    def _sensor_rgb(self, rgb: U8, yaw_rate_radps: float) -> None:
+        nz = self.noise
+        if nz.motion_blur and yaw_rate_radps != 0.0:
+            length = abs(yaw_rate_radps) * nz.exposure_s * self.intrinsics.fx_px
+            k = int(round(length))
+            if k >= 2:
+                kernel = np.full((1, k), 1.0 / k, dtype=np.float32)
+                cv2.filter2D(rgb, -1, kernel, dst=rgb, borderType=cv2.BORDER_REPLICATE)
+        if self._rgb_pool is not None:
+            pos, neg = self._rgb_pool
+            n = rgb.size
+            off = 3 * int(self._rng.integers(0, (pos.size - n) // 3 + 1))
+            flat = rgb.reshape(-1, 3)
+            cv2.add(flat, pos[off : off + n].reshape(-1, 3), dst=flat)
+            cv2.subtract(flat, neg[off : off + n].reshape(-1, 3), dst=flat)
+
+
+def _parallel(r: F64, o: float, hi: float, lo: float, n: F64, f: F64) -> tuple[F64, F64]:
+    """Fix the slab interval of rays parallel to it (division by zero gave nan/±inf)."""
+    par = np.abs(r) < 1e-12
+    if not par.any():
+        return n, f
+    inside = lo <= o <= hi
+    n = np.where(par, -np.inf if inside else np.inf, n)
+    f = np.where(par, np.inf if inside else -np.inf, f)
+    return n, f
+
+
+@lru_cache(maxsize=32)
+def _normal_quantile(p: float) -> float:
+    """x with P(N(0,1) < x) = p, so "pool value < x" is a seeded Bernoulli(p)."""
+    from statistics import NormalDist
+
+    if p <= 0.0:
+        return -math.inf
+    if p >= 1.0:
+        return math.inf
+    return NormalDist().inv_cdf(p)
+
+
+def _projector_shadow(z: F32, f_times_b: float) -> BoolA:
+    """Pixels the IR projector (baseline b to the camera's right) cannot light.
+
+    With disparity d = f·b/z (px), background pixel p is shadowed iff some pixel q to its right
+    has d(q) − d(p) > q − p, i.e. max_{q>p}(d(q) − q) > d(p) − p.
+    """
+    with np.errstate(divide="ignore"):
+        d = np.where(np.isfinite(z) & (z > 0), np.float32(f_times_b) / z, np.float32(0.0))
+    a = d - np.arange(z.shape[1], dtype=np.float32)[None, :]
+    right = np.maximum.accumulate(a[:, ::-1], axis=1)[:, ::-1]
+    shifted = np.full_like(a, -np.inf)
+    shifted[:, :-1] = right[:, 1:]
+    return shifted > a + np.float32(0.5)
+
+
+def _silhouette(z: F32, jump: float) -> BoolA:
+    """Pixels with a 4-neighbour whose depth differs by more than ``jump`` of their own."""
+    zz = np.where(np.isfinite(z) & (z > 0), z, np.float32(1e3))
+    out = np.zeros(z.shape, dtype=bool)
+    dh = np.abs(zz[:, 1:] - zz[:, :-1]) > jump * np.minimum(zz[:, 1:], zz[:, :-1])
+    dv = np.abs(zz[1:, :] - zz[:-1, :]) > jump * np.minimum(zz[1:, :], zz[:-1, :])
+    out[:, 1:] |= dh
+    out[:, :-1] |= dh
+    out[1:, :] |= dv
+    out[:-1, :] |= dv
+    return out
