@@ -1,4 +1,7 @@
-"""Serve the telemetry live over the Foxglove WebSocket protocol (``foxglove.websocket.v1``).
+"""Serve the telemetry live over the Foxglove WebSocket protocol.
+
+foxglove-sdk 0.30 negotiates the subprotocol ``foxglove.sdk.v1`` (the successor of
+``foxglove.websocket.v1``, same messages); current Foxglove app versions offer it.
 
 The same channels as a recording (poses, transforms, JSON records, images, the 3D scene), via
 foxglove-sdk's server on this sink's own context.  Bound to 127.0.0.1 by default: the robot's
@@ -62,12 +65,13 @@ class FoxgloveLive(ThreadedFoxgloveSink):
         except Exception as exc:  # noqa: BLE001 - the SDK raises RuntimeError/OSError variants
             raise LiveServerError(f"cannot serve Foxglove on {host}:{port}: {exc}") from None
         self.host = host
+        self._port = int(self.server.port)
         self._last_time_ns = -1
         self._start()
 
     @property
     def port(self) -> int:
-        return int(self.server.port)
+        return self._port
 
     @property
     def url(self) -> str:
