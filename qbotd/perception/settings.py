@@ -8,19 +8,44 @@ import msgspec
 
 UInt8 = Annotated[int, msgspec.Meta(ge=0, le=255)]
 Hue = Annotated[int, msgspec.Meta(ge=0, le=179)]
+Fraction = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
 
 
 class VisionSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
-    """How the target is found.  Colour ranges are inclusive; hue is OpenCV's 0–179."""
+    """How the target is found.  Colour ranges are inclusive; hue is OpenCV's 0–179.
+
+    A hue range with ``hsv_lower[0] > hsv_upper[0]`` wraps through red (e.g. 170 → 10).
+    """
 
     method: Literal["scored", "largest", "hough", "mog2"] = "scored"
     color_space: Literal["hsv", "rgb"] = "hsv"
-    hsv_lower: tuple[Hue, UInt8, UInt8] = (20, 100, 80)
+    hsv_lower: tuple[Hue, UInt8, UInt8] = (20, 100, 40)
     hsv_upper: tuple[Hue, UInt8, UInt8] = (35, 255, 255)
     rgb_lower: tuple[UInt8, UInt8, UInt8] = (150, 120, 0)
     rgb_upper: tuple[UInt8, UInt8, UInt8] = (255, 255, 90)
     connectivity: Literal[4, 8] = 8
     min_area_px: Annotated[int, msgspec.Meta(ge=1)] = 20
+    """Smallest blob, in full-resolution pixels."""
     target_diameter_m: Annotated[float, msgspec.Meta(gt=0.0, le=2.0)] = 0.24
     calibration_file: str = ""
     """A calibration TOML written by ``qbotd vision calibrate`` or the recalibration mode; "" = none."""
+    downscale: Annotated[int, msgspec.Meta(ge=1, le=4)] = 2
+    """Threshold and label at 1/downscale resolution, then refine the winner at full resolution."""
+    min_confidence: Fraction = 0.25
+    """Below this the best candidate is reported as rejected, not detected."""
+    size_tolerance: Annotated[float, msgspec.Meta(gt=0.0, le=1.0)] = 0.5
+    """Apparent radius may differ from the sphere's expected radius at the measured range by this
+    fraction (larger allowed down to 1 − tolerance·1.5 for a partly hidden ball)."""
+    depth_max_m: Annotated[float, msgspec.Meta(gt=0.5, le=20.0)] = 4.0
+    """Farthest reliable depth reading (Kinect v1: ~4 m).  A blob with no depth reading must be
+    small enough to be a target beyond this range."""
+    obstacle_margin_m: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 0.05
+    """Added to the robot radius on each side to make the driving corridor."""
+    obstacle_floor_margin_m: Annotated[float, msgspec.Meta(ge=0.0, le=0.5)] = 0.04
+    """Points lower than this above the floor are floor, not obstacles."""
+    obstacle_max_height_m: Annotated[float, msgspec.Meta(gt=0.0, le=3.0)] = 0.8
+    """Points higher than this (overhangs the robot passes under) are ignored."""
+    obstacle_sectors: Annotated[int, msgspec.Meta(ge=1, le=64)] = 7
+    obstacle_sector_range_m: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 1.0
+    obstacle_min_points: Annotated[int, msgspec.Meta(ge=1)] = 4
+    """Depth points (at 1/4 resolution) needed to call something an obstacle: speckle is ignored."""

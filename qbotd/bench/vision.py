@@ -1,0 +1,88 @@
+"""``qbotd bench vision``: time the full pipeline on 640×480 RGB-D frames against the baseline.
+
+Frames: deterministic synthetic Kinect frames from the fake world's renderer
+(``qbotd.perception.synthetic``, seed 0): target at 0.5–4 m, distractors, three light levels.
+The pipeline (colour + blobs + refinement + depth corroboration + obstacles) and the baseline
+(``qbotd.perception.baseline``) run in the same process on the same frames, one OpenCV thread
+(``cv2.setNumThreads(1)``) so the numbers are single-core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import time
+from typing import Any
+
+
+def register(sub: Any) -> None:
+    p: argparse.ArgumentParser = sub.add_parser("vision", help="vision pipeline latency vs. the numpy/scipy baseline")
+    p.add_argument("--frames", type=int, default=30, help="distinct synthetic frames (default 30)")
+    p.add_argument("--iterations", type=int, default=2000, help="timed pipeline calls (default 2000)")
+    p.add_argument("--baseline-iterations", type=int, default=150, help="timed baseline calls (default 150)")
+    p.add_argument("--method", default="scored", choices=["scored", "largest", "hough", "mog2"])
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(handler=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    import cv2
+    import numpy as np
+
+    from qbotd.camera_model import CameraIntrinsics, CameraMount
+    from qbotd.cli.common import CliError, print_json
+    from qbotd.drivers.contracts import RgbdFrame
+    from qbotd.perception import synthetic
+    from qbotd.perception.baseline import baseline_detect
+    from qbotd.perception.pipeline import VisionPipeline
+    from qbotd.perception.settings import VisionSettings
+
+    if args.frames < 1 or args.iterations < 10 or args.baseline_iterations < 5:
+        raise CliError("need --frames >= 1, --iterations >= 10, --baseline-iterations >= 5")
+    cv2.setNumThreads(1)
+    intr = CameraIntrinsics()
+    settings = VisionSettings(method=args.method)
+    pipe = VisionPipeline(settings, intr, CameraMount())
+    frames = [RgbdFrame(f.rgb, f.depth_mm, float(i), i, intr) for i, f in enumerate(synthetic.frames(intr, args.frames, seed=0))]
+    for f in frames:  # warm-up: caches, first-call allocations
+        pipe.process(f)
+        baseline_detect(f.rgb, f.depth_mm, settings)
+    times = []
+    detected = 0
+    for i in range(args.iterations):
+        f = frames[i % len(frames)]
+        t0 = time.perf_counter()
+        out = pipe.process(f)
+        times.append(time.perf_counter() - t0)
+        detected += out.target.detected
+    base = []
+    for i in range(args.baseline_iterations):
+        f = frames[i % len(frames)]
+        t0 = time.perf_counter()
+        baseline_detect(f.rgb, f.depth_mm, settings)
+        base.append(time.perf_counter() - t0)
+    ms = np.asarray(times) * 1000.0
+    bms = np.asarray(base) * 1000.0
+    result = {
+        "frames": args.frames,
+        "iterations": args.iterations,
+        "method": args.method,
+        "width_px": intr.width_px,
+        "height_px": intr.height_px,
+        "median_ms": float(np.median(ms)),
+        "p99_ms": float(np.percentile(ms, 99)),
+        "max_ms": float(ms.max()),
+        "baseline_median_ms": float(np.median(bms)),
+        "speedup": float(np.median(bms) / np.median(ms)),
+        "detected_fraction": detected / args.iterations,
+        "opencv_threads": cv2.getNumThreads(),
+        "machine": platform.processor() or platform.machine(),
+    }
+    if args.json:
+        print_json(result)
+    else:
+        print(
+            f"vision pipeline ({args.method}) on {intr.width_px}x{intr.height_px} RGB-D: median {result['median_ms']:.3f} ms, "
+            f"p99 {result['p99_ms']:.3f} ms; baseline median {result['baseline_median_ms']:.2f} ms; speedup {result['speedup']:.1f}x"
+        )
+    return 0

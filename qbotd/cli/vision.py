@@ -1,0 +1,215 @@
+"""``qbotd vision detect|calibrate|eval``: the perception pipeline on image files.
+
+The commands run exactly the daemon's ``VisionPipeline``; their flags and JSON keys are stable
+(scripts depend on them).  Bad input (unreadable image, wrong shape, depth size mismatch, bad
+labels or calibration file) is one line on stderr and a non-zero exit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+from qbotd.cli.common import CliError, add_config_options, positive_float, print_json, robot_config_from_args
+
+
+def register(sub: Any) -> None:
+    parser: argparse.ArgumentParser = sub.add_parser("vision", help="find the target in image files")
+    vsub = parser.add_subparsers(dest="vision", metavar="ACTION", parser_class=type(parser))
+    vsub.required = True
+
+    p = vsub.add_parser("detect", help="detect the target in one image (optionally with depth)")
+    p.add_argument("image", type=Path, metavar="IMAGE")
+    p.add_argument("--depth", type=Path, default=None, metavar="DEPTH_PNG", help="16-bit depth PNG, same size")
+    p.add_argument("--depth-scale", type=positive_float, default=0.001, metavar="S", help="metres per depth unit (default 0.001; TUM/Kinect PNGs: 0.0002)")
+    p.add_argument("--calibration", type=Path, default=None, metavar="FILE", help="calibration TOML from `qbotd vision calibrate`")
+    p.add_argument("--overlay", type=Path, default=None, metavar="OUT.png", help="write the debug overlay here")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_config_options(p)
+    p.set_defaults(handler=_detect)
+
+    p = vsub.add_parser("calibrate", help="learn colour thresholds from labelled frames")
+    p.add_argument("images", type=Path, nargs="+", metavar="IMAGES")
+    p.add_argument("--labels", type=Path, required=True, metavar="LABELS.csv")
+    p.add_argument("-o", "--output", type=Path, required=True, metavar="calibration.toml")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_config_options(p)
+    p.set_defaults(handler=_calibrate)
+
+    p = vsub.add_parser("eval", help="detection rate, false detections and centroid error on labelled images")
+    p.add_argument("--images", type=Path, required=True, metavar="DIR")
+    p.add_argument("--labels", type=Path, required=True, metavar="LABELS.csv")
+    p.add_argument("--calibration", type=Path, default=None, metavar="FILE")
+    p.add_argument("--calibrate-first", type=int, default=0, metavar="N", help="per subset (image directory), learn from its first N labelled frames with a target and evaluate on the rest")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_config_options(p)
+    p.set_defaults(handler=_eval)
+
+
+def _settings(args: argparse.Namespace) -> Any:
+    cfg = robot_config_from_args(args)
+    return cfg, cfg.vision
+
+
+def _load_cal(path: Path | None) -> Any:
+    if path is None:
+        return None
+    from qbotd.perception.calibration import load_calibration
+
+    return load_calibration(path)
+
+
+def _detect(args: argparse.Namespace) -> int:
+    import cv2
+    import numpy as np
+
+    from qbotd.drivers.contracts import RgbdFrame
+    from qbotd.perception.errors import FrameError
+    from qbotd.perception.evaluation import image_intrinsics
+    from qbotd.perception.frames import read_depth_mm, read_rgb
+    from qbotd.perception.overlay import draw_overlay
+    from qbotd.perception.pipeline import VisionPipeline
+
+    cfg, settings = _settings(args)
+    cal = _load_cal(args.calibration)
+    try:
+        rgb = read_rgb(args.image)
+        depth = read_depth_mm(args.depth, args.depth_scale) if args.depth else np.zeros((0, 0), np.uint16)
+        h, w = rgb.shape[:2]
+        intr = cfg.camera.intrinsics()
+        if (intr.width_px, intr.height_px) != (w, h):
+            intr = image_intrinsics(w, h)
+        pipe = VisionPipeline(settings, intr, cfg.camera.mount(), robot_radius_m=cfg.limits.robot_radius_m)
+        if cal is not None:
+            pipe.apply_calibration(cal)
+        det = pipe.process_detailed(RgbdFrame(rgb, depth, 0.0, 0, intr))
+    except FrameError as exc:
+        raise CliError(str(exc)) from None
+    if args.overlay is not None:
+        bgr = cv2.cvtColor(draw_overlay(rgb, det), cv2.COLOR_RGB2BGR)
+        if not cv2.imwrite(str(args.overlay), bgr):
+            raise CliError(f"{args.overlay}: cannot write the overlay image")
+    t, ob = det.perception.target, det.perception.obstacles
+    if args.json:
+        print_json({
+            "image": str(args.image),
+            "width_px": w,
+            "height_px": h,
+            "method": settings.method,
+            "detected": t.detected,
+            "u_px": t.u_px,
+            "v_px": t.v_px,
+            "radius_px": t.radius_px,
+            "bearing_rad": t.bearing_rad,
+            "range_m": t.range_m,
+            "x_m": t.x_m,
+            "y_m": t.y_m,
+            "confidence": t.confidence,
+            "reason": t.reason,
+            "processing_ms": t.processing_ms,
+            "candidates": [
+                {"u_px": c.u_px, "v_px": c.v_px, "area_px": c.area_px, "confidence": c.confidence, "range_m": c.range_m, "reason": c.reason}
+                for c in det.candidates
+            ],
+            "obstacles": {
+                "nearest_m": ob.nearest_m,
+                "nearest_bearing_rad": ob.nearest_bearing_rad,
+                "sectors_free": list(ob.sectors_free),
+                "sector_bearings_rad": list(ob.sector_bearings_rad),
+                "sector_range_m": ob.sector_range_m,
+                "valid_fraction": ob.valid_fraction,
+            },
+        })
+    elif t.detected:
+        rng = f"range {t.range_m:.3f} m" if math.isfinite(t.range_m) else "no range (no depth)"
+        print(f"target at ({t.u_px:.1f}, {t.v_px:.1f}) px, radius {t.radius_px:.1f} px, bearing {t.bearing_rad:+.3f} rad, {rng}, confidence {t.confidence:.2f}")
+    else:
+        print(f"no target: {t.reason}")
+    return 0
+
+
+def _match_labels(images: list[Path], labels: list[Any]) -> list[tuple[Path, Any]]:
+    """Each image with its label row (the row whose relative path ends the image's path)."""
+    out = []
+    for image in images:
+        posix = image.resolve().as_posix()
+        rows = [lab for lab in labels if posix.endswith("/" + lab.image.lstrip("./")) or image.as_posix() == lab.image]
+        if not rows:
+            raise CliError(f"{image}: not listed in the labels file")
+        out.append((image, rows[0]))
+    return out
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    from qbotd.perception.calibration import ColorCalibration, learn_from_labels, save_calibration
+    from qbotd.perception.errors import FrameError
+    from qbotd.perception.evaluation import read_labels
+    from qbotd.perception.frames import read_rgb
+
+    _cfg, settings = _settings(args)
+    try:
+        labels = read_labels(args.labels)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    pairs = _match_labels(list(args.images), labels)
+    try:
+        frames = [(read_rgb(path), lab.box) for path, lab in pairs]
+        cal = learn_from_labels(frames, ColorCalibration.from_settings(settings), source=f"qbotd vision calibrate ({len(frames)} frames)")
+    except FrameError as exc:
+        raise CliError(str(exc)) from None
+    except ValueError as exc:
+        raise CliError(f"{args.labels}: {exc}") from None
+    save_calibration(cal, args.output)
+    summary = {
+        "output": str(args.output),
+        "frames": len(frames),
+        "frames_with_target": sum(1 for _, box in frames if box is not None),
+        "target_pixels": cal.target_pixels,
+        "hsv_lower": list(cal.hsv_lower),
+        "hsv_upper": list(cal.hsv_upper),
+    }
+    if args.json:
+        print_json(summary)
+    else:
+        print(f"wrote {args.output}: learned from {summary['frames_with_target']} of {len(frames)} frames, {cal.target_pixels} target pixels; HSV {cal.hsv_lower}–{cal.hsv_upper}")
+    return 0
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from qbotd.perception.errors import FrameError
+    from qbotd.perception.evaluation import check_images_exist, evaluate, read_labels
+
+    _cfg, settings = _settings(args)
+    if args.calibrate_first < 0:
+        raise CliError(f"--calibrate-first: expected a count >= 0, got {args.calibrate_first}")
+    if not args.images.is_dir():
+        raise CliError(f"{args.images}: not a directory")
+    cal = _load_cal(args.calibration)
+    try:
+        labels = read_labels(args.labels)
+        check_images_exist(args.images, labels)
+        result = evaluate(args.images, labels, settings, calibration=cal, calibrate_first=args.calibrate_first)
+    except FrameError as exc:
+        raise CliError(str(exc)) from None
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    if args.json:
+        print_json(result)
+        return 0
+    subsets: dict[str, dict[str, Any]] = result["subsets"]  # type: ignore[assignment]
+    rows = [("all", result)] + list(subsets.items())
+    print(f"{'subset':<16} {'images':>6} {'target':>6} {'det':>4} {'rate':>6} {'false':>5} {'f.rate':>6} {'err px':>7} {'ms':>6}")
+    for name, r in rows:
+        print(
+            f"{name:<16} {r['images']:>6} {r['with_target']:>6} {r['detected']:>4} {_f(r['detection_rate']):>6} "
+            f"{r['false_detections']:>5} {_f(r['false_detection_rate']):>6} {_f(r['centroid_error_px_median'], 2):>7} {_f(r['ms_per_frame_median'], 2):>6}"
+        )
+    sys.stdout.flush()
+    return 0
+
+
+def _f(value: Any, digits: int = 3) -> str:
+    return "-" if value is None else f"{value:.{digits}f}"

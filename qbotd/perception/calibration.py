@@ -1,0 +1,295 @@
+"""Colour calibration: the thresholds in use, learning them, and the calibration file.
+
+A ``ColorCalibration`` is what the colour stage thresholds with (see ``qbotd.perception.color``).
+It starts as the ``[vision]`` settings' HSV/RGB box and is replaced by a learned one:
+
+* **From labelled frames** (``qbotd vision calibrate``, :func:`learn_from_labels`): pixels inside
+  the inner ellipse of each labelled box (normalised radius² ≤ 0.7, so box corners and edges are
+  left out) are target samples; pixels outside an ellipse twice the box size — and every pixel of a
+  frame labelled "no target" — are background samples.  Both are histogrammed over RGB quantised
+  to 16 levels per channel and smoothed with a Gaussian of σ = 1 level (so colours between the
+  samples' are not holes); the score of each colour is its likelihood ratio
+  P(colour | target) / P(colour | background), stored as ``128 + 16·log2(ratio)``.  Colours with a
+  ratio ≥ 30 are target colour.  Background colours that also occur in the box (carpet seen past a
+  partly hidden ball, a robot's black frame) score low, so a loose box does not poison the model.
+* **Without labels** (the daemon's recalibration mode, :class:`Recalibrator`): the robot is
+  stationary; for each recent frame the recalibrator searches with *relaxed* thresholds — the
+  configured hue range widened by ±8, saturation down to half the configured minimum, value down
+  to 25 — for a round blob whose apparent size agrees with its depth (a sphere of the configured
+  diameter).  Recent confirmed detections of the running pipeline count as found too.  Where the
+  same place is found in at least half the frames, those finds become the labels for
+  :func:`learn_from_labels`.  The learned model then tells the ball apart from the rest of the
+  current scene in the current light.
+
+The calibration file is TOML (``version = 1``); a bad file raises ``ConfigError`` naming the file,
+the key and what was expected, like every other config problem.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+from collections import deque
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Literal
+
+import msgspec
+import numpy as np
+import numpy.typing as npt
+
+from qbotd.config.loader import ConfigError, convert, read_toml
+from qbotd.perception.color import decode_lut, encode_lut
+from qbotd.perception.settings import Hue, UInt8, VisionSettings
+
+if TYPE_CHECKING:
+    from qbotd.drivers.contracts import RgbdFrame
+    from qbotd.perception.observation import TargetObservation
+
+Box = tuple[float, float, float, float]
+"""A labelled target: centre u, centre v, width, height — full-resolution pixels."""
+
+LUT_BITS = 4
+RATIO_THRESHOLD = 30.0
+SCORE_OFFSET = 128
+SCORE_PER_OCTAVE = 16.0
+
+
+class ColorCalibration(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """The colour model in use; ``color_space`` says which fields apply (see ``color``)."""
+
+    version: Literal[1] = 1
+    color_space: Literal["hsv", "rgb", "learned"] = "hsv"
+    hsv_lower: tuple[Hue, UInt8, UInt8] = (20, 100, 80)
+    hsv_upper: tuple[Hue, UInt8, UInt8] = (35, 255, 255)
+    rgb_lower: tuple[UInt8, UInt8, UInt8] = (150, 120, 0)
+    rgb_upper: tuple[UInt8, UInt8, UInt8] = (255, 255, 90)
+    lut_bits: Annotated[int, msgspec.Meta(ge=3, le=6)] = LUT_BITS
+    lut_threshold: UInt8 = 0
+    lut: str = ""
+    """base64 of zlib-compressed uint8 scores, (2**lut_bits)**3 of them, index (r, g, b)."""
+    source: str = "settings"
+    target_pixels: Annotated[int, msgspec.Meta(ge=0)] = 0
+    created: str = ""
+
+    @classmethod
+    def from_settings(cls, settings: VisionSettings) -> ColorCalibration:
+        """The thresholds written in ``[vision]``."""
+        return cls(
+            color_space=settings.color_space,
+            hsv_lower=settings.hsv_lower,
+            hsv_upper=settings.hsv_upper,
+            rgb_lower=settings.rgb_lower,
+            rgb_upper=settings.rgb_upper,
+        )
+
+
+def _check_lut(cal: ColorCalibration, source: str) -> ColorCalibration:
+    if cal.color_space == "learned":
+        try:
+            decode_lut(cal.lut, cal.lut_bits)
+        except Exception as exc:  # binascii.Error, zlib.error, ValueError: all mean a bad file
+            raise ConfigError(
+                f"{source}: lut: expected base64 zlib data of {(1 << cal.lut_bits) ** 3} scores "
+                f"(written by qbotd vision calibrate): {exc}"
+            ) from None
+    return cal
+
+
+def load_calibration(path: Path) -> ColorCalibration:
+    """Read a calibration TOML; ``ConfigError`` (file: key: expected …) on any problem."""
+    return _check_lut(convert(read_toml(path), ColorCalibration, str(path)), str(path))
+
+
+def _toml_value(value: object) -> str:
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return str(value)
+
+
+def save_calibration(cal: ColorCalibration, path: Path) -> None:
+    """Write ``cal`` as TOML (atomically: a temporary file renamed over ``path``)."""
+    lines = ["# qbotd colour calibration (qbotd vision calibrate / recalibration mode)"]
+    for name in cal.__struct_fields__:
+        lines.append(f"{name} = {_toml_value(getattr(cal, name))}")
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        tmp.write_text("\n".join(lines) + "\n", encoding="utf-8")
+        tmp.replace(path)
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot write calibration: {exc.strerror}") from None
+
+
+def _ellipse_masks(shape: tuple[int, int], box: Box) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
+    """(inner target samples, outer background samples) for one labelled box."""
+    cx, cy, w, h = box
+    vv, uu = np.ogrid[: shape[0], : shape[1]]
+    rx, ry = max(w / 2.0, 0.5), max(h / 2.0, 0.5)
+    r2 = ((uu - cx) / rx) ** 2 + ((vv - cy) / ry) ** 2
+    return r2 <= 0.7, r2 > 4.0
+
+
+def _quantise(rgb: npt.NDArray[np.uint8], bits: int) -> npt.NDArray[np.intp]:
+    shift = 8 - bits
+    q = (rgb >> shift).astype(np.intp)
+    return (q[..., 0] << (2 * bits)) | (q[..., 1] << bits) | q[..., 2]
+
+
+def learn_from_labels(
+    samples: Iterable[tuple[npt.NDArray[np.uint8], Box | None]],
+    base: ColorCalibration | None = None,
+    *,
+    source: str = "labels",
+) -> ColorCalibration:
+    """Learn a ``learned`` colour model from RGB frames with their target box (None = no target).
+
+    Raises ``ValueError`` when no frame has a target box with pixels inside it.
+    """
+    from scipy import ndimage
+
+    bits = LUT_BITS
+    levels = 1 << bits
+    target = np.zeros(levels**3, np.float64)
+    background = np.zeros(levels**3, np.float64)
+    hsv_samples: list[npt.NDArray[np.uint8]] = []
+    import cv2
+
+    for rgb, box in samples:
+        index = _quantise(rgb, bits)
+        if box is None:
+            background += np.bincount(index.ravel(), minlength=levels**3)
+            continue
+        inner, outer = _ellipse_masks(rgb.shape[:2], box)
+        target += np.bincount(index[inner], minlength=levels**3)
+        background += np.bincount(index[outer], minlength=levels**3)
+        hsv_samples.append(np.asarray(cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV), dtype=np.uint8)[inner])
+    if target.sum() == 0:
+        raise ValueError("no labelled target pixels to learn from (every box empty or missing)")
+    p_target = ndimage.gaussian_filter(target.reshape(levels, levels, levels), 1.0)
+    p_background = ndimage.gaussian_filter(background.reshape(levels, levels, levels), 1.0)
+    p_target /= p_target.sum()
+    p_background /= max(p_background.sum(), 1e-12)
+    ratio = p_target / (p_background + 1e-6)
+    scores = np.clip(np.rint(SCORE_OFFSET + SCORE_PER_OCTAVE * np.log2(ratio + 1e-12)), 0, 255).astype(np.uint8)
+    threshold = int(round(SCORE_OFFSET + SCORE_PER_OCTAVE * math.log2(RATIO_THRESHOLD)))
+    hsv_lower, hsv_upper = _hsv_box(np.vstack(hsv_samples), scores, threshold, base)
+    return ColorCalibration(
+        color_space="learned",
+        hsv_lower=hsv_lower,
+        hsv_upper=hsv_upper,
+        rgb_lower=base.rgb_lower if base else (150, 120, 0),
+        rgb_upper=base.rgb_upper if base else (255, 255, 90),
+        lut_bits=bits,
+        lut_threshold=threshold,
+        lut=encode_lut(scores),
+        source=source,
+        target_pixels=int(target.sum()),
+        created=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+    )
+
+
+def _hsv_box(
+    hsv: npt.NDArray[np.uint8], scores: npt.NDArray[np.uint8], threshold: int, base: ColorCalibration | None
+) -> tuple[tuple[int, int, int], tuple[int, int, int]]:
+    """An HSV box (2nd–98th percentile) of the target samples the learned model accepts: a readable
+    summary, and what ``color_space = "hsv"`` falls back to if an operator switches it."""
+    import cv2
+
+    rgb = np.asarray(cv2.cvtColor(hsv.reshape(-1, 1, 3), cv2.COLOR_HSV2RGB), dtype=np.uint8).reshape(-1, 3)
+    keep = scores.ravel()[_quantise(rgb, LUT_BITS)] >= threshold
+    chosen = hsv[keep] if keep.sum() >= 10 else hsv
+    lo = np.percentile(chosen, 2, axis=0)
+    hi = np.percentile(chosen, 98, axis=0)
+    lower = (int(lo[0]), int(lo[1]), int(lo[2]))
+    upper = (int(hi[0]), int(hi[1]), int(hi[2]))
+    return lower, upper
+
+
+def relaxed_search_calibration(settings: VisionSettings) -> ColorCalibration:
+    """The recalibrator's search thresholds: configured hue ±8, S ≥ half the minimum, V ≥ 25."""
+    lo, hi = settings.hsv_lower, settings.hsv_upper
+    h_lo, h_hi = (lo[0] - 8) % 180, (hi[0] + 8) % 180
+    return ColorCalibration(
+        color_space="hsv",
+        hsv_lower=(h_lo, lo[1] // 2, min(lo[2], 25)),
+        hsv_upper=(h_hi, 255, 255),
+        source="relaxed search",
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class _Find:
+    rgb: npt.NDArray[np.uint8]
+    box: Box | None
+
+
+class Recalibrator:
+    """Adapts the colour model to the current light while the robot stands still.
+
+    Feed it frames with :meth:`add` (optionally with the running pipeline's observation of that
+    frame); :meth:`result` returns a new ``ColorCalibration`` once the target was found
+    consistently, else None.  Pure processing: the daemon decides when to start, stop and save.
+    """
+
+    def __init__(
+        self,
+        settings: VisionSettings,
+        intrinsics: object,
+        mount: object,
+        *,
+        max_frames: int = 10,
+        min_confidence: float = 0.6,
+    ) -> None:
+        from qbotd.camera_model import CameraIntrinsics, CameraMount
+        from qbotd.perception.pipeline import VisionPipeline
+
+        assert isinstance(intrinsics, CameraIntrinsics) and isinstance(mount, CameraMount)
+        search = msgspec.structs.replace(settings, method="scored", calibration_file="", min_confidence=min_confidence)
+        self._search = VisionPipeline(search, intrinsics, mount)
+        self._search.apply_calibration(relaxed_search_calibration(settings))
+        self._settings = settings
+        self._min_confidence = min_confidence
+        self._finds: deque[_Find] = deque(maxlen=max_frames)
+
+    def add(self, frame: RgbdFrame, observation: TargetObservation | None = None) -> None:
+        """Take one frame; a confident ``observation`` of it by the running pipeline is used as is."""
+        if observation is not None and observation.detected and observation.confidence >= self._min_confidence:
+            d = 2.0 * observation.radius_px
+            self._finds.append(_Find(frame.rgb, (observation.u_px, observation.v_px, d, d)))
+            return
+        target = self._search.process(frame).target
+        if target.detected:
+            d = 2.0 * target.radius_px
+            self._finds.append(_Find(frame.rgb, (target.u_px, target.v_px, d, d)))
+        else:
+            self._finds.append(_Find(frame.rgb, None))
+
+    @property
+    def frames(self) -> int:
+        return len(self._finds)
+
+    def result(self, min_frames: int = 3) -> ColorCalibration | None:
+        """A calibration learned from the consistent finds, or None if the target was not found in
+        at least ``min_frames`` frames at one place (within two radii of the median position)."""
+        boxes = [f.box for f in self._finds if f.box is not None]
+        if len(boxes) < min_frames or len(boxes) * 2 < len(self._finds):
+            return None
+        mu = float(np.median([b[0] for b in boxes]))
+        mv = float(np.median([b[1] for b in boxes]))
+        consistent = [
+            f for f in self._finds if f.box is not None and math.hypot(f.box[0] - mu, f.box[1] - mv) <= 2.0 * f.box[2]
+        ]
+        if len(consistent) < min_frames:
+            return None
+        base = ColorCalibration.from_settings(self._settings)
+        return learn_from_labels(((f.rgb, f.box) for f in consistent), base, source="recalibration")
+
+
+def learn_from_files(
+    pairs: Sequence[tuple[npt.NDArray[np.uint8], Box | None]], base: ColorCalibration | None = None
+) -> ColorCalibration:
+    """``learn_from_labels`` for the CLI (a named wrapper so the source says where it came from)."""
+    return learn_from_labels(pairs, base, source=f"labels ({len(pairs)} frames)")

@@ -1,0 +1,80 @@
+"""Colour thresholding: turn an RGB image into a binary target mask.
+
+Three kinds of colour model, all behind one ``ColorModel.mask``:
+
+* ``hsv`` — inclusive HSV box (OpenCV hue 0–179; a lower hue above the upper wraps through red),
+  robust to brightness because V is a separate axis;
+* ``rgb`` — the seed's inclusive RGB box;
+* ``learned`` — a table over quantised RGB colour (``2**lut_bits`` levels per channel) holding the
+  log-likelihood ratio "target colour vs. background colour" learned by
+  ``qbotd.perception.calibration``; pixels whose colour scores at least ``lut_threshold`` are
+  target.  It is applied with ``cv2.calcBackProject``, one table look-up per pixel.
+
+Masks are ``uint8`` with 255 = target colour, 0 = not.
+"""
+
+from __future__ import annotations
+
+import base64
+import zlib
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import numpy.typing as npt
+
+if TYPE_CHECKING:
+    from qbotd.perception.calibration import ColorCalibration
+
+Mask = npt.NDArray[np.uint8]
+
+
+def decode_lut(text: str, bits: int) -> npt.NDArray[np.uint8]:
+    """Decode a calibration file's ``lut`` (base64 of zlib-compressed uint8 scores, R-major)."""
+    levels = 1 << bits
+    raw = zlib.decompress(base64.b64decode(text.encode("ascii"), validate=True))
+    table = np.frombuffer(raw, dtype=np.uint8)
+    if table.size != levels**3:
+        raise ValueError(f"expected {levels ** 3} scores for lut_bits = {bits}, got {table.size}")
+    return table.reshape(levels, levels, levels)
+
+
+def encode_lut(table: npt.NDArray[np.uint8]) -> str:
+    """Inverse of :func:`decode_lut`."""
+    return base64.b64encode(zlib.compress(np.ascontiguousarray(table, np.uint8).tobytes(), 9)).decode("ascii")
+
+
+class ColorModel:
+    """A compiled colour calibration: ``mask(rgb)`` is the thresholded image."""
+
+    def __init__(self, cal: ColorCalibration) -> None:
+        self.calibration = cal
+        self._hist: Any = None
+        if cal.color_space == "learned":
+            import cv2
+
+            table = decode_lut(cal.lut, cal.lut_bits)
+            # A plain 3-D numpy array reaches OpenCV as a 2-D Mat with 16 channels and the
+            # back-projection silently reads garbage; wrap it as a true 3-D Mat.
+            self._hist = cv2.Mat(  # type: ignore[no-untyped-call]
+                np.where(table >= cal.lut_threshold, 255.0, 0.0).astype(np.float32), wrap_channels=False)
+
+    def mask(self, rgb: npt.NDArray[np.uint8]) -> Mask:
+        """Binary mask (255 = target colour) of an RGB uint8 image of any size."""
+        import cv2
+
+        cal = self.calibration
+        if self._hist is not None:
+            return _u8(cv2.calcBackProject([rgb], [0, 1, 2], self._hist, [0, 256, 0, 256, 0, 256], 1))
+        if cal.color_space == "rgb":
+            return _u8(cv2.inRange(rgb, cal.rgb_lower, cal.rgb_upper))
+        hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
+        lo, hi = cal.hsv_lower, cal.hsv_upper
+        if lo[0] <= hi[0]:
+            return _u8(cv2.inRange(hsv, lo, hi))
+        upper_part = cv2.inRange(hsv, lo, (179, hi[1], hi[2]))
+        lower_part = cv2.inRange(hsv, (0, lo[1], lo[2]), hi)
+        return _u8(cv2.bitwise_or(upper_part, lower_part))
+
+
+def _u8(image: Any) -> Mask:
+    return np.asarray(image, dtype=np.uint8)

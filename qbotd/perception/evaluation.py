@@ -1,0 +1,192 @@
+"""Evaluating the detector on labelled images (``qbotd vision eval``) and the labels file.
+
+Labels use the columns of ``robocup-msl/ball_boxes_pixels.csv``:
+``image,img_w,img_h,ball_cx,ball_cy,ball_w,ball_h`` — image path relative to the images
+directory, box centre and size in pixels, empty box fields = no target in that image.
+
+Metrics (per run and per subset = directory of the image):
+
+* ``detected``: frames with a target whose detection's centroid lies inside the labelled box;
+  ``detection_rate`` = detected / ``with_target``.
+* ``false_detections``: a detection in a frame without a target, or outside the box;
+  ``false_detection_rate`` = false_detections / ``images``.
+* ``centroid_error_px_median``: distance of the centroid from the box centre, over the detected.
+* ``ms_per_frame_median``: the pipeline's own processing time per frame.
+
+Calibration protocol (``calibrate_first = N``): per subset, the first N images *with* a target in
+sorted path order are the calibration frames (the recalibration mode's few labelled frames); they
+are excluded from that subset's evaluation.  No other choice is made per frame.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path, PurePosixPath
+
+import numpy as np
+
+from qbotd.camera_model import CameraIntrinsics, CameraMount
+from qbotd.drivers.contracts import RgbdFrame
+from qbotd.perception.calibration import Box, ColorCalibration, learn_from_labels
+from qbotd.perception.errors import FrameError
+from qbotd.perception.frames import read_rgb
+from qbotd.perception.pipeline import VisionPipeline
+from qbotd.perception.settings import VisionSettings
+
+COLUMNS = ("image", "img_w", "img_h", "ball_cx", "ball_cy", "ball_w", "ball_h")
+
+
+@dataclass(frozen=True, slots=True)
+class Label:
+    image: str
+    box: Box | None
+
+    @property
+    def subset(self) -> str:
+        return str(PurePosixPath(self.image).parent)
+
+
+def read_labels(path: Path) -> list[Label]:
+    """Parse a labels CSV; ``ValueError`` naming the file and line for anything malformed."""
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            reader = csv.DictReader(fh)
+            missing = [c for c in COLUMNS if c not in (reader.fieldnames or [])]
+            if missing:
+                raise ValueError(f"{path}: missing column(s) {', '.join(missing)} (expected {','.join(COLUMNS)})")
+            out = []
+            for line, row in enumerate(reader, start=2):
+                fields = [row[k] or "" for k in ("ball_cx", "ball_cy", "ball_w", "ball_h")]
+                if not row["image"]:
+                    raise ValueError(f"{path}:{line}: empty image path")
+                if all(not f.strip() for f in fields):
+                    out.append(Label(row["image"], None))
+                    continue
+                try:
+                    cx, cy, w, h = (float(f) for f in fields)
+                except ValueError:
+                    raise ValueError(f"{path}:{line}: box fields must be numbers or all empty, got {fields}") from None
+                if not (w > 0 and h > 0 and math.isfinite(cx) and math.isfinite(cy)):
+                    raise ValueError(f"{path}:{line}: box must have a finite centre and size > 0")
+                out.append(Label(row["image"], (cx, cy, w, h)))
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read labels: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not a UTF-8 CSV file") from None
+    return sorted(out, key=lambda lab: lab.image)
+
+
+def split_calibration(labels: Sequence[Label], first: int) -> tuple[dict[str, list[Label]], list[Label]]:
+    """(calibration frames per subset, evaluation frames) under the documented protocol."""
+    calib: dict[str, list[Label]] = {}
+    rest: list[Label] = []
+    for lab in labels:
+        chosen = calib.setdefault(lab.subset, [])
+        if lab.box is not None and len(chosen) < first:
+            chosen.append(lab)
+        else:
+            rest.append(lab)
+    return calib, rest
+
+
+def image_intrinsics(width_px: int, height_px: int) -> CameraIntrinsics:
+    """Nominal intrinsics for an image from an unknown camera: Kinect focal length scaled to the
+    width, principal point at the centre (bearings are then approximate; detection is unaffected)."""
+    f = 525.0 * width_px / 640.0
+    return CameraIntrinsics(width_px, height_px, f, f, (width_px - 1) / 2.0, (height_px - 1) / 2.0)
+
+
+@dataclass
+class Tally:
+    images: int = 0
+    with_target: int = 0
+    detected: int = 0
+    false_detections: int = 0
+    errors_px: list[float] = field(default_factory=list)
+    ms: list[float] = field(default_factory=list)
+
+    def add(self, box: Box | None, found: tuple[float, float] | None, ms: float) -> str:
+        """Count one frame; returns its outcome (hit, miss, false, correct_reject)."""
+        self.images += 1
+        self.ms.append(ms)
+        if box is not None:
+            self.with_target += 1
+        if found is None:
+            return "miss" if box is not None else "correct_reject"
+        u, v = found
+        if box is not None and abs(u - box[0]) <= box[2] / 2 and abs(v - box[1]) <= box[3] / 2:
+            self.detected += 1
+            self.errors_px.append(math.hypot(u - box[0], v - box[1]))
+            return "hit"
+        self.false_detections += 1
+        return "false"
+
+    def summary(self) -> dict[str, float | int | None]:
+        return {
+            "images": self.images,
+            "with_target": self.with_target,
+            "detected": self.detected,
+            "detection_rate": self.detected / self.with_target if self.with_target else None,
+            "false_detections": self.false_detections,
+            "false_detection_rate": self.false_detections / self.images if self.images else None,
+            "centroid_error_px_median": float(np.median(self.errors_px)) if self.errors_px else None,
+            "ms_per_frame_median": float(np.median(self.ms)) if self.ms else None,
+        }
+
+
+def evaluate(
+    images_dir: Path,
+    labels: Sequence[Label],
+    settings: VisionSettings,
+    *,
+    calibration: ColorCalibration | None = None,
+    calibrate_first: int = 0,
+    on_frame: Callable[[Label, str], None] | None = None,
+) -> dict[str, object]:
+    """Run the pipeline over the labelled images; the metrics dict (see module doc), with a
+    ``subsets`` breakdown.  ``FrameError`` for an unreadable image."""
+    if calibrate_first > 0:
+        calib, todo = split_calibration(labels, calibrate_first)
+    else:
+        calib, todo = {}, list(labels)
+    cals: dict[str, ColorCalibration | None] = {}
+    for subset, chosen in calib.items():
+        if chosen:
+            frames = [(read_rgb(images_dir / lab.image), lab.box) for lab in chosen]
+            cals[subset] = learn_from_labels(frames, calibration, source=f"first {len(chosen)} of {subset}")
+    total = Tally()
+    per_subset: dict[str, Tally] = {}
+    pipelines: dict[tuple[str, int, int], VisionPipeline] = {}
+    for seq, lab in enumerate(todo):
+        rgb = read_rgb(images_dir / lab.image)
+        h, w = rgb.shape[:2]
+        key = (lab.subset if lab.subset in cals else "", w, h)
+        pipe = pipelines.get(key)
+        if pipe is None:
+            pipe = VisionPipeline(settings, image_intrinsics(w, h), CameraMount())
+            cal = cals.get(lab.subset) or calibration
+            if cal is not None:
+                pipe.apply_calibration(cal)
+            pipelines[key] = pipe
+        empty = np.zeros((0, 0), np.uint16)
+        target = pipe.process(RgbdFrame(rgb, empty, float(seq), seq, pipe.intrinsics)).target
+        found = (target.u_px, target.v_px) if target.detected else None
+        outcome = total.add(lab.box, found, target.processing_ms)
+        per_subset.setdefault(lab.subset, Tally()).add(lab.box, found, target.processing_ms)
+        if on_frame is not None:
+            on_frame(lab, outcome)
+    result: dict[str, object] = dict(total.summary())
+    result["method"] = settings.method
+    result["calibration_frames"] = {k: [lab.image for lab in v] for k, v in calib.items()}
+    result["subsets"] = {k: t.summary() for k, t in sorted(per_subset.items())}
+    return result
+
+
+def check_images_exist(images_dir: Path, labels: Sequence[Label]) -> None:
+    """``FrameError`` naming the first labelled image that is not a file under ``images_dir``."""
+    for lab in labels:
+        if not (images_dir / lab.image).is_file():
+            raise FrameError(f"{images_dir / lab.image}: no such file (listed in the labels)")

@@ -1,0 +1,299 @@
+"""The vision pipeline: one RGB-D frame in, a ``Perception`` (target + obstacles) out.
+
+Stages (seed §4.2 and beyond):
+
+1. *Check* the frame (``FrameError`` for wrong shape/dtype/size — never anything else).
+2. *Propose* candidates at 1/``downscale`` resolution: colour mask (``color.ColorModel``) and
+   connected components (``blobs``), or — for ``method = "hough"`` / ``"mog2"`` — circles or
+   moving blobs (``alternatives``).
+3. *Refine* the best few at full resolution inside their bounding box: centroid from the blob's
+   moments, area, outline.
+4. *Corroborate* with depth: median depth of the blob's pixels (holes ignored), the sphere's centre
+   range, and the size check (``blobs.depth_agreement``); without depth the checks are skipped and
+   the confidence is lower.
+5. *Report*: bearing (REP-103, positive left, ``−atan((u − cx)/fx)``), range, robot-frame position
+   via ``camera_model.optical_to_robot``, confidence, reason, processing time; and the obstacle
+   report from depth (``obstacles``) with the target's pixels excluded.
+
+Pure processing, no I/O: the daemon runs ``process`` in a worker thread; the CLI and evaluation run
+the very same object.  Call ``cv2.setNumThreads(1)`` (the bench does) for predictable single-core
+timing; OpenCV otherwise spreads some calls over all cores.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+from qbotd.camera_model import CameraIntrinsics, CameraMount, optical_to_robot
+from qbotd.drivers.contracts import RgbdFrame
+from qbotd.perception import blobs
+from qbotd.perception.blobs import Candidate
+from qbotd.perception.calibration import ColorCalibration, load_calibration
+from qbotd.perception.color import ColorModel
+from qbotd.perception.errors import FrameError
+from qbotd.perception.frames import check_depth, check_rgb
+from qbotd.perception.observation import Perception, TargetObservation
+from qbotd.perception.obstacles import ObstacleDetector
+from qbotd.perception.settings import VisionSettings
+
+REFINE_TOP = 3
+NO_DEPTH_FACTOR = 0.7
+"""Confidence multiplier when the frame has no depth image at all."""
+NO_READING_FACTOR = 0.6
+"""… and when it has one but no reading on the blob."""
+SPHERE_MEDIAN_DEPTH = math.sqrt(0.5)
+"""Median over a sphere's visible disc of (centre z − surface z), in radii: for uniformly spread
+pixels ρ² is uniform, so the median of √(R² − ρ²) is R·√½."""
+
+
+@dataclass(frozen=True, slots=True)
+class Detection:
+    """``process_detailed``'s result: the perception plus what the overlay and evaluation need."""
+
+    perception: Perception
+    best: Candidate | None
+    candidates: tuple[Candidate, ...] = field(default=())
+
+
+class VisionPipeline:
+    """Finds the target and obstacles in RGB-D frames (see module doc)."""
+
+    def __init__(
+        self,
+        settings: VisionSettings,
+        intrinsics: CameraIntrinsics,
+        mount: CameraMount,
+        *,
+        robot_radius_m: float = 0.175,
+    ) -> None:
+        self.settings = settings
+        self.intrinsics = intrinsics
+        self.mount = mount
+        self.robot_radius_m = robot_radius_m
+        cal = ColorCalibration.from_settings(settings)
+        if settings.calibration_file:
+            cal = load_calibration(Path(settings.calibration_file))
+        self._model = ColorModel(cal)
+        self._obstacles: dict[CameraIntrinsics, ObstacleDetector] = {}
+        self._proposer = _make_proposer(settings)
+
+    @property
+    def calibration(self) -> ColorCalibration:
+        return self._model.calibration
+
+    def apply_calibration(self, cal: ColorCalibration) -> None:
+        """Use ``cal`` from the next frame on (the daemon calls this after recalibration)."""
+        self._model = ColorModel(cal)
+
+    def process(self, frame: RgbdFrame) -> Perception:
+        """Target and obstacles of one frame; ``FrameError`` if the frame itself is unusable."""
+        return self.process_detailed(frame).perception
+
+    def process_detailed(self, frame: RgbdFrame) -> Detection:
+        started = time.perf_counter()
+        rgb = check_rgb(frame.rgb)
+        depth = check_depth(frame.depth_mm, rgb.shape)
+        intr = self._intrinsics_for(frame, rgb.shape)
+        s = self.settings
+        ds = s.downscale if min(rgb.shape[0], rgb.shape[1]) >= 64 * s.downscale else 1
+        small = _shrink(rgb, ds)
+        proposals = self._proposer(self, small, ds)
+        proposals.sort(key=lambda c: -c.confidence)
+        checked = [self._corroborate(self._refine(rgb, c, ds), rgb, depth, intr) for c in proposals[:REFINE_TOP]]
+        best = blobs.rank(checked, s.method)
+        if best is not None and best.confidence < s.min_confidence:
+            best_rejected = replace(best, reason=f"low confidence {best.confidence:.2f} < {s.min_confidence:.2f}")
+            checked = [best_rejected if c is best else c for c in checked]
+            best = None
+        exclude = best.bbox if best is not None else None
+        obstacles = self._obstacle_detector(intr).detect(depth, frame.stamp_s, exclude)
+        elapsed_ms = (time.perf_counter() - started) * 1000.0
+        target = self._observation(frame.stamp_s, best, checked, intr, elapsed_ms)
+        extras = {"candidates": float(len(proposals)), "downscale": float(ds)}
+        return Detection(Perception(target, obstacles, frame.seq, extras), best, tuple(checked))
+
+    # -- stages -------------------------------------------------------------------------------
+
+    def color_mask(self, rgb: npt.NDArray[np.uint8]) -> npt.NDArray[np.uint8]:
+        return self._model.mask(rgb)
+
+    def _intrinsics_for(self, frame: RgbdFrame, shape: tuple[int, ...]) -> CameraIntrinsics:
+        h, w = shape[0], shape[1]
+        for intr in (self.intrinsics, frame.intrinsics):
+            if intr.width_px == w and intr.height_px == h:
+                return intr
+        raise FrameError(
+            f"frame is {w}×{h} px but the camera intrinsics are "
+            f"{self.intrinsics.width_px}×{self.intrinsics.height_px} px"
+        )
+
+    def _refine(self, rgb: npt.NDArray[np.uint8], c: Candidate, ds: int) -> Candidate:
+        """Centroid, area and outline of the candidate from the full-resolution colour mask."""
+        if ds == 1 and c.component is not None:
+            return c
+        import cv2
+
+        h_img, w_img = rgb.shape[:2]
+        x, y, w, h = c.bbox
+        m = 2 * ds
+        x0, y0 = max(0, x - m), max(0, y - m)
+        x1, y1 = min(w_img, x + w + m), min(h_img, y + h + m)
+        if c.color_fraction < 1.0:  # a non-colour proposal (hough, mog2): keep its geometry
+            return c
+        roi = close_mask(self._model.mask(np.ascontiguousarray(rgb[y0:y1, x0:x1])), ds)
+        count, labels, stats, cents = cv2.connectedComponentsWithStats(roi, connectivity=self.settings.connectivity)
+        if count <= 1:
+            return c
+        k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+        bx, by, bw, bh, area = (int(v) for v in stats[k])
+        comp = np.where(labels == k, 255, 0).astype(np.uint8)
+        return replace(
+            c,
+            u_px=float(cents[k][0]) + x0,
+            v_px=float(cents[k][1]) + y0,
+            area_px=float(area),
+            bbox=(bx + x0, by + y0, bw, bh),
+            component=np.ascontiguousarray(comp[by : by + bh, bx : bx + bw]),
+        )
+
+    def _corroborate(
+        self,
+        c: Candidate,
+        rgb: npt.NDArray[np.uint8],
+        depth: npt.NDArray[np.uint16] | None,
+        intr: CameraIntrinsics,
+    ) -> Candidate:
+        """Shape checks, then depth: median range, sphere size consistency, confidence."""
+        s = self.settings
+        if s.method == "largest":
+            shape_conf, reason = 1.0 - math.exp(-c.area_px / (3.0 * s.min_area_px)), ""
+        else:
+            reason = blobs.shape_reason(c) if c.color_fraction >= 1.0 else blobs.color_reason(c)
+            shape_conf = blobs.shape_confidence(c, s.min_area_px)
+        if depth is None:
+            return blobs.with_score(c, shape_conf * NO_DEPTH_FACTOR, reason)
+        x, y, w, h = c.bbox
+        patch = depth[y : y + h, x : x + w]
+        if c.component is not None and c.component.shape == patch.shape:
+            readings = patch[(c.component > 0) & (patch > 0)]
+        else:
+            readings = patch[patch > 0]
+        radius_m = 0.5 * s.target_diameter_m
+        if readings.size < 3:
+            # No reading on the blob: a hole, or beyond the sensor's range.  Beyond the range a
+            # sphere is at most this big; anything larger cannot be a far target.
+            far = intr.fx_px * radius_m / math.sqrt(max(s.depth_max_m**2 - radius_m**2, 1e-6))
+            if not reason and c.radius_px > far * (1.0 + s.size_tolerance):
+                reason = (
+                    f"no depth reading, yet too large for a target beyond the {s.depth_max_m:g} m depth "
+                    f"range (radius {c.radius_px:.1f} px > {far:.1f} px)"
+                )
+            return blobs.with_score(c, shape_conf * NO_READING_FACTOR, reason)
+        z_centre = float(np.median(readings)) * 0.001 + SPHERE_MEDIAN_DEPTH * radius_m
+        xo = (c.u_px - intr.cx_px) / intr.fx_px * z_centre
+        yo = (c.v_px - intr.cy_px) / intr.fy_px * z_centre
+        range_m = math.sqrt(xo * xo + yo * yo + z_centre * z_centre)
+        expected = intr.fx_px * radius_m / math.sqrt(max(range_m**2 - radius_m**2, 1e-6))
+        agreement, size_reason = blobs.depth_agreement(c.radius_px, expected, s.size_tolerance)
+        c = replace(c, depth_m=z_centre - SPHERE_MEDIAN_DEPTH * radius_m, range_m=range_m, expected_radius_px=expected)
+        return blobs.with_score(c, shape_conf * (0.5 + 0.5 * agreement), reason or size_reason)
+
+    def _observation(
+        self,
+        stamp_s: float,
+        best: Candidate | None,
+        checked: list[Candidate],
+        intr: CameraIntrinsics,
+        elapsed_ms: float,
+    ) -> TargetObservation:
+        if best is None:
+            rejected = [c for c in checked if c.reason]
+            if rejected:
+                top = max(rejected, key=lambda c: c.score + c.area_px * 1e-9)
+                reason = f"best candidate at ({top.u_px:.0f}, {top.v_px:.0f}) rejected: {top.reason}"
+            else:
+                reason = "no blob of target colour"
+            return TargetObservation.missing(stamp_s, reason, elapsed_ms)
+        x_m = y_m = math.nan
+        if math.isfinite(best.range_m):
+            z_centre = best.depth_m + SPHERE_MEDIAN_DEPTH * 0.5 * self.settings.target_diameter_m
+            xo = (best.u_px - intr.cx_px) / intr.fx_px * z_centre
+            yo = (best.v_px - intr.cy_px) / intr.fy_px * z_centre
+            x_m, y_m, _ = optical_to_robot(self.mount, xo, yo, z_centre)
+        return TargetObservation(
+            detected=True,
+            stamp_s=stamp_s,
+            processing_ms=elapsed_ms,
+            u_px=best.u_px,
+            v_px=best.v_px,
+            radius_px=best.radius_px,
+            bearing_rad=intr.bearing_rad(best.u_px),
+            range_m=best.range_m,
+            x_m=x_m,
+            y_m=y_m,
+            confidence=min(1.0, best.confidence),
+        )
+
+    def _obstacle_detector(self, intr: CameraIntrinsics) -> ObstacleDetector:
+        det = self._obstacles.get(intr)
+        if det is None:
+            det = ObstacleDetector(self.settings, intr, self.mount, self.robot_radius_m)
+            self._obstacles[intr] = det
+        return det
+
+
+def close_mask(mask: npt.NDArray[np.uint8], scale: int) -> npt.NDArray[np.uint8]:
+    """Morphological closing with a (2·scale+1)² square at full resolution (3×3 at 1/scale):
+    a ball broken up by a highlight, a shadow or a thin occluder becomes one blob again."""
+    import cv2
+
+    size = 2 * scale + 1
+    return np.asarray(cv2.morphologyEx(mask, cv2.MORPH_CLOSE, np.ones((size, size), np.uint8)), dtype=np.uint8)
+
+
+def _shrink(rgb: npt.NDArray[np.uint8], ds: int) -> npt.NDArray[np.uint8]:
+    if ds == 1:
+        return rgb
+    import cv2
+
+    h, w = rgb.shape[:2]
+    return np.asarray(cv2.resize(rgb, (w // ds, h // ds), interpolation=cv2.INTER_AREA), dtype=np.uint8)
+
+
+def _color_proposals(p: VisionPipeline, small: npt.NDArray[np.uint8], ds: int) -> list[Candidate]:
+    s = p.settings
+    found = blobs.components(close_mask(p.color_mask(small), 1), s.connectivity, s.min_area_px, ds)
+    if s.method == "largest":
+        return [replace(c, confidence=c.area_px) for c in found]
+    return [replace(c, confidence=_prior(c, s.min_area_px)) for c in found]
+
+
+def _prior(c: Candidate, min_area_px: float) -> float:
+    """Pre-refinement ranking: shape confidence, 0 for blobs the shape rules reject (ties: area)."""
+    ok = 0.0 if blobs.shape_reason(c) else 1.0
+    return ok * blobs.shape_confidence(c, min_area_px) * math.sqrt(c.area_px)
+
+
+class Proposer(Protocol):
+    """Stage 2: candidates from the 1/``ds`` image, most promising first-ish (``confidence``)."""
+
+    def __call__(self, p: VisionPipeline, small: npt.NDArray[np.uint8], ds: int) -> list[Candidate]: ...
+
+
+def _make_proposer(settings: VisionSettings) -> Proposer:
+    if settings.method == "hough":
+        from qbotd.perception.alternatives import HoughProposer
+
+        return HoughProposer(settings)
+    if settings.method == "mog2":
+        from qbotd.perception.alternatives import Mog2Proposer
+
+        return Mog2Proposer(settings)
+    return _color_proposals

@@ -1,0 +1,104 @@
+"""Deterministic synthetic RGB-D frames with exact ground truth, from the fake world's renderer.
+
+Used by the vision benchmark and the synthetic-accuracy tests: a yellow target sphere (the
+scenarios' colour, 0.24 m) at a chosen range and bearing in a room, optionally with distractors —
+a red and a blue ball, another robot (a dark cylinder), a box, and a yellow *poster* (a flat box on
+the wall, the target's own colour but not round).  Ground truth comes from
+``qbotd.world.projection`` (blob centroid of the sphere's exact image, range to its centre).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from qbotd.camera_model import CameraIntrinsics
+from qbotd.geometry import Pose2D
+from qbotd.world.projection import SphereVisibility, sphere_visibility
+from qbotd.world.render import LABEL_SPHERE, KinectNoise, Renderer
+from qbotd.world.scene import Box, CameraPose, Cylinder, Lighting, RectRoom, Scene, Sphere
+
+TARGET_RGB = (235, 205, 30)
+TARGET_RADIUS_M = 0.12
+LIGHT_LEVELS = (0.55, 1.0, 1.3)
+"""Dim, the lab's usual, bright: the levels of ``config/scenarios/clutter.toml``."""
+
+
+@dataclass(frozen=True, slots=True)
+class SyntheticFrame:
+    rgb: npt.NDArray[np.uint8]
+    depth_mm: npt.NDArray[np.uint16]
+    truth: SphereVisibility
+    """``truth.projection`` is the exact image; ``truth.visible_fraction`` how much is unhidden."""
+    visible_u_px: float
+    visible_v_px: float
+    visible_area_px: int
+    """Centroid and area of the target's rendered pixels (the renderer's label image): what a
+    perfect detector reports, also when the ball is partly hidden or cut by the image border."""
+    range_m: float
+    bearing_rad: float
+    light_level: float
+
+
+def target_scene(range_m: float, bearing_rad: float, light_level: float, distractors: bool) -> Scene:
+    """A 10 m × 8 m room, camera robot at the origin facing +x, target at (range, bearing) from the
+    camera (range measured to the sphere's centre, bearing REP-103)."""
+    cam_x = 0.10
+    tx = cam_x + range_m * math.cos(bearing_rad)
+    ty = range_m * math.sin(bearing_rad)
+    spheres = [Sphere(tx, ty, TARGET_RADIUS_M, TARGET_RADIUS_M, TARGET_RGB, is_target=True)]
+    cylinders: list[Cylinder] = []
+    boxes: list[Box] = []
+    if distractors:
+        side = -1.0 if ty >= 0 else 1.0
+        spheres.append(Sphere(tx * 0.8 + 0.3, ty + side * 0.7, TARGET_RADIUS_M, TARGET_RADIUS_M, (220, 60, 40)))
+        spheres.append(Sphere(tx + 0.8, ty + side * 1.4, TARGET_RADIUS_M, TARGET_RADIUS_M, (40, 90, 220)))
+        cylinders.append(Cylinder(tx + 1.2, ty - side * 1.0, 0.175, 0.45, (45, 45, 50), name="other"))
+        boxes.append(Box(tx + 1.5, ty + side * 2.0, 0.5, 0.4, 0.5, (150, 60, 50), yaw_rad=0.5))
+        # A poster of the target's colour on the far wall: same colour, not round, wider than a ball.
+        boxes.append(Box(5.95, side * 1.5, 0.05, 0.9, 0.9, TARGET_RGB))
+    return Scene(
+        spheres=tuple(spheres),
+        cylinders=tuple(cylinders),
+        boxes=tuple(boxes),
+        room=RectRoom(-4.0, -4.0, 6.0, 4.0, height_m=1.2),
+        lighting=Lighting(level=light_level),
+    )
+
+
+def camera() -> CameraPose:
+    return CameraPose(Pose2D(0.0, 0.0, 0.0), height_m=0.30, forward_m=0.10, tilt_rad=0.0)
+
+
+def frames(
+    intrinsics: CameraIntrinsics,
+    count: int,
+    *,
+    seed: int = 0,
+    ranges_m: tuple[float, float] = (0.5, 4.0),
+    light_levels: tuple[float, ...] = LIGHT_LEVELS,
+    distractors: bool = True,
+    noise: KinectNoise | None = None,
+) -> Iterator[SyntheticFrame]:
+    """``count`` frames, target range uniform in ``ranges_m`` and bearing within ±0.8 of the half
+    field of view, light levels cycling; the same seed gives the same frames."""
+    rng = np.random.default_rng(seed)
+    renderer = Renderer(intrinsics, noise, seed=seed)
+    cam = camera()
+    half_fov = math.atan(intrinsics.cx_px / intrinsics.fx_px)
+    for i in range(count):
+        r = float(rng.uniform(*ranges_m))
+        b = float(rng.uniform(-0.8, 0.8) * half_fov)
+        level = light_levels[i % len(light_levels)]
+        scene = target_scene(r, b, level, distractors)
+        rgb, depth, labels = renderer.render_labels(scene, cam)
+        truth = sphere_visibility(intrinsics, cam, scene, scene.spheres[0])
+        vv, uu = np.nonzero(labels == LABEL_SPHERE)
+        area = int(vv.size)
+        u = float(uu.mean()) if area else math.nan
+        v = float(vv.mean()) if area else math.nan
+        yield SyntheticFrame(rgb, depth, truth, u, v, area, r, b, level)
