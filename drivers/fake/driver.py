@@ -75,22 +75,22 @@ class FakeBase:
         return self._limits
 
     async def set_velocity(self, linear_mps: float, angular_radps: float) -> None:
-        if not (math.isfinite(linear_mps) and math.isfinite(angular_radps)):
-            await self.stop()
-            raise ValueError(f"set_velocity: non-finite command ({linear_mps}, {angular_radps}); wheels stopped")
-        if self._closed:
-            return
-        self.commands += 1
-        await self._link.command_velocity(self.name, linear_mps, angular_radps)
+        if await self._accept("set_velocity", linear_mps, angular_radps):
+            await self._link.command_velocity(self.name, linear_mps, angular_radps)
 
     async def set_wheel_speeds(self, left_mps: float, right_mps: float) -> None:
-        if not (math.isfinite(left_mps) and math.isfinite(right_mps)):
+        if await self._accept("set_wheel_speeds", left_mps, right_mps):
+            await self._link.command_wheels(self.name, left_mps, right_mps)
+
+    async def _accept(self, what: str, a: float, b: float) -> bool:
+        """Gate a command: non-finite → stop the wheels, then raise; closed → ignore."""
+        if not (math.isfinite(a) and math.isfinite(b)):
             await self.stop()
-            raise ValueError(f"set_wheel_speeds: non-finite command ({left_mps}, {right_mps}); wheels stopped")
+            raise ValueError(f"{what}: non-finite command ({a}, {b}); wheels stopped")
         if self._closed:
-            return
+            return False
         self.commands += 1
-        await self._link.command_wheels(self.name, left_mps, right_mps)
+        return True
 
     async def stop(self) -> None:
         await self._link.stop(self.name)
@@ -164,7 +164,7 @@ class FakeCamera:
 
     def _get_renderer(self) -> FrameRenderer:
         if self._renderer is None:
-            from qbotd.world.render import Renderer  # type: ignore[import-not-found,unused-ignore]
+            from qbotd.world.render import Renderer
 
             self._renderer = Renderer(self._intrinsics, seed=self._seed)
         return self._renderer

@@ -14,9 +14,17 @@ import asyncio
 import signal
 import sys
 from pathlib import Path
+from collections.abc import Iterator
 from typing import Any
 
-from qbotd.cli.common import CliError, positive_float, print_json
+from qbotd.cli.common import (
+    CliError,
+    add_config_options,
+    finite_float,
+    positive_float,
+    print_json,
+    robot_config_from_args,
+)
 
 DEFAULT_BIND = "tcp://127.0.0.1:5555"
 
@@ -35,16 +43,32 @@ def register(sub: Any) -> None:
     parser.set_defaults(handler=_serve)
     actions = parser.add_subparsers(dest="world_command", metavar="ACTION", parser_class=type(parser))
     actions.required = False
-    record = actions.add_parser("record", help="render a robot's Kinect view into a fakenect recording directory")
-    record.add_argument("--scenario", dest="record_scenario", default="", help="scenario TOML or bare name")
+    record = actions.add_parser("record", help="render one robot's Kinect view into a fakenect recording directory")
+    add_config_options(record)
+    record.add_argument("--scenario", dest="record_scenario", default="", help="scenario TOML or bare name (default: demo)")
     record.add_argument("--robot", default="qbot1", help="whose camera (default qbot1)")
-    record.add_argument("--out", type=Path, required=True, help="output directory (INDEX.txt, r-*.ppm, d-*.pgm)")
-    record.add_argument("--frames", type=int, default=30, help="number of frames (default 30)")
-    record.add_argument("--rate-hz", type=positive_float, default=30.0, help="frame rate (default 30)")
+    record.add_argument("--out", type=Path, required=True, help="output directory (INDEX.txt, r-*.ppm, d-*.pgm, a-*.dump)")
+    record.add_argument("--frames", type=positive_int, default=30, help="number of frames (default 30)")
+    record.add_argument("--rate-hz", type=positive_float, default=30.0, help="frame rate, world time (default 30)")
+    record.add_argument("--turn-radps", type=finite_float, default=0.0, help="turn the robot in place while recording (default 0)")
+    record.add_argument("--overwrite", action="store_true", help="replace an existing recording in --out")
+    record.add_argument("--seed", type=int, default=0, help="world and sensor noise seed")
     record.set_defaults(handler=_record)
 
 
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {value}")
+    return value
+
+
 def _record(args: argparse.Namespace) -> int:
+    """Advance the world frame by frame, render ``--robot``'s view, hand the frames to fakenect."""
     import importlib
 
     try:
@@ -54,17 +78,33 @@ def _record(args: argparse.Namespace) -> int:
     write_recording = getattr(module, "write_recording", None)
     if write_recording is None:
         raise CliError("world record: qbotd.world.fakenect has no write_recording()")
-    if args.frames < 1:
-        raise CliError(f"world record: --frames must be >= 1, got {args.frames}")
-    result: Any = write_recording(
-        scenario=args.record_scenario,
-        robot=args.robot,
-        out_dir=args.out,
-        frames=args.frames,
-        rate_hz=args.rate_hz,
-    )
-    if result is not None:
-        print_json(result if isinstance(result, dict) else {"result": str(result)})
+    from qbotd.world.render import Renderer
+    from qbotd.world.scenario import load_scenario
+    from qbotd.world.world import World
+
+    config = robot_config_from_args(args)
+    scenario = load_scenario(args.record_scenario, robot_radius_m=config.limits.robot_radius_m)
+    world = World(scenario, config.limits.to_limits(), seed=args.seed)
+    try:
+        world.pose(args.robot)
+    except KeyError as exc:
+        raise CliError(f"world record: {exc.args[0]}") from None
+    renderer = Renderer(config.camera.intrinsics(), seed=args.seed)
+    mount = config.camera.mount()
+
+    def frames() -> Iterator[tuple[Any, Any]]:
+        for i in range(args.frames):
+            world.advance_to(i / args.rate_hz)
+            world.command_velocity(args.robot, 0.0, args.turn_radps)
+            yield renderer.render(world.scene(args.robot), world.camera_pose(args.robot, mount))
+
+    try:
+        info = write_recording(args.out, frames(), rate_hz=args.rate_hz, overwrite=args.overwrite)
+    except FileExistsError:
+        raise CliError(f"world record: {args.out} already holds a recording (use --overwrite)") from None
+    except (OSError, ValueError) as exc:
+        raise CliError(f"world record: {exc}") from None
+    print_json({"path": str(info.path), "frames": info.frames, "rate_hz": info.rate_hz, "robot": args.robot, "scenario": scenario.name})
     return 0
 
 

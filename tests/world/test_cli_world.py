@@ -1,0 +1,35 @@
+"""``qbotd world record``: the fake world's Kinect view written as a fakenect recording."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from qbotd.world.fakenect import read_recording
+from tests.conftest import run_qbotd
+
+
+def test_record_writes_a_readable_recording_of_the_robots_view(tmp_path: Path) -> None:
+    out = tmp_path / "rec"
+    result = run_qbotd(["world", "record", "--scenario", "demo", "--robot", "qbot1", "--out", str(out), "--frames", "4"])
+    assert result.returncode == 0, result.stderr
+    info = json.loads(result.stdout)
+    assert info["frames"] == 4 and info["robot"] == "qbot1"
+    frames = list(read_recording(out))
+    assert len(frames) == 4
+    rgb, depth = frames[0]
+    yellow = (rgb[..., 0] >= 150) & (rgb[..., 1] >= 120) & (rgb[..., 2] <= 90)
+    assert yellow.sum() > 100  # the ball, straight ahead of qbot1
+    assert 1500 < float(np.median(depth[yellow & (depth > 0)])) < 2300
+    again = run_qbotd(["world", "record", "--out", str(out), "--frames", "1"])
+    assert again.returncode == 1 and "use --overwrite" in again.stderr
+    assert len(again.stderr.strip().splitlines()) == 1
+
+
+def test_record_unknown_robot_is_one_line(tmp_path: Path) -> None:
+    result = run_qbotd(["world", "record", "--robot", "qbot9", "--out", str(tmp_path / "x")])
+    assert result.returncode == 1
+    assert "robot 'qbot9' is not in scenario demo" in result.stderr
+    assert "Traceback" not in result.stderr
