@@ -294,7 +294,7 @@ def detection_rate(r: RobotSeries, window_s: float = 1.0) -> tuple[Array, Array]
     hits = np.bincount(bins, weights=r.detected.astype(np.float64))
     ok = counts > 0
     centres = t0 + (np.arange(counts.size) + 0.5) * window_s
-    return centres[ok], hits[ok] / counts[ok]
+    return centres[ok].astype(np.float64), (hits[ok] / counts[ok]).astype(np.float64)
 
 
 def plot_detection(run: RunData, out_dir: Path) -> FigureInfo:
