@@ -137,10 +137,14 @@ def _light_vector(lighting: Lighting) -> tuple[float, float, float]:
     return -dx / n, -dy / n, -dz / n
 
 
-def _shaded_rgb(color: Rgb, factor: F64) -> U8:
-    """N×3 uint8 colours of an albedo at N brightness factors (hue kept, value varies)."""
-    out = np.asarray(color, dtype=np.float64)[None, :] * factor[:, None]
-    return np.clip(out + 0.5, 0.0, 255.0).astype(np.uint8)
+@lru_cache(maxsize=256)
+def _palette(color: Rgb, lighting: Lighting) -> U8:
+    """256×1×3 LUT: the colour of an albedo at lambert = i/255 (hue kept, value varies)."""
+    factor = np.asarray(shade_factor(lighting, np.arange(256) / 255.0))
+    lut = np.clip(np.asarray(color, dtype=np.float64)[None, :] * factor[:, None] + 0.5, 0.0, 255.0)
+    out: U8 = lut.astype(np.uint8).reshape(256, 1, 3)
+    out.flags.writeable = False
+    return out
 
 
 def _constant_rgb(color: Rgb, factor: float) -> tuple[int, int, int]:
@@ -149,6 +153,28 @@ def _constant_rgb(color: Rgb, factor: float) -> tuple[int, int, int]:
         int(min(255.0, max(0.0, color[1] * factor + 0.5))),
         int(min(255.0, max(0.0, color[2] * factor + 0.5))),
     )
+
+
+_NO_WALL = 5
+
+
+def hits_top(scene: Scene) -> F64:
+    """Wall-top height by wall id (room faces 0–3, chamber 4, none 5 → +inf: never over)."""
+    room_h = scene.room.height_m if scene.room is not None else 0.0
+    ch_h = scene.chamber.height_m if scene.chamber is not None else 0.0
+    return np.array([room_h] * 4 + [ch_h, np.inf])
+
+
+def _wall_colours(scene: Scene, wid: npt.NDArray[np.intp], lam: F64) -> U8:
+    """Shaded wall colour per ray (same leading shape as ``wid``, plus 3)."""
+    albedo = np.zeros((6, 3))
+    if scene.room is not None:
+        albedo[:4] = scene.room.color
+    if scene.chamber is not None:
+        albedo[4] = scene.chamber.color
+    factor = np.asarray(shade_factor(scene.lighting, lam))
+    out: U8 = np.ascontiguousarray(np.clip(albedo[wid] * factor[..., None] + 0.5, 0.0, 255.0).astype(np.uint8))
+    return out
 
 
 class _Rays:
@@ -179,7 +205,9 @@ class _Rays:
         self.floor_t = floor_t.astype(np.float32)  # (H, 1)
         self.floor_t_full = np.ascontiguousarray(np.broadcast_to(self.floor_t, (h, w)))
         self.floor_rows = self.floor_t[:, 0] < np.inf
-        self.cols = np.arange(w, dtype=np.float32)[None, :]
+        self.neg_up = np.ascontiguousarray(-self.up[:, 0])
+        """−up per row: increasing down the image (for searchsorted)."""
+        self.rows_full = np.ascontiguousarray(np.broadcast_to(np.arange(h, dtype=np.int32)[:, None], (h, w)))
 
     def fwd_rows(self, r0: int, r1: int) -> F64:
         return self.fwd if self.fwd.shape[0] == 1 else self.fwd[r0:r1]
@@ -286,8 +314,8 @@ class Renderer:
         frame = self._frame(scene, camera)
         rgb = self._floor_image(scene, rays).copy()
         z = self._background_depth(scene, rays, frame, rgb)
-        region = self._draw_objects(scene, rays, frame, z, rgb)
-        depth = self._kinect_depth(z, region)
+        boxes = self._draw_objects(scene, rays, frame, z, rgb)
+        depth = self._kinect_depth(z, boxes)
         self._sensor_rgb(rgb, yaw_rate_radps)
         return rgb, depth
 
@@ -334,84 +362,95 @@ class Renderer:
     def _background_depth(self, scene: Scene, rays: _Rays, frame: _Frame, rgb: U8 | None) -> F32:
         """Depth (float32 m, inf = nothing) of floor and walls; paints the walls into ``rgb``."""
         z = rays.floor_t_full.copy()
-        walls = self._walls(scene, rays, frame)
-        if walls is None:
+        hits = self._walls(scene, rays, frame)
+        if hits is None:
             return z
-        wall_t, wall_rgb = walls
-        # wall_t: (1, W) or (H, W), inf where the ray passes over the wall top.
-        shown = wall_t < z  # (H, W): the wall is in front of the floor
-        np.copyto(z, wall_t, where=shown)
-        if rgb is not None:
-            src = wall_rgb if wall_rgb.shape[0] == rays.h else np.ascontiguousarray(np.broadcast_to(wall_rgb, rgb.shape))
-            cv2.copyTo(src, shown.view(np.uint8), rgb)
+        t, wid, lam = hits
+        top_minus_h = hits_top(scene)[wid] - rays.height_m
+        colour = _wall_colours(scene, wid, lam)
+        if t.shape[0] == 1:
+            # Untilted camera: one hit per column.  The wall shows on rows [v_top, v_bot): below the
+            # row where the ray passes over the wall's top (t·up ≤ top − h) and above the row where
+            # the floor is nearer (t·(−up) < h).  −up increases down the image, so both are
+            # searchsorted row indices.
+            tt = t[0]
+            neg_up = rays.neg_up
+            with np.errstate(divide="ignore", invalid="ignore"):
+                v_top = np.searchsorted(neg_up, -top_minus_h[0] / tt, side="left")
+                v_bot = np.searchsorted(neg_up, rays.height_m / tt, side="left")
+            v_top[~np.isfinite(tt)] = rays.h
+            mask = cv2.bitwise_and(
+                cv2.compare(rays.rows_full, cv2.repeat(v_top.astype(np.int32)[None, :], rays.h, 1), cv2.CMP_GE),
+                cv2.compare(rays.rows_full, cv2.repeat(v_bot.astype(np.int32)[None, :], rays.h, 1), cv2.CMP_LT),
+            )
+            cv2.copyTo(cv2.repeat(tt.astype(np.float32)[None, :], rays.h, 1), mask, z)
+            if rgb is not None:
+                cv2.copyTo(cv2.repeat(colour, rays.h, 1), mask, rgb)
+            shown = mask > 0
+        else:
+            with np.errstate(invalid="ignore"):
+                shown = ~(t * rays.up > top_minus_h) & (t < z)
+            np.copyto(z, t.astype(np.float32), where=shown)
+            if rgb is not None:
+                cv2.copyTo(colour, shown.view(np.uint8), rgb)
         if self._labels is not None:
             self._labels[shown] = LABEL_WALL
         return z
 
-    def _walls(self, scene: Scene, rays: _Rays, frame: _Frame) -> tuple[F32, U8] | None:
-        """Hit depth and shaded colour of the room walls / chamber wall for every ray.
+    def _walls(self, scene: Scene, rays: _Rays, frame: _Frame) -> tuple[F64, npt.NDArray[np.intp], F64] | None:
+        """First hit of every ray with the room walls or the chamber wall, ignoring wall tops.
 
-        Computed from the horizontal ray direction (f, l), broadcast with the per-row vertical
-        component only for the wall-top test.  Returns (t, rgb) with t float32 (1|H, W) or (H, W)
-        (inf where no wall is hit below its top) and rgb uint8 of the same leading shape × 3."""
+        Only the horizontal ray direction matters, so the arrays are 1×W for an untilted camera
+        and H×W otherwise.  Returns (t, wall id, lambert): t = inf where nothing is hit; wall ids
+        0–3 are the room's x-min, x-max, y-min, y-max faces, 4 the chamber, 5 none."""
         if scene.room is None and scene.chamber is None:
             return None
-        h = rays.height_m
         fwd, left = rays.fwd, rays.left
-        # world-frame horizontal direction of every ray
         dx = frame.cos_t * fwd - frame.sin_t * left
         dy = frame.sin_t * fwd + frame.cos_t * left
-        best_t = np.full(np.broadcast_shapes(dx.shape, (1, rays.w)), np.inf)
-        lambert = np.zeros_like(best_t)
-        top = np.zeros_like(best_t)
-        albedo = np.zeros(best_t.shape + (3,))
+        shape = np.broadcast_shapes(dx.shape, (1, rays.w))
+        best_t = np.full(shape, np.inf)
+        wid = np.full(shape, _NO_WALL, dtype=np.intp)
+        lam = np.zeros(shape)
         lx, ly, _ = frame.light
-        # light in world frame for world-frame wall normals
-        wlx = frame.cos_t * lx - frame.sin_t * ly
+        wlx = frame.cos_t * lx - frame.sin_t * ly  # towards-the-light, world frame
         wly = frame.sin_t * lx + frame.cos_t * ly
         with np.errstate(divide="ignore", invalid="ignore"):
             if scene.room is not None:
                 room = scene.room
-                for axis, value in ((0, room.min_x_m), (0, room.max_x_m), (1, room.min_y_m), (1, room.max_y_m)):
-                    d = dx if axis == 0 else dy
-                    o = frame.x_m if axis == 0 else frame.y_m
+                faces = (
+                    (room.min_x_m, dx, frame.x_m, dy, frame.y_m, room.min_y_m, room.max_y_m),
+                    (room.max_x_m, dx, frame.x_m, dy, frame.y_m, room.min_y_m, room.max_y_m),
+                    (room.min_y_m, dy, frame.y_m, dx, frame.x_m, room.min_x_m, room.max_x_m),
+                    (room.max_y_m, dy, frame.y_m, dx, frame.x_m, room.min_x_m, room.max_x_m),
+                )
+                for k, (value, d, o, d_other, o_other, lo, hi) in enumerate(faces):
                     t = (value - o) / d
-                    other = (frame.y_m + t * dy) if axis == 0 else (frame.x_m + t * dx)
-                    lo, hi = (room.min_y_m, room.max_y_m) if axis == 0 else (room.min_x_m, room.max_x_m)
+                    other = o_other + t * d_other
                     ok = (t > 1e-9) & (other >= lo - 1e-9) & (other <= hi + 1e-9) & (t < best_t)
-                    # the face seen is the one facing the camera: normal against the ray
-                    sign = -np.sign(d)
-                    lam = np.maximum(0.0, sign * (wlx if axis == 0 else wly))
                     best_t = np.where(ok, t, best_t)
-                    lambert = np.where(ok, lam, lambert)
-                    top = np.where(ok, room.height_m, top)
-                    albedo = np.where(ok[..., None], np.asarray(room.color, dtype=np.float64), albedo)
+                    wid = np.where(ok, k, wid)
+                # The face seen is the one whose normal points back along the ray.
+                wall_normals = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+                inward = wall_normals @ np.array([wlx, wly])
+                lam = np.where(wid < 4, np.maximum(0.0, np.append(inward, 0.0)[np.minimum(wid, 4)]), lam)
             if scene.chamber is not None:
                 ch = scene.chamber
                 ox, oy = frame.x_m - ch.x_m, frame.y_m - ch.y_m
                 a = dx * dx + dy * dy
                 b = ox * dx + oy * dy
                 c = ox * ox + oy * oy - ch.radius_m**2
-                sq = np.sqrt(np.maximum(b * b - a * c, 0.0))
+                disc = b * b - a * c
+                sq = np.sqrt(np.maximum(disc, 0.0))
                 t_near, t_far = (-b - sq) / a, (-b + sq) / a
                 t = np.where(t_near > 1e-9, t_near, t_far)
-                ok = (b * b - a * c >= 0) & (t > 1e-9) & (t < best_t)
+                ok = (disc >= 0) & (t > 1e-9) & (t < best_t)
                 nx, ny = (ox + t * dx) / ch.radius_m, (oy + t * dy) / ch.radius_m
-                facing = np.where(nx * dx + ny * dy > 0, -1.0, 1.0)  # flip the normal to face the ray
-                lam = np.maximum(0.0, facing * (nx * wlx + ny * wly))
+                facing = np.where(nx * dx + ny * dy > 0, -1.0, 1.0)  # the normal that faces the ray
                 best_t = np.where(ok, t, best_t)
-                lambert = np.where(ok, lam, lambert)
-                top = np.where(ok, ch.height_m, top)
-                albedo = np.where(ok[..., None], np.asarray(ch.color, dtype=np.float64), albedo)
-        factor = shade_factor(scene.lighting, lambert)
-        colour = np.clip(albedo * np.asarray(factor)[..., None] + 0.5, 0, 255).astype(np.uint8)
-        # Wall top: the hit height h + t·up must not exceed the wall's top.
-        t_full = np.broadcast_to(best_t, (rays.h, rays.w))
-        over = t_full * rays.up > (np.broadcast_to(top, (rays.h, rays.w)) - h)
-        wall_t = np.where(over, np.inf, t_full).astype(np.float32)
-        if colour.shape[0] != rays.h:
-            colour = np.ascontiguousarray(np.broadcast_to(colour, (rays.h, rays.w, 3)))
-        return wall_t, colour
+                wid = np.where(ok, 4, wid)
+                lam = np.where(ok, np.maximum(0.0, facing * (nx * wlx + ny * wly)), lam)
+        return best_t, wid, lam
 
     # ---------------------------------------------------------------------------------- objects
 
@@ -446,17 +485,11 @@ class Renderer:
 
     def _draw_objects(
         self, scene: Scene, rays: _Rays, frame: _Frame, z: F32, rgb: U8 | None
-    ) -> tuple[int, int, int, int] | None:
+    ) -> list[tuple[int, int, int, int]]:
         """Ray-cast every object inside its bounding box, z-tested against ``z``.  Returns the
-        union of the drawn boxes (where silhouettes, hence Kinect artefacts, can be)."""
-        union: list[int] | None = None
-
-        def grow(box: tuple[int, int, int, int]) -> None:
-            nonlocal union
-            if union is None:
-                union = list(box)
-            else:
-                union = [min(union[0], box[0]), max(union[1], box[1]), min(union[2], box[2]), max(union[3], box[3])]
+        boxes of the objects drawn (where silhouettes, hence Kinect artefacts, can be)."""
+        drawn: list[tuple[int, int, int, int]] = []
+        grow = drawn.append
 
         for i, sph in enumerate(scene.spheres):
             r = sph.radius_m
@@ -481,7 +514,7 @@ class Renderer:
             box = self._bbox(rays, frame, corners)
             if box is not None and self._box(scene, rays, frame, bx, box, z, rgb, LABEL_BOX + i):
                 grow(box)
-        return None if union is None else (union[0], union[1], union[2], union[3])
+        return drawn
 
     def _commit(
         self,
@@ -497,12 +530,16 @@ class Renderer:
         """Z-test the block's hits against the depth buffer and write the winners."""
         r0, r1, c0, c1 = box
         zb = z[r0:r1, c0:c1]
-        win = t < zb
+        t32 = t.astype(np.float32)
+        win = t32 < zb
         if not win.any():
             return False
-        zb[win] = t[win]
+        w8 = win.view(np.uint8)
+        cv2.copyTo(t32, w8, zb)
         if rgb is not None:
-            rgb[r0:r1, c0:c1][win] = _shaded_rgb(color, np.asarray(shade_factor(lighting, lambert[win])))
+            idx = np.clip(lambert * 255.0 + 0.5, 0.0, 255.0).astype(np.uint8)
+            shaded = cv2.LUT(cv2.merge((idx, idx, idx)), _palette(color, lighting))
+            cv2.copyTo(shaded, w8, rgb[r0:r1, c0:c1])
         if self._labels is not None:
             self._labels[r0:r1, c0:c1][win] = label
         return True
@@ -603,41 +640,57 @@ class Renderer:
         off = int(self._rng.integers(0, self._npool.size - n + 1))
         return self._npool[off : off + n]
 
-    def _kinect_depth(self, z: F32, region: tuple[int, int, int, int] | None) -> U16:
+    def _kinect_depth(self, z: F32, boxes: list[tuple[int, int, int, int]]) -> U16:
         """Metres (inf = nothing) → Kinect mm with holes, noise, range limits, quantisation."""
         nz = self.noise
-        if region is not None and (nz.projector_shadow or nz.edge_holes):
-            r0, r1, c0, c1 = region
-            if nz.projector_shadow:
-                # shadows fall left of objects: widen the region leftwards by the widest band
-                c0 = max(0, c0 - int(math.ceil(self.intrinsics.fx_px * nz.projector_baseline_m / 0.3)))
-            blk = z[r0:r1, c0:c1]
-            holes = np.zeros(blk.shape, dtype=bool)
-            if nz.projector_shadow and nz.projector_baseline_m > 0:
-                holes |= _projector_shadow(blk, self.intrinsics.fx_px * nz.projector_baseline_m)
-            if nz.edge_holes and nz.edge_hole_probability > 0:
-                edges = _silhouette(blk, nz.edge_jump_fraction)
-                u = self._pool_slice(blk.size).reshape(blk.shape)
-                holes |= edges & (u < _normal_quantile(nz.edge_hole_probability))
-            blk[holes] = 0.0
-        np.minimum(z, np.float32(2 * nz.max_range_m + 1.0), out=z)  # inf → finite, still out of range
+        if boxes and (nz.projector_shadow or nz.edge_holes):
+            holes = np.zeros(z.shape, dtype=np.uint8)
+            fb = self.intrinsics.fx_px * nz.projector_baseline_m
+            for r0, r1, c0, c1 in boxes:
+                if nz.projector_shadow and fb > 0:
+                    # shadows fall left of an object, up to f·b/z_near pixels wide
+                    near = float(z[r0:r1, c0:c1].min())
+                    s0 = max(0, c0 - int(math.ceil(fb / max(near, 0.05))) - 1)
+                    blk = z[r0:r1, s0:c1]
+                    holes[r0:r1, s0:c1] |= _projector_shadow(blk, fb).view(np.uint8)
+                if nz.edge_holes and nz.edge_hole_probability > 0:
+                    e0, e1, f0, f1 = max(0, r0 - 1), min(z.shape[0], r1 + 1), max(0, c0 - 1), min(z.shape[1], c1 + 1)
+                    blk = z[e0:e1, f0:f1]
+                    u = self._pool_slice(blk.size).reshape(blk.shape)
+                    lose = _silhouette(blk, nz.edge_jump_fraction) & (u < np.float32(_normal_quantile(nz.edge_hole_probability)))
+                    holes[e0:e1, f0:f1] |= lose.view(np.uint8)
+            z[holes.view(bool)] = 0.0
+        mm = np.multiply(z, np.float32(1000.0))
+        np.minimum(mm, np.float32(1000.0 * (2 * nz.max_range_m + 1.0)), out=mm)  # inf → finite, still out of range
         if nz.depth_model != "none" and nz.depth_sigma_mm_per_m2 > 0:
-            n = self._pool_slice(z.size).reshape(z.shape)
-            sigma = nz.depth_sigma_mm_per_m2 * 1e-3
+            n = self._pool_slice(mm.size).reshape(mm.shape)
             if nz.depth_model == "quadratic":
-                z += (z * z) * (n * np.float32(sigma))
+                # σ [mm] = k·z² [m] = k·1e-6·z² [mm]
+                noise = np.multiply(mm, mm)
+                noise *= n
+                noise *= np.float32(nz.depth_sigma_mm_per_m2 * 1e-6)
+                mm += noise
             else:
+                # Gaussian noise on the 11-bit disparity, then whole disparity steps
+                sigma_raw = nz.depth_sigma_mm_per_m2 * 1e-3 / -_RAW_A
                 with np.errstate(divide="ignore"):
-                    raw = (np.float32(1.0) / z - np.float32(_RAW_B)) / np.float32(_RAW_A)
-                raw += n * np.float32(sigma / -_RAW_A)
+                    raw = np.float32(1000.0) / mm
+                raw -= np.float32(_RAW_B)
+                raw *= np.float32(1.0 / _RAW_A)
+                raw += n * np.float32(sigma_raw)
                 np.rint(raw, out=raw)
-                z = (np.float32(1.0) / (raw * np.float32(_RAW_A) + np.float32(_RAW_B))).astype(np.float32)
-                z[~np.isfinite(z) | (z < 0)] = 0.0
+                raw *= np.float32(_RAW_A)
+                raw += np.float32(_RAW_B)
+                with np.errstate(divide="ignore"):
+                    mm = np.float32(1000.0) / raw
+                mm[~(mm > 0)] = 0.0
         if nz.dropout_probability > 0:
-            u = self._pool_slice(z.size).reshape(z.shape)
-            z[u < _normal_quantile(nz.dropout_probability)] = 0.0
-        z[(z < np.float32(nz.min_range_m)) | (z > np.float32(nz.max_range_m))] = 0.0
-        mm = z * np.float32(1000.0)
+            u = self._pool_slice(mm.size).reshape(mm.shape)
+            mm[u < np.float32(_normal_quantile(nz.dropout_probability))] = 0.0
+        # range limits on the measured value, then round to whole millimetres
+        lo = np.nextafter(np.float32(1000.0 * nz.min_range_m), np.float32(0.0))
+        cv2.threshold(mm, float(lo), 0.0, cv2.THRESH_TOZERO, dst=mm)
+        cv2.threshold(mm, 1000.0 * nz.max_range_m, 0.0, cv2.THRESH_TOZERO_INV, dst=mm)
         mm += np.float32(0.5)
         return mm.astype(np.uint16)
 
@@ -697,13 +750,12 @@ def _projector_shadow(z: F32, f_times_b: float) -> BoolA:
 
 
 def _silhouette(z: F32, jump: float) -> BoolA:
-    """Pixels with a 4-neighbour whose depth differs by more than ``jump`` of their own."""
-    zz = np.where(np.isfinite(z) & (z > 0), z, np.float32(1e3))
-    out = np.zeros(z.shape, dtype=bool)
-    dh = np.abs(zz[:, 1:] - zz[:, :-1]) > jump * np.minimum(zz[:, 1:], zz[:, :-1])
-    dv = np.abs(zz[1:, :] - zz[:-1, :]) > jump * np.minimum(zz[1:, :], zz[:-1, :])
-    out[:, 1:] |= dh
-    out[:, :-1] |= dh
-    out[1:, :] |= dv
-    out[:-1, :] |= dv
-    return out
+    """Pixels whose 4-neighbourhood spans a depth jump of more than ``jump`` of its nearest depth
+    (both sides of every silhouette)."""
+    zz = np.where(np.isfinite(z) & (z > 0), z, np.float32(1e3)).astype(np.float32)
+    near = cv2.erode(zz, _CROSS)
+    far = cv2.dilate(zz, _CROSS)
+    return (far - near) > np.float32(jump) * near
+
+
+_CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
