@@ -1,0 +1,252 @@
+"""The Kobuki's USB serial link on asyncio: open, read, write, notice silence, reconnect.
+
+pyserial-asyncio-fast does the I/O: the port is opened and closed in the default executor (both
+can block on USB), reads and writes are non-blocking on the event loop's reader/writer callbacks.
+115200 8N1, no flow control, opened exclusively (a second daemon on the same port fails instead of
+interleaving commands).
+
+The link is *up* while bytes keep arriving.  The Kobuki streams feedback every 20 ms, so no byte
+for ``link_timeout_s`` (0.1 s) means the link is lost: the owner is told first (so it can still
+try to send a stop), then the port is closed and reopened with exponential backoff
+(``backoff_initial_s`` doubling to ``backoff_max_s``; reset once a connection delivers data).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import enum
+import glob
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import serial
+import serial_asyncio_fast
+
+from qbotd.logsetup import get_logger
+
+DEFAULT_DEVICE = "/dev/kobuki"
+
+
+class LinkStatus(enum.Enum):
+    CONNECTING = "connecting"
+    UP = "up"
+    LOST = "lost"
+    CLOSED = "closed"
+
+
+@dataclass(slots=True)
+class LinkInfo:
+    """What status reports about the link."""
+
+    status: LinkStatus = LinkStatus.CONNECTING
+    device: str = ""
+    connects: int = 0
+    losses: int = 0
+    last_error: str = ""
+
+
+def resolve_device(configured: str) -> str:
+    """The configured device, else ``/dev/kobuki``, else the first ``/dev/ttyUSB*``."""
+    if configured:
+        return configured
+    if os.path.exists(DEFAULT_DEVICE):
+        return DEFAULT_DEVICE
+    candidates = sorted(glob.glob("/dev/ttyUSB*"))
+    if candidates:
+        return candidates[0]
+    raise FileNotFoundError(f"no Kobuki found: {DEFAULT_DEVICE} does not exist and there is no /dev/ttyUSB*")
+
+
+DataCallback = Callable[[bytes, float], None]
+"""Called on the event loop with each chunk read and its arrival time (loop clock, s)."""
+StatusCallback = Callable[[LinkStatus], None]
+
+
+class _Protocol(asyncio.Protocol):
+    def __init__(self, link: SerialLink) -> None:
+        self._link = link
+        self.lost = asyncio.Event()
+
+    def data_received(self, data: bytes) -> None:
+        self._link._received(data)
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        if exc is not None:
+            self._link.info.last_error = str(exc)
+        self.lost.set()
+
+
+class SerialLink:
+    """One supervised serial connection; ``start`` then ``write``; ``close`` when done."""
+
+    def __init__(
+        self,
+        device: str,
+        on_data: DataCallback,
+        on_status: StatusCallback,
+        *,
+        baud: int = 115200,
+        link_timeout_s: float = 0.1,
+        first_bytes_timeout_s: float = 0.5,
+        backoff_initial_s: float = 0.05,
+        backoff_max_s: float = 2.0,
+    ) -> None:
+        self._configured = device
+        self._on_data = on_data
+        self._on_status = on_status
+        self._baud = baud
+        self._timeout_s = link_timeout_s
+        self._first_timeout_s = max(first_bytes_timeout_s, link_timeout_s)
+        self._backoff_initial_s = backoff_initial_s
+        self._backoff_max_s = backoff_max_s
+        self._transport: asyncio.Transport | None = None
+        self._protocol: _Protocol | None = None
+        self._task: asyncio.Task[None] | None = None
+        self._last_rx_s: float | None = None
+        self._up = asyncio.Event()
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self.info = LinkInfo(device=device)
+        self._log = get_logger("qbot2.serial")
+
+    @property
+    def status(self) -> LinkStatus:
+        return self.info.status
+
+    async def start(self) -> None:
+        """Start the supervisor (returns at once; see :meth:`wait_up`)."""
+        if self._task is None:
+            self._loop = asyncio.get_running_loop()
+            self._task = asyncio.create_task(self._supervise(), name="qbot2-serial")
+
+    async def wait_up(self, timeout_s: float) -> bool:
+        """Wait until bytes are flowing; False on timeout."""
+        try:
+            await asyncio.wait_for(self._up.wait(), timeout_s)
+        except TimeoutError:
+            return False
+        return True
+
+    def write(self, data: bytes) -> bool:
+        """Queue ``data`` for the wire (non-blocking); False when no port is open."""
+        transport = self._transport
+        if transport is None or transport.is_closing():
+            return False
+        transport.write(data)
+        return True
+
+    async def close(self) -> None:
+        """Stop reconnecting and close the port.  Idempotent."""
+        task, self._task = self._task, None
+        if task is not None:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+        await self._close_transport()
+        self._set_status(LinkStatus.CLOSED)
+
+    # ------------------------------------------------------------------ internals
+
+    def _set_status(self, status: LinkStatus) -> None:
+        if status is self.info.status:
+            return
+        self.info.status = status
+        if status is LinkStatus.UP:
+            self._up.set()
+        else:
+            self._up.clear()
+        self._on_status(status)
+
+    def _received(self, data: bytes) -> None:
+        assert self._loop is not None
+        now = self._loop.time()
+        self._last_rx_s = now
+        if self.info.status is not LinkStatus.UP:
+            self._set_status(LinkStatus.UP)
+        self._on_data(data, now)
+
+    async def _open(self) -> None:
+        device = resolve_device(self._configured)
+        self.info.device = device
+        loop = asyncio.get_running_loop()
+        transport, protocol = await serial_asyncio_fast.create_serial_connection(
+            loop,
+            lambda: _Protocol(self),
+            device,
+            baudrate=self._baud,
+            bytesize=serial.EIGHTBITS,
+            parity=serial.PARITY_NONE,
+            stopbits=serial.STOPBITS_ONE,
+            xonxoff=False,
+            rtscts=False,
+            exclusive=True,
+        )
+        assert isinstance(protocol, _Protocol)
+        self._transport, self._protocol = transport, protocol
+        self.info.connects += 1
+        self._log.info("serial_open", device=device, baud=self._baud)
+
+    async def _close_transport(self) -> None:
+        transport, protocol = self._transport, self._protocol
+        self._transport = self._protocol = None
+        if transport is not None:
+            transport.abort()
+        if protocol is not None:
+            # The port is closed in the executor; wait so a reopen does not race the lock.
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(protocol.lost.wait(), 1.0)
+
+    async def _watch(self, opened_s: float) -> str:
+        """Return why the connection ended: "disconnected", "silent" or "no data"."""
+        assert self._protocol is not None and self._loop is not None
+        lost = self._protocol.lost
+        period = self._timeout_s / 4.0
+        while True:
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(lost.wait(), period)
+            if lost.is_set():
+                return "disconnected"
+            now = self._loop.time()
+            if self._last_rx_s is None:
+                if now - opened_s > self._first_timeout_s:
+                    return "no data"
+            elif now - self._last_rx_s > self._timeout_s:
+                return "silent"
+
+    async def _supervise(self) -> None:
+        backoff = self._backoff_initial_s
+        while True:
+            self._set_status(LinkStatus.CONNECTING if self.info.connects == 0 else LinkStatus.LOST)
+            try:
+                await self._open()
+            except (serial.SerialException, OSError, ValueError) as exc:
+                self.info.last_error = str(exc)
+                self._log.debug("serial_open_failed", device=self.info.device, error=str(exc), retry_s=backoff)
+                await asyncio.sleep(backoff)
+                backoff = min(2.0 * backoff, self._backoff_max_s)
+                continue
+            assert self._loop is not None
+            self._last_rx_s = None
+            reason = await self._watch(self._loop.time())
+            had_data = self._last_rx_s is not None
+            self.info.losses += 1 if had_data else 0
+            self._log.warning("serial_link_lost", device=self.info.device, reason=reason, retry_s=backoff)
+            # Owner first (it may still write a stop), then the port.
+            self._set_status(LinkStatus.LOST)
+            await self._close_transport()
+            if had_data:
+                backoff = self._backoff_initial_s
+            await asyncio.sleep(backoff)
+            backoff = min(2.0 * backoff, self._backoff_max_s)
+
+    def extra(self) -> dict[str, Any]:
+        """Link facts for ``Base.info()``."""
+        return {
+            "link": self.info.status.value,
+            "device": self.info.device,
+            "connects": self.info.connects,
+            "link_losses": self.info.losses,
+            "last_error": self.info.last_error,
+        }
