@@ -137,7 +137,7 @@ class RemoteLink:
     async def snapshot(self, robot: str) -> RobotSnapshot:
         state = await self.client.state(robot)
         self._mark()
-        return RobotSnapshot(state.pose, state.odometry, state.safety, state.battery, 0.0, 0.0, 0.0, 0.0)
+        return RobotSnapshot(state.pose, state.odometry, state.safety, state.battery, *state.command_mps, *state.wheels_mps)
 
     async def view(self, robot: str, mount: CameraMount) -> tuple[Scene, CameraPose]:
         state = await self.client.state(robot, scene=True)

@@ -169,6 +169,8 @@ class WorldServer:
                 odometry=snap.odometry,
                 safety=snap.safety,
                 battery=snap.battery,
+                wheels_mps=(snap.wheel_left_mps, snap.wheel_right_mps),
+                command_mps=(snap.command_left_mps, snap.command_right_mps),
                 scene=world.scene(request.robot) if request.scene else None,
             )
         elif isinstance(request, wire.Step):

@@ -93,6 +93,10 @@ class State(_Msg, frozen=True, tag="state_reply"):
     odometry: Odometry
     safety: SafetyState
     battery: BatteryState
+    wheels_mps: tuple[float, float] = (0.0, 0.0)
+    """Achieved (left, right) rim speeds."""
+    command_mps: tuple[float, float] = (0.0, 0.0)
+    """Commanded (left, right) rim speeds after saturation (zero once the watchdog fired)."""
     scene: Scene | None = None
 
 

@@ -45,6 +45,11 @@ CONTACT_OFF_M = 0.004
 RESOLVE_PASSES = 4
 MAX_EVENTS = 1000
 
+_Contacts = tuple[
+    dict[str, list[tuple[str, str, Contact]]],
+    list[tuple[str, "_Robot", str, "_Robot", Contact]],
+]
+
 
 def battery_percent(voltage_v: float) -> float:
     """Kobuki's estimate: 95·(V − 13.2)/(16.5 − 13.2) + 5, clamped to 0–100 %."""
@@ -324,8 +329,7 @@ class World:
             battery = self.scenario.battery
             effort = 0.5 * (abs(drive.wheels.left_mps) + abs(drive.wheels.right_mps)) / drive.limits.max_wheel_speed_mps
             robot.battery_v -= (battery.idle_drain_v_per_h + battery.motion_drain_v_per_h * effort) * dt / 3600.0
-        self._resolve()
-        self._detect()
+        self._detect(self._resolve())
         for event in self.scenario.events:
             if t_now <= event.t_s < t_next:
                 self._record(event.kind, event.robot, event.side)
@@ -357,32 +361,40 @@ class World:
             out.append((f"distractor{i}", "robot_distractor", disc_disc(pose.x_m, pose.y_m, radius, sphere.x_m, sphere.y_m, sphere.radius_m)))
         return out
 
-    def _pair_contacts(self) -> list[tuple[_Robot, _Robot, Contact]]:
-        robots = list(self._robots.values())
+    def _pair_contacts(self) -> list[tuple[str, _Robot, str, _Robot, Contact]]:
+        items = list(self._robots.items())
         out = []
-        for i, a in enumerate(robots):
-            for b in robots[i + 1 :]:
+        for i, (na, a) in enumerate(items):
+            for nb, b in items[i + 1 :]:
                 pa, pb = a.drive.pose, b.drive.pose
                 contact = disc_disc(pa.x_m, pa.y_m, a.drive.limits.robot_radius_m, pb.x_m, pb.y_m, b.drive.limits.robot_radius_m)
-                out.append((a, b, contact))
+                out.append((na, a, nb, b, contact))
         return out
+
+    def _contacts(self) -> _Contacts:
+        return {name: self._static_contacts(robot) for name, robot in self._robots.items()}, self._pair_contacts()
 
     @staticmethod
     def _push(robot: _Robot, dx: float, dy: float) -> None:
         pose = robot.drive.pose
         robot.drive.pose = Pose2D(pose.x_m + dx, pose.y_m + dy, pose.theta_rad)
 
-    def _resolve(self) -> None:
-        """Push overlapping bodies apart (static obstacles take none of the push)."""
+    def _resolve(self) -> _Contacts:
+        """Push overlapping bodies apart (static obstacles take none of the push).
+
+        Returns the contacts of the resolved configuration (reused by ``_detect``).
+        """
         for _ in range(RESOLVE_PASSES):
+            static, pairs = self._contacts()
             moved = False
-            for robot in self._robots.values():
-                for _, _, c in self._static_contacts(robot):
+            for name, contacts in static.items():
+                robot = self._robots[name]
+                for _, _, c in contacts:
                     if c.depth_m > 0.0:
                         self.max_penetration_m = max(self.max_penetration_m, c.depth_m)
                         self._push(robot, c.nx * c.depth_m, c.ny * c.depth_m)
                         moved = True
-            for a, b, c in self._pair_contacts():
+            for _, a, _, b, c in pairs:
                 if c.depth_m > 0.0:
                     self.max_penetration_m = max(self.max_penetration_m, c.depth_m)
                     half = 0.5 * c.depth_m
@@ -390,7 +402,8 @@ class World:
                     self._push(b, -c.nx * half, -c.ny * half)
                     moved = True
             if not moved:
-                break
+                return static, pairs
+        return self._contacts()
 
     def _touch(self, robot: _Robot, name: str, key: str, kind: str, other: str, contact: Contact) -> None:
         active = key in robot.contacts
@@ -401,18 +414,16 @@ class World:
         elif active:
             del robot.contacts[key]
 
-    def _detect(self) -> None:
-        names = {id(robot): name for name, robot in self._robots.items()}
-        for name, robot in self._robots.items():
-            for key, kind, contact in self._static_contacts(robot):
+    def _detect(self, contacts: _Contacts) -> None:
+        static, pairs = contacts
+        for name, robot_contacts in static.items():
+            robot = self._robots[name]
+            for key, kind, contact in robot_contacts:
                 self._touch(robot, name, key, kind, key, contact)
-        for a, b, c in self._pair_contacts():
-            na, nb = names[id(a)], names[id(b)]
+        for na, a, nb, b, c in pairs:
             self._touch(a, na, f"robot:{nb}", "robot_robot", nb, c)
             # The same contact seen from b: normal reversed; counted once (from a).
-            was_active = f"robot:{na}" in b.contacts
-            mirrored = Contact(c.depth_m, -c.nx, -c.ny)
             if f"robot:{nb}" in a.contacts:
-                b.contacts[f"robot:{na}"] = ("robot_robot", mirrored)
-            elif was_active:
-                del b.contacts[f"robot:{na}"]
+                b.contacts[f"robot:{na}"] = ("robot_robot", Contact(c.depth_m, -c.nx, -c.ny))
+            else:
+                b.contacts.pop(f"robot:{na}", None)

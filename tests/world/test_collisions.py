@@ -6,6 +6,8 @@ import math
 from collections.abc import Callable
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from qbotd.world.world import World
 from tests.world.helpers import scenario
@@ -118,3 +120,35 @@ def test_chamber_wall_holds_the_robot_inside() -> None:
     run(world, {"qbot1": (0.5, 0.3)}, 8.0, lambda w: radii.append(math.hypot(w.pose("qbot1").x_m, w.pose("qbot1").y_m)))
     assert max(radii) <= 2.0 - R + 1e-9
     assert world.counters["robot_wall"] >= 1
+
+
+@settings(max_examples=30, deadline=None, derandomize=True)
+@given(
+    starts=st.lists(st.tuples(st.floats(-2.5, 2.5), st.floats(-2.5, 2.5), st.floats(-180, 180)), min_size=2, max_size=4),
+    commands=st.lists(st.tuples(st.floats(-0.7, 0.7), st.floats(-3.0, 3.0)), min_size=4, max_size=4),
+)
+def test_nothing_ever_passes_through_anything(starts: list[tuple[float, float, float]], commands: list[tuple[float, float]]) -> None:
+    robots = []
+    for x, y, th in starts:  # place only non-overlapping robots
+        if all(math.hypot(x - r["x_m"], y - r["y_m"]) > 2 * R + 0.01 for r in robots):
+            robots.append({"name": f"r{len(robots)}", "x_m": x, "y_m": y, "theta_deg": th})
+    world = World(scenario(
+        room=ROOM,
+        robots=robots,
+        boxes=[{"x_m": 0.0, "y_m": 0.0, "size_x_m": 0.3, "size_y_m": 0.6, "yaw_deg": 20.0}],
+        target={"motion": {"kind": "line", "x_m": 1.0, "y_m": 2.7, "heading_deg": -60.0, "speed_mps": 0.7}},
+    ))
+    for r in robots:  # skip robots that start inside the box or on the ball
+        p = (r["x_m"], r["y_m"])
+        if abs(p[0]) < 0.6 and abs(p[1]) < 0.6 or math.hypot(p[0] - 1.0, p[1] - 2.7) < 0.4:
+            return
+    plan = {r["name"]: commands[i] for i, r in enumerate(robots)}
+
+    def check(w: World) -> None:
+        poses = [w.pose(r["name"]) for r in robots]
+        for i, p in enumerate(poses):
+            assert -3.0 + R - 1e-6 <= p.x_m <= 3.0 - R + 1e-6 and -3.0 + R - 1e-6 <= p.y_m <= 3.0 - R + 1e-6
+            for q in poses[i + 1 :]:
+                assert p.distance_to(q) >= 2 * R - 1e-6
+    run(world, plan, 3.0, check)
+    assert world.max_penetration_m < 0.02

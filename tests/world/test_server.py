@@ -199,3 +199,27 @@ def test_world_cli_bind_failure_is_one_line() -> None:
     assert result.returncode == 1
     assert result.stderr.strip().startswith("qbotd: error: world: cannot bind nonsense://x")
     assert len(result.stderr.strip().splitlines()) == 1
+
+
+async def test_remote_camera_waits_for_lockstep_ticks(lockstep_server: WorldServer) -> None:
+    config = load_robot_config(None, [("robot.id", "qbot1"), ("fake.world_endpoint", lockstep_server.endpoint), ("camera.rate_hz", 10.0)])
+    driver = FakeDriver(config)
+    await driver.start()
+    assert driver.camera is not None
+    controller = WorldClient(lockstep_server.endpoint)
+    frame_task = asyncio.create_task(driver.camera.read_frame())
+    await asyncio.sleep(0.2)
+    assert not frame_task.done()  # world time stands still: no tick, no frame
+    while not frame_task.done():
+        await controller.step(0.025)
+        await asyncio.sleep(0.01)
+    frame = frame_task.result()
+    assert frame.stamp_s == pytest.approx(0.1, abs=0.026) and frame.seq == 1
+    yellow = (frame.rgb[..., 0] >= 150) & (frame.rgb[..., 1] >= 120) & (frame.rgb[..., 2] <= 90)
+    assert yellow.sum() > 100  # rendered locally from the served scene: the ball ahead of qbot1
+    await driver.base.set_velocity(0.3, 0.0)
+    await controller.step(0.1)
+    state = await controller.state("qbot1")
+    assert state.command_mps[0] == pytest.approx(0.3) and 0.0 < state.wheels_mps[0] <= 0.3
+    controller.close()
+    await driver.close()
