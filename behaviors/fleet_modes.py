@@ -1,0 +1,254 @@
+"""What the fleet modes do: ``encircle`` and ``formation`` as pure behaviors.
+
+One control step: extrapolate every peer's last published pose by its message age (stamps are on
+the fleet clock), compute the nominal single-integrator velocity of this robot's point ahead from
+the law (:mod:`behaviors.encircle` or :mod:`behaviors.formation`), add a small gaze term that turns
+the camera toward the estimated target, filter the result through the safety layer
+(:mod:`behaviors.barrier`: neighbours and the target as constraints, wheel limits inside the same
+QP) and map it to (v, ω).  Without a fresh shared estimate for ``estimate_grace_s`` the robot stops
+and asks for ``detection`` (encircle), or keeps the formation without an anchor (formation).
+
+No I/O and no clock reads: the caller passes the time, the pose, the peers and the estimate.
+:class:`FleetBehavior` adapts this to the daemon's ``Behavior`` protocol (``step(ModeContext)``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+from typing import Literal
+
+from qbotd.behaviors.barrier import Obstacle, SafetyParams, point_ahead, safe_unicycle_command
+from qbotd.behaviors.encircle import EncircleParams, encircle_velocity
+from qbotd.behaviors.formation import FormationParams, formation_velocity
+from qbotd.behaviors.commands import STOP, VelocityCommand
+from qbotd.config.fleet import EncircleSection, FormationSection
+from qbotd.drivers.contracts import DriverLimits
+from qbotd.geometry import Pose2D, wrap_angle
+
+FleetKind = Literal["encircle", "formation"]
+
+
+@dataclass(frozen=True, slots=True)
+class PeerView:
+    """A peer's last published state (world frame) and its stamp on the fleet clock."""
+
+    robot_id: str
+    stamp_s: float
+    x_m: float
+    y_m: float
+    theta_rad: float
+    linear_mps: float = 0.0
+    angular_radps: float = 0.0
+    point_ahead_m: float = 0.0
+    """The signed distance of the point this peer's safety layer controls."""
+    mode: str = ""
+
+    def at(self, t_s: float, max_extrapolation_s: float = 0.5) -> tuple[float, float, float]:
+        """The pose carried forward to ``t_s`` with the published (v, ω) (capped horizon)."""
+        dt = min(max(0.0, t_s - self.stamp_s), max_extrapolation_s)
+        th = self.theta_rad + 0.5 * self.angular_radps * dt
+        return (
+            self.x_m + self.linear_mps * math.cos(th) * dt,
+            self.y_m + self.linear_mps * math.sin(th) * dt,
+            wrap_angle(self.theta_rad + self.angular_radps * dt),
+        )
+
+    def point_at(self, t_s: float) -> tuple[float, float]:
+        """The peer's controlled point carried forward to ``t_s``."""
+        x, y, th = self.at(t_s)
+        return point_ahead(x, y, th, self.point_ahead_m)
+
+
+@dataclass(frozen=True, slots=True)
+class EstimateView:
+    """The shared target estimate as the fleet modes need it."""
+
+    stamp_s: float
+    x_m: float
+    y_m: float
+    vx_mps: float = 0.0
+    vy_mps: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class FleetSettings:
+    encircle: EncircleParams = EncircleParams()
+    formation: FormationParams = FormationParams()
+    safety: SafetyParams = SafetyParams()
+    gaze_gain: float = 1.2
+    """Turn toward the estimated target (1/s on the bearing), blended out at speed."""
+    estimate_grace_s: float = 1.0
+    """Without a fresh estimate for this long, encircle asks for detection."""
+    estimate_max_age_s: float = 1.0
+    allow_reverse: bool = True
+    min_dwell_s: float = 3.0
+    """Keep a driving direction at least this long (each switch costs a half turn)."""
+    """Drive backward when the target is behind the direction of travel (camera faces it)."""
+
+
+@dataclass(frozen=True, slots=True)
+class FleetInputs:
+    robot_id: str
+    now_s: float
+    pose: Pose2D
+    peers: Sequence[PeerView]
+    estimate: EstimateView | None
+
+
+@dataclass(frozen=True, slots=True)
+class FleetOutput:
+    command: VelocityCommand
+    u_nominal: tuple[float, float] = (0.0, 0.0)
+    u_safe: tuple[float, float] = (0.0, 0.0)
+    barrier_active: bool = False
+    feasible: bool = True
+    fallback: str | None = None
+    """A mode to request and why, e.g. ``"detection"`` when the shared estimate is lost."""
+    cause: str = ""
+
+
+class FleetController:
+    """The same law on every robot: one instance per robot, ``step`` every control period."""
+
+    def __init__(self, kind: FleetKind, settings: FleetSettings = FleetSettings()) -> None:
+        self.kind = kind
+        self.settings = settings
+        self._estimate_seen_s = -math.inf
+        self._started_s: float | None = None
+        self.reverse = False
+        self.switches = 0
+        self._switched_s = -math.inf
+
+    @property
+    def point_ahead_m(self) -> float:
+        """The signed d this robot controls now (publish it: peers' barriers need it)."""
+        d = abs(self.settings.safety.point_ahead_m)
+        return -d if self.reverse else d
+
+    def _choose_direction(
+        self, now_s: float, pose: Pose2D, u: tuple[float, float], est: EstimateView | None, others: list[tuple[float, float]]
+    ) -> None:
+        """Drive in reverse when the target is behind the direction of travel, so the camera
+        (which looks forward) faces it; switch only where the new point is inside the safe set,
+        so the barrier's invariant survives the jump of the controlled point."""
+        if est is None or math.hypot(*u) < 0.05 or not (self.settings.allow_reverse or self.reverse):
+            return
+        heading_of_travel = math.atan2(u[1], u[0])
+        to_target = math.atan2(est.y_m - pose.y_m, est.x_m - pose.x_m)
+        behind = abs(wrap_angle(to_target - heading_of_travel)) > math.radians(100 if self.reverse else 110)
+        ahead = abs(wrap_angle(to_target - heading_of_travel)) < math.radians(80 if not self.reverse else 70)
+        want = True if behind else False if ahead else self.reverse
+        if want == self.reverse or now_s - self._switched_s < self.settings.min_dwell_s:
+            return
+        d = abs(self.settings.safety.point_ahead_m) * (-1.0 if want else 1.0)
+        new = point_ahead(pose.x_m, pose.y_m, pose.theta_rad, d)
+        sp = self.settings.safety
+        if any(math.dist(new, o) < sp.pair_distance_m for o in others):
+            return
+        if math.dist(new, (est.x_m, est.y_m)) < sp.obstacle_distance_m:
+            return
+        self.reverse = want
+        self.switches += 1
+        self._switched_s = now_s
+
+    def _fresh(self, inputs: FleetInputs) -> EstimateView | None:
+        est = inputs.estimate
+        if est is None or inputs.now_s - est.stamp_s > self.settings.estimate_max_age_s:
+            return None
+        return est
+
+    def step(self, inputs: FleetInputs) -> FleetOutput:
+        s = self.settings
+        if self._started_s is None:
+            self._started_s = inputs.now_s
+        est = self._fresh(inputs)
+        if est is not None:
+            self._estimate_seen_s = inputs.now_s
+        elif self.kind == "encircle":
+            since = max(self._estimate_seen_s, self._started_s)
+            if inputs.now_s - since > s.estimate_grace_s:
+                return FleetOutput(STOP, fallback="detection", cause="shared target estimate lost")
+            return FleetOutput(STOP)
+        pose = inputs.pose
+        peer_points = [p.point_at(inputs.now_s) for p in inputs.peers]
+        peer_centres = [p.at(inputs.now_s)[:2] for p in inputs.peers]
+        u = self._nominal(inputs, pose, est, peer_centres)
+        self._choose_direction(inputs.now_s, pose, u, est, peer_points)
+        d = self.point_ahead_m
+        safety = replace(s.safety, point_ahead_m=d)
+        own = point_ahead(pose.x_m, pose.y_m, pose.theta_rad, d)
+        peer_centres = [p.at(inputs.now_s)[:2] for p in inputs.peers]
+        if est is not None:
+            u = self._add_gaze(pose, u, est)
+        obstacles = [] if est is None else [Obstacle(est.x_m, est.y_m, est.vx_mps, est.vy_mps)]
+        safe = safe_unicycle_command((pose.x_m, pose.y_m, pose.theta_rad), u, peer_points, obstacles, safety)
+        command = VelocityCommand(safe.linear_mps, safe.angular_radps)
+        return FleetOutput(command, u, safe.u, safe.modified, safe.feasible)
+
+    def _nominal(
+        self,
+        inputs: FleetInputs,
+        pose: Pose2D,
+        est: EstimateView | None,
+        peer_points: list[tuple[float, float]],
+    ) -> tuple[float, float]:
+        """The law evaluated at the robot centres (so the centres settle on the shape), applied
+        as the velocity of the controlled point."""
+        s = self.settings
+        own = (pose.x_m, pose.y_m)
+        if self.kind == "encircle":
+            assert est is not None
+            target = (est.x_m, est.y_m)
+            return encircle_velocity(own, peer_points, target, (est.vx_mps, est.vy_mps), s.encircle)
+        else:
+            positions = {p.robot_id: pt for p, pt in zip(inputs.peers, peer_points)}
+            positions[inputs.robot_id] = own
+            anchor = None if est is None else (est.x_m, est.y_m)
+            vel = (0.0, 0.0) if est is None else (est.vx_mps, est.vy_mps)
+            u = formation_velocity(inputs.robot_id, positions, s.formation, anchor, vel)
+        return u
+
+    def _add_gaze(self, pose: Pose2D, u: tuple[float, float], est: EstimateView) -> tuple[float, float]:
+        """Rotate the point ahead toward the target when the law asks for little motion.
+
+        A turn in place at rate ω moves the point ahead at d·ω sideways, so the term is a
+        velocity like any other and goes through the same safety filter.
+        """
+        bx, by = pose.to_body(est.x_m, est.y_m)
+        bearing = math.atan2(by, bx)
+        speed = math.hypot(*u)
+        blend = max(0.0, 1.0 - speed / max(self.settings.encircle.max_speed_mps, 1e-6))
+        w = self.settings.gaze_gain * blend * math.sin(bearing)
+        side = self.point_ahead_m * w
+        return u[0] - math.sin(pose.theta_rad) * side, u[1] + math.cos(pose.theta_rad) * side
+
+
+def settings_from_config(
+    encircle: EncircleSection,
+    formation: FormationSection,
+    limits: DriverLimits,
+    max_linear_mps: float | None = None,
+) -> FleetSettings:
+    """Build :class:`FleetSettings` from ``fleet.toml``'s ``[encircle]``/``[formation]`` tables."""
+    wheel = min(limits.max_wheel_speed_mps, max_linear_mps or limits.max_wheel_speed_mps)
+    speed = 0.9 * wheel
+    return FleetSettings(
+        encircle=EncircleParams(
+            encircle.radius_m, encircle.angular_speed_radps, encircle.radial_gain,
+            encircle.spacing_gain, speed,
+        ),
+        formation=FormationParams(formation.shape, formation.spacing_m, formation.gain, 0.5, speed),
+        safety=SafetyParams(
+            safety_distance_m=encircle.safety_distance_m,
+            target_clearance_m=encircle.target_clearance_m,
+            wheel_base_m=limits.wheel_base_m,
+            max_wheel_speed_mps=wheel,
+            max_angular_speed_radps=limits.max_angular_speed_radps,
+        ),
+    )
+
+
+PeersProvider = Callable[[float], Sequence[PeerView]]
+EstimateProvider = Callable[[float], EstimateView | None]

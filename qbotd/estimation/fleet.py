@@ -1,0 +1,108 @@
+"""What one robot knows about the fleet: its peers' latest states and the shared target estimate.
+
+Pure glue between the mesh (decoded :class:`~qbotd.mesh.schema.State` messages), perception (this
+robot's :class:`~qbotd.perception.observation.TargetObservation`) and the fleet modes
+(:class:`~behaviors.fleet_modes.PeerView`, :class:`~behaviors.fleet_modes.EstimateView`).  The
+daemon's mesh component and ``qbotd sim`` both drive exactly this class.
+
+Each peer's own observation (``State.target``) is fused once — keyed by (peer, observation stamp),
+since a peer republishes its latest observation at the mesh rate until a newer frame replaces it.
+"""
+
+from __future__ import annotations
+
+import math
+
+from qbotd.behaviors.fleet_modes import EstimateView, PeerView
+from qbotd.estimation.target import (
+    FilterSettings,
+    ObservationNoise,
+    TargetEstimate,
+    TargetFilter,
+    WorldObservation,
+    observation_in_world,
+)
+from qbotd.geometry import Pose2D
+from qbotd.mesh.schema import State, TargetReport
+from qbotd.perception.observation import TargetObservation
+
+
+def report_of(obs: WorldObservation) -> TargetReport:
+    return TargetReport(obs.stamp_s, obs.x_m, obs.y_m, obs.var_xx_m2, obs.var_xy_m2, obs.var_yy_m2)
+
+
+def report_of_estimate(est: TargetEstimate) -> TargetReport:
+    return TargetReport(
+        est.stamp_s, est.x_m, est.y_m, est.var_xx_m2, est.var_xy_m2, est.var_yy_m2, est.vx_mps, est.vy_mps
+    )
+
+
+class FleetKnowledge:
+    """Peers (latest state each) plus the target filter fed by own and peers' observations."""
+
+    def __init__(
+        self,
+        robot_id: str,
+        peer_timeout_s: float = 1.0,
+        noise: ObservationNoise = ObservationNoise(),
+        filter_settings: FilterSettings = FilterSettings(),
+    ) -> None:
+        self.robot_id = robot_id
+        self.peer_timeout_s = peer_timeout_s
+        self.noise = noise
+        self.filter = TargetFilter(filter_settings)
+        self.peers: dict[str, tuple[State, float]] = {}
+        self.own_report: TargetReport | None = None
+        self._fused: dict[str, float] = {}
+        self.fused_own = 0
+        self.fused_peer = 0
+
+    def observe(self, pose: Pose2D, obs: TargetObservation) -> WorldObservation | None:
+        """Fuse this robot's own observation (taken at ``pose``); returns it in the world frame."""
+        world = observation_in_world(pose, obs, self.noise, self.robot_id)
+        if world is None:
+            return None
+        if self.filter.update(world):
+            self.fused_own += 1
+        self.own_report = report_of(world)
+        return world
+
+    def on_state(self, state: State, received_s: float) -> None:
+        """Record a peer's state (already validated by the inbox) and fuse its observation."""
+        if state.robot_id == self.robot_id:
+            return
+        self.peers[state.robot_id] = (state, received_s)
+        t = state.target
+        if t is None or state.frame != "world":
+            return
+        if self._fused.get(state.robot_id, -math.inf) >= t.stamp_s:
+            return
+        self._fused[state.robot_id] = t.stamp_s
+        world = WorldObservation(t.stamp_s, t.x_m, t.y_m, t.var_xx_m2, t.var_xy_m2, t.var_yy_m2, state.robot_id)
+        if self.filter.update(world):
+            self.fused_peer += 1
+
+    def forget(self, robot_id: str) -> None:
+        """A peer was lost: drop it (it is no longer on the ring)."""
+        self.peers.pop(robot_id, None)
+
+    def peer_views(self, now_s: float) -> list[PeerView]:
+        """Peers heard within the timeout (``now_s`` on the receiving clock), sorted by id."""
+        out = []
+        for rid in sorted(self.peers):
+            state, heard = self.peers[rid]
+            if now_s - heard <= self.peer_timeout_s and state.frame == "world":
+                out.append(
+                    PeerView(rid, state.stamp_s, state.x_m, state.y_m, state.theta_rad,
+                             state.linear_mps, state.angular_radps, state.point_ahead_m, state.mode)
+                )
+        return out
+
+    def estimate(self, t_s: float) -> TargetEstimate | None:
+        return self.filter.estimate(t_s)
+
+    def estimate_view(self, t_s: float) -> EstimateView | None:
+        est = self.filter.estimate(t_s)
+        if est is None:
+            return None
+        return EstimateView(est.stamp_s, est.x_m, est.y_m, est.vx_mps, est.vy_mps)

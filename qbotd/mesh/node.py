@@ -1,0 +1,373 @@
+"""One robot's mesh node: PUB/SUB state broadcast, ROUTER/DEALER directed messages, CURVE auth.
+
+Sockets (one ``zmq.asyncio.Context`` per node unless one is passed in; used only from the loop):
+
+- PUB binds at this robot's ``pub`` endpoint and sends ``[b"s", State]`` at ``mesh.rate_hz``
+  (latest value, idempotent: a slow joiner simply gets the next one).
+- SUB connects to every peer's ``pub`` endpoint listed in ``fleet.toml``.
+- ROUTER binds at ``router`` and answers :class:`Command` with :class:`Ack`; DEALERs to peers are
+  made on demand by :meth:`MeshNode.send_command`.
+
+Security (``mesh.security = "curve"``): PUB and ROUTER are CURVE servers with this robot's secret
+key; a ZAP handler (``AsyncioAuthenticator``) admits only the fleet's public keys, so a process
+without a fleet key can neither listen nor command.  SUB and DEALER are CURVE clients that know
+each peer's public key, so they only accept a publisher holding that peer's secret key.  A
+command's claimed sender must match the key it was authenticated with.  ``"plain"`` disables all
+of this and must be chosen explicitly in the config.
+
+Nothing received can raise out of the node: every frame goes through :class:`Inbox`, which drops
+and counts.  ``stop`` closes every socket with linger 0, then terminates an owned context.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import random
+from collections.abc import Awaitable, Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import zmq
+import zmq.asyncio
+
+from qbotd.config.fleet import FleetConfig
+from qbotd.logsetup import get_logger
+from qbotd.mesh import keys as keyfiles
+from qbotd.mesh.peers import PeerTable
+from qbotd.mesh.schema import (
+    STATE_TOPIC,
+    VERSION,
+    Ack,
+    Command,
+    Frame,
+    Inbox,
+    State,
+    TargetReport,
+    encode,
+)
+
+ZAP_DOMAIN = "qbotd"
+HARD_MAX_BYTES = 1 << 16
+"""ZMQ_MAXMSGSIZE: beyond this libzmq drops the connection; below it the inbox counts."""
+
+
+@dataclass(frozen=True, slots=True)
+class LocalState:
+    """What this robot reports about itself; the node adds id, boot, seq and version."""
+
+    stamp_s: float
+    x_m: float
+    y_m: float
+    theta_rad: float
+    linear_mps: float = 0.0
+    angular_radps: float = 0.0
+    mode: str = "stopped"
+    point_ahead_m: float = 0.0
+    frame: Frame = "world"
+    target: TargetReport | None = None
+    estimate: TargetReport | None = None
+
+
+StateProvider = Callable[[], LocalState | None]
+StateListener = Callable[[State, float], None]
+CommandHandler = Callable[[Command], Awaitable[Ack] | Ack]
+
+
+@dataclass(slots=True)
+class MeshStats:
+    """Counters for status and telemetry."""
+
+    published: int = 0
+    received: int = 0
+    commands: int = 0
+    events: list[tuple[float, str, str]] = field(default_factory=list)
+
+
+class _FleetKeys:
+    """ZAP credentials provider: admit exactly the fleet's public keys."""
+
+    def __init__(self, allowed: dict[bytes, str]) -> None:
+        self.allowed = allowed
+
+    def callback(self, domain: str, key: bytes) -> bool:
+        return domain == ZAP_DOMAIN and key in self.allowed
+
+
+def _make_authenticator(context: zmq.asyncio.Context, by_key: dict[bytes, str]) -> Any:
+    from zmq.auth.asyncio import AsyncioAuthenticator
+
+    class FleetAuthenticator(AsyncioAuthenticator):
+        def curve_user_id(self, client_public_key: bytes) -> str:
+            from zmq.utils import z85
+
+            return by_key.get(z85.encode(client_public_key), "")
+
+    auth = FleetAuthenticator(context)
+    auth.start()
+    auth.configure_curve_callback(ZAP_DOMAIN, _FleetKeys(by_key))
+    return auth
+
+
+def make_state(local: LocalState, robot_id: str, boot_id: int, seq: int) -> State:
+    """The wire message for ``local`` (the one place a :class:`State` is assembled)."""
+    return State(
+        VERSION, robot_id, boot_id, seq, local.stamp_s, local.frame, local.x_m, local.y_m,
+        local.theta_rad, local.linear_mps, local.angular_radps, local.point_ahead_m, local.mode[:32],
+        local.target, local.estimate,
+    )
+
+
+class MeshNode:
+    """The mesh component of one daemon: ``start``, ``run`` (until cancelled), ``stop``."""
+
+    def __init__(
+        self,
+        robot_id: str,
+        fleet: FleetConfig,
+        *,
+        keys_dir: Path | None = None,
+        clock: Callable[[], float] | None = None,
+        state: StateProvider | None = None,
+        on_command: CommandHandler | None = None,
+        context: zmq.asyncio.Context | None = None,
+        listen_only: bool = False,
+    ) -> None:
+        self.robot_id = robot_id
+        self.fleet = fleet
+        self.listen_only = listen_only
+        self.member = None if listen_only else fleet.member(robot_id)
+        self.curve = fleet.mesh.security == "curve"
+        self._keys_dir = keys_dir or Path(fleet.mesh.keys_dir)
+        self._clock = clock
+        self._state_provider = state
+        self._on_command = on_command
+        self._own_context = context is None
+        self._context = context
+        self.inbox = Inbox(robot_id, fleet.mesh.max_message_bytes)
+        self.command_inbox = Inbox(robot_id, fleet.mesh.max_message_bytes)
+        self.peers = PeerTable(fleet.mesh.peer_timeout_s)
+        self.stats = MeshStats()
+        self.listeners: list[StateListener] = []
+        self.boot_id = random.SystemRandom().getrandbits(62)
+        self._seq = 0
+        self._cmd_seq = 0
+        self._pub: zmq.asyncio.Socket | None = None
+        self._sub: zmq.asyncio.Socket | None = None
+        self._router: zmq.asyncio.Socket | None = None
+        self._dealers: dict[str, zmq.asyncio.Socket] = {}
+        self._auth: Any = None
+        self._pair: keyfiles.KeyPair | None = None
+        self._public: dict[str, bytes] = {}
+        self._log = get_logger("mesh")
+        self._dealer_lock = asyncio.Lock()
+
+    # -- clocks -------------------------------------------------------------------------------
+    def now(self) -> float:
+        """The node's local clock (the running loop's), for liveness and rates."""
+        return asyncio.get_running_loop().time()
+
+    def stamp(self) -> float:
+        """The fleet clock used in message stamps."""
+        return self._clock() if self._clock is not None else self.now()
+
+    # -- lifecycle ----------------------------------------------------------------------------
+    def _secure(self, sock: zmq.asyncio.Socket, server: bool, server_key: bytes | None = None) -> None:
+        sock.setsockopt(zmq.LINGER, 0)
+        sock.setsockopt(zmq.MAXMSGSIZE, HARD_MAX_BYTES)
+        if not self.curve:
+            return
+        assert self._pair is not None
+        sock.curve_secretkey = self._pair.secret
+        sock.curve_publickey = self._pair.public
+        if server:
+            sock.zap_domain = ZAP_DOMAIN.encode()
+            sock.curve_server = True
+        else:
+            assert server_key is not None
+            sock.curve_serverkey = server_key
+
+    async def start(self) -> None:
+        """Load keys, start the ZAP handler, bind PUB/ROUTER, connect SUB to every peer."""
+        if self._context is None:
+            self._context = zmq.asyncio.Context()
+        ctx = self._context
+        if self.curve:
+            self._public = keyfiles.fleet_public_keys(self.fleet, self._keys_dir)
+            self._pair = keyfiles.load_pair(self._keys_dir, self.robot_id)
+            self._auth = _make_authenticator(ctx, {k: rid for rid, k in self._public.items()})
+        try:
+            self._sub = ctx.socket(zmq.SUB)
+            self._sub.setsockopt(zmq.SUBSCRIBE, b"")
+            for member in self.fleet.robots:
+                if member.id == self.robot_id:
+                    continue
+                self._secure(self._sub, server=False, server_key=self._public.get(member.id))
+                self._sub.connect(member.pub)
+            if self.member is not None:
+                self._pub = ctx.socket(zmq.PUB)
+                self._secure(self._pub, server=True)
+                self._pub.bind(self.member.pub)
+                self._router = ctx.socket(zmq.ROUTER)
+                self._secure(self._router, server=True)
+                self._router.setsockopt(zmq.ROUTER_HANDOVER, 1)
+                self._router.bind(self.member.router)
+        except zmq.ZMQError as exc:
+            await self.stop()
+            from qbotd.config.loader import ConfigError
+
+            raise ConfigError(f"mesh: cannot open sockets for {self.robot_id}: {exc}") from None
+        self._log.info("mesh_started", security=self.fleet.mesh.security, peers=len(self.fleet.robots) - 1)
+
+    async def stop(self) -> None:
+        """Close every socket (linger 0), stop the authenticator, terminate an owned context."""
+        for sock in [self._pub, self._sub, self._router, *self._dealers.values()]:
+            if sock is not None:
+                sock.close(linger=0)
+        self._pub = self._sub = self._router = None
+        self._dealers.clear()
+        if self._auth is not None:
+            self._auth.stop()
+            self._auth = None
+        if self._own_context and self._context is not None:
+            self._context.term()
+            self._context = None
+
+    async def run(self) -> None:
+        """Publish, receive, answer and sweep until cancelled."""
+        tasks = [self._receive_states(), self._sweep()]
+        if self._pub is not None:
+            tasks.append(self._publish_loop())
+        if self._router is not None:
+            tasks.append(self._serve_commands())
+        await asyncio.gather(*tasks)
+
+    # -- state ---------------------------------------------------------------------------------
+    def make_state(self, local: LocalState) -> State:
+        self._seq += 1
+        return make_state(local, self.robot_id, self.boot_id, self._seq)
+
+    async def publish(self, local: LocalState) -> None:
+        """Send one state message now."""
+        if self._pub is None:
+            return
+        await self._pub.send_multipart([STATE_TOPIC, encode(self.make_state(local))])
+        self.stats.published += 1
+
+    async def _publish_loop(self) -> None:
+        period = 1.0 / self.fleet.mesh.rate_hz
+        loop = asyncio.get_running_loop()
+        next_t = loop.time()
+        while True:
+            local = self._state_provider() if self._state_provider is not None else None
+            if local is not None:
+                try:
+                    await self.publish(local)
+                except (zmq.ZMQError, ValueError) as exc:  # a bad local value must not stop the mesh
+                    self._log.warning("publish_failed", error=str(exc))
+            next_t += period
+            now = loop.time()
+            if next_t < now:  # fell behind (suspended): skip, don't burst
+                next_t = now + period
+            await asyncio.sleep(next_t - now)
+
+    def handle_state_frames(self, frames: list[bytes], now_s: float) -> State | None:
+        """Process one received SUB message (also the fuzz tests' entry point)."""
+        if len(frames) != 2 or frames[0] != STATE_TOPIC:
+            self.inbox.dropped["malformed"] += 1
+            return None
+        message = self.inbox.accept(frames[1], expect=State)
+        if not isinstance(message, State):
+            return None
+        if message.robot_id not in {m.id for m in self.fleet.robots}:
+            self.inbox.dropped["unexpected"] += 1
+            return None
+        self.stats.received += 1
+        event = self.peers.heard(message, now_s)
+        if event is not None:
+            self.stats.events.append((now_s, message.robot_id, event))
+            self._log.info(f"peer_{event}", peer=message.robot_id)
+        for listener in self.listeners:
+            listener(message, now_s)
+        return message
+
+    async def _receive_states(self) -> None:
+        assert self._sub is not None
+        while True:
+            frames = await self._sub.recv_multipart()
+            self.handle_state_frames(frames, self.now())
+
+    async def _sweep(self) -> None:
+        interval = min(0.1, self.peers.timeout_s / 4)
+        while True:
+            await asyncio.sleep(interval)
+            now = self.now()
+            for peer_id in self.peers.sweep(now):
+                self.stats.events.append((now, peer_id, "lost"))
+                self.inbox.forget(peer_id)
+                self._log.warning("peer_lost", peer=peer_id, timeout_s=self.peers.timeout_s)
+
+    # -- directed messages ----------------------------------------------------------------------
+    async def _serve_commands(self) -> None:
+        assert self._router is not None
+        while True:
+            frames = await self._router.recv_multipart(copy=False)
+            reply = await self.handle_command_frames(frames)
+            if reply is not None:
+                with contextlib.suppress(zmq.ZMQError):
+                    await self._router.send_multipart([frames[0].bytes, encode(reply)])
+
+    async def handle_command_frames(self, frames: list[zmq.Frame]) -> Ack | None:
+        """Process one ROUTER message ``[identity, payload]``; returns the reply, if any."""
+        if len(frames) != 2:
+            self.command_inbox.dropped["malformed"] += 1
+            return None
+        message = self.command_inbox.accept(frames[1].bytes, expect=Command)
+        if not isinstance(message, Command):
+            return None
+        if self.curve:
+            try:
+                user = str(frames[1].get("User-Id"))
+            except zmq.ZMQError:
+                user = ""
+            if user != message.sender:
+                self.command_inbox.dropped["unexpected"] += 1
+                return Ack(VERSION, self.robot_id, message.seq, False, "sender does not match key")
+        self.stats.commands += 1
+        if message.kind == "ping":
+            return Ack(VERSION, self.robot_id, message.seq, True, "pong")
+        if self._on_command is None:
+            return Ack(VERSION, self.robot_id, message.seq, False, "no command handler")
+        result = self._on_command(message)
+        if not isinstance(result, Ack):
+            result = await result
+        return result
+
+    async def send_command(
+        self, peer_id: str, kind: str, mode: str = "", timeout_s: float = 1.0
+    ) -> Ack | None:
+        """Send a directed command to ``peer_id`` and wait for its :class:`Ack` (``None`` on timeout)."""
+        assert self._context is not None
+        member = self.fleet.member(peer_id)
+        async with self._dealer_lock:
+            dealer = self._dealers.get(peer_id)
+            if dealer is None:
+                dealer = self._context.socket(zmq.DEALER)
+                self._secure(dealer, server=False, server_key=self._public.get(peer_id))
+                dealer.connect(member.router)
+                self._dealers[peer_id] = dealer
+            self._cmd_seq += 1
+            command = Command(VERSION, self.robot_id, self._cmd_seq, self.stamp(), kind, mode)  # type: ignore[arg-type]
+            await dealer.send(encode(command))
+            deadline = self.now() + timeout_s
+            while (remaining := deadline - self.now()) > 0:
+                if not await dealer.poll(remaining * 1000):
+                    break
+                reply = Inbox(self.robot_id, self.fleet.mesh.max_message_bytes).decode(await dealer.recv())
+                if isinstance(reply, Ack) and reply.seq == command.seq:
+                    return reply
+            # An unanswered DEALER keeps its queue: drop it so the next call starts clean.
+            dealer.close(linger=0)
+            del self._dealers[peer_id]
+            return None

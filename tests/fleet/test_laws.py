@@ -1,0 +1,145 @@
+"""Control laws: the 2-D QP against scipy, the barrier invariant, encirclement and formation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.optimize import minimize
+
+from qbotd.behaviors.barrier import (
+    Obstacle,
+    SafetyParams,
+    actuator_constraints,
+    point_ahead,
+    safe_unicycle_command,
+    solve_qp_2d,
+    to_unicycle,
+)
+from qbotd.behaviors.encircle import EncircleParams, encircle_velocity, ring_gaps, spacing_errors_rad
+from qbotd.behaviors.formation import FormationParams, formation_velocity, offsets
+from qbotd.world.kinematics import body_to_wheels
+
+finite = st.floats(-3, 3, allow_nan=False)
+
+
+@settings(max_examples=80, deadline=None)
+@given(u=st.tuples(finite, finite), rows=st.lists(st.tuples(finite, finite, st.floats(0.01, 2)), min_size=1, max_size=8))
+def test_qp_matches_scipy_on_problems_that_contain_zero(u: tuple[float, float], rows: list[tuple[float, float, float]]) -> None:
+    a = np.array([[r[0], r[1]] for r in rows])
+    b = np.array([r[2] for r in rows])
+    sol, feasible = solve_qp_2d(u, a, b)
+    assert feasible  # b > 0: u = 0 is always feasible
+    assert np.all(a @ np.array(sol) <= b + 1e-6)
+    ref = minimize(lambda x: float(np.sum((x - np.array(u)) ** 2)), np.zeros(2), method="SLSQP",
+                   constraints=[{"type": "ineq", "fun": lambda x: b - a @ x}], options={"ftol": 1e-12})
+    assert float(np.sum((np.array(sol) - u) ** 2)) <= float(np.sum((ref.x - u) ** 2)) + 1e-6
+
+
+def test_qp_reports_infeasible() -> None:
+    a = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    b = np.array([-1.0, -1.0])  # x <= -1 and x >= 1
+    assert solve_qp_2d((0.0, 0.0), a, b) == ((0.0, 0.0), False)
+
+
+def test_point_ahead_mapping_is_exact_single_integrator() -> None:
+    theta, d = 0.7, 0.1
+    u = (0.2, -0.15)
+    v, w = to_unicycle(theta, u, d)
+    # d/dt [x + d cos θ, y + d sin θ] = [v cos θ − d ω sin θ, v sin θ + d ω cos θ]
+    got = (v * math.cos(theta) - d * w * math.sin(theta), v * math.sin(theta) + d * w * math.cos(theta))
+    assert got == pytest.approx(u)
+
+
+@settings(max_examples=60, deadline=None)
+@given(theta=st.floats(-math.pi, math.pi), u=st.tuples(finite, finite))
+def test_safe_command_respects_wheel_limits(theta: float, u: tuple[float, float]) -> None:
+    p = SafetyParams()
+    cmd = safe_unicycle_command((0.0, 0.0, theta), u, [], [], p)
+    left, right = body_to_wheels(cmd.linear_mps, cmd.angular_radps, p.wheel_base_m)
+    assert max(abs(left), abs(right)) <= p.max_wheel_speed_mps + 1e-6
+    assert abs(cmd.angular_radps) <= p.max_angular_speed_radps + 1e-6
+    a, b = actuator_constraints(theta, p)
+    assert np.all(a @ np.array(cmd.u) <= b + 1e-6)
+
+
+def _rollout(seed: int, n: int, steps: int, dt: float = 0.02) -> float:
+    """Unicycles driven straight at each other through the safety layer; returns min distance."""
+    rng = np.random.default_rng(seed)
+    p = SafetyParams()
+    poses = [(float(x), float(y), float(t)) for x, y, t in zip(rng.uniform(-2, 2, n), rng.uniform(-2, 2, n), rng.uniform(-3, 3, n))]
+    # spread the start so nobody begins inside the safety set
+    poses = [(2.0 * math.cos(2 * math.pi * k / n), 2.0 * math.sin(2 * math.pi * k / n), poses[k][2]) for k in range(n)]
+    goals = [(-x, -y) for x, y, _ in poses]  # everyone wants to cross the centre
+    ball = Obstacle(0.3, -0.2, 0.0, 0.0)
+    worst = math.inf
+    for _ in range(steps):
+        new = []
+        for i, (x, y, th) in enumerate(poses):
+            px, py = point_ahead(x, y, th, p.point_ahead_m)
+            u_nom = (goals[i][0] - px, goals[i][1] - py)
+            others = [point_ahead(ox, oy, oth, p.point_ahead_m) for ox, oy, oth in poses[:i] + poses[i + 1 :]]
+            cmd = safe_unicycle_command((x, y, th), u_nom, others, [ball], p)
+            new.append((x + cmd.linear_mps * math.cos(th) * dt, y + cmd.linear_mps * math.sin(th) * dt, th + cmd.angular_radps * dt))
+        poses = new
+        for i in range(n):
+            assert math.hypot(poses[i][0] - ball.x_m, poses[i][1] - ball.y_m) >= p.target_clearance_m - 1e-3
+            for j in range(i):
+                worst = min(worst, math.hypot(poses[i][0] - poses[j][0], poses[i][1] - poses[j][1]))
+    return worst
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_barrier_keeps_crossing_robots_apart(seed: int) -> None:
+    assert _rollout(seed, 5, 300) >= SafetyParams().safety_distance_m
+
+
+def test_without_barrier_the_same_scenario_collides() -> None:
+    """The scenario above is a real test: the nominal commands alone bring robots together."""
+    n, dt = 5, 0.02
+    pts = [np.array([2.0 * math.cos(2 * math.pi * k / n), 2.0 * math.sin(2 * math.pi * k / n)]) for k in range(n)]
+    goals = [-q for q in pts]
+    worst = math.inf
+    for _ in range(300):
+        pts = [q + dt * np.clip(g - q, -0.5, 0.5) for q, g in zip(pts, goals)]
+        worst = min(worst, min(float(np.linalg.norm(pts[i] - pts[j])) for i in range(n) for j in range(i)))
+    assert worst < 0.2
+
+
+def test_ring_gaps() -> None:
+    assert ring_gaps(0.0, []) == (2 * math.pi, 2 * math.pi)
+    ahead, behind = ring_gaps(0.0, [math.pi / 2, -math.pi / 4])
+    assert ahead == pytest.approx(math.pi / 2) and behind == pytest.approx(math.pi / 4)
+
+
+@pytest.mark.parametrize("n", [2, 3, 5])
+def test_encirclement_converges_to_equal_spacing(n: int) -> None:
+    rng = np.random.default_rng(n)
+    target = (0.5, -0.3)
+    pts = [(target[0] + float(r) * math.cos(a), target[1] + float(r) * math.sin(a))
+           for r, a in zip(rng.uniform(0.5, 2.5, n), rng.uniform(-0.5, 0.5, n))]  # bunched on one side
+    p = EncircleParams(radius_m=1.0, angular_speed_radps=0.2)
+    for _ in range(3000):
+        pts = [(q[0] + 0.01 * u[0], q[1] + 0.01 * u[1]) for q, u in
+               ((q, encircle_velocity(q, pts[:i] + pts[i + 1 :], target, (0.0, 0.0), p)) for i, q in enumerate(pts))]
+    for q in pts:
+        assert math.hypot(q[0] - target[0], q[1] - target[1]) == pytest.approx(1.0, abs=0.03)
+    assert max(spacing_errors_rad(target, pts)) < math.radians(2)
+
+
+def test_formation_reaches_shape_around_anchor() -> None:
+    p = FormationParams(shape="triangle", spacing_m=0.8)
+    pos = {"a": (0.0, 0.0), "b": (2.0, 1.0), "c": (-1.0, 3.0)}
+    anchor = (1.0, 1.0)
+    for _ in range(3000):
+        pos = {k: (v[0] + 0.01 * u[0], v[1] + 0.01 * u[1]) for k, v in pos.items()
+               for u in [formation_velocity(k, pos, p, anchor)]}
+    slots = offsets("triangle", 3, 0.8)
+    for k, rid in enumerate(sorted(pos)):
+        assert pos[rid][0] == pytest.approx(anchor[0] + slots[k][0], abs=0.02)
+        assert pos[rid][1] == pytest.approx(anchor[1] + slots[k][1], abs=0.02)
+    d = [math.dist(pos["a"], pos["b"]), math.dist(pos["b"], pos["c"]), math.dist(pos["a"], pos["c"])]
+    assert d == pytest.approx([0.8, 0.8, 0.8], abs=0.03)
