@@ -150,11 +150,14 @@ class ThreadedFoxgloveSink:
             if rgb.ndim != 3 or rgb.shape[2] != 3 or (depth_mm is not None and depth_mm.shape != rgb.shape[:2]):
                 raise ValueError(f"expected H×W×3 RGB (and H×W depth), got {rgb.shape}")
             due = self._next_image_s.get(topic, -float("inf"))
-            if stamp_s < due and stamp_s >= due - 2.0 / self.images.rate_hz:
+            period_s = 1.0 / self.images.rate_hz
+            # 1 % slack so 30 Hz frames decimate evenly despite float stamps; a clock that jumps
+            # back by more than two periods (a new run on the same sink) starts over
+            if due - 0.01 * period_s > stamp_s >= due - 2.0 * period_s:
                 with self._stats_lock:
                     self._stats.skipped_images += 1
                 return
-            self._next_image_s[topic] = stamp_s + 1.0 / self.images.rate_hz
+            self._next_image_s[topic] = stamp_s + period_s
             frame = _Frame(
                 topic,
                 float(stamp_s),
