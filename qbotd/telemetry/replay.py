@@ -120,7 +120,7 @@ def replay(
                 report.errors += 1
                 report.diffs.append(FrameDiff(rid, msg.stamp_s, "error", detail="undecodable image"))
                 continue
-            rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+            rgb = np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), dtype=np.uint8)
             depth_msg = depth_by_time.get(msg.log_time_ns)
             depth = None
             if depth_msg is not None:

@@ -95,7 +95,7 @@ class FleetWorkload:
         frame_hz: float = 15.0,
         perceive: Perceive | None = None,
         images: bool = True,
-        on_step: Callable[[float], None] | None = None,
+        on_step: Callable[[float], object] | None = None,
     ) -> WorkloadStats:
         steps = int(round(duration_s * rate_hz))
         frame_every = max(1, int(round(rate_hz / frame_hz)))
