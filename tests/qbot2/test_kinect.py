@@ -1,0 +1,197 @@
+"""The real Kinect driver through the real ``freenect`` module, replaying fakenect recordings.
+
+Each test runs a subprocess with ``LD_PRELOAD`` = Debian's fakenect and ``FAKENECT_PATH`` = a
+recording written by :func:`qbotd.world.fakenect.write_recording` from frames of the synthetic
+Kinect renderer, so the production code path (import, sync API in a thread, depth conversion,
+latest-value slot, fault detection) runs unchanged.  Skipped with the reason when libfreenect or
+the binding is missing (CI installs libfreenect-dev + libusb-1.0-0-dev and ``qbotd[kinect]``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from qbotd.camera_model import CameraIntrinsics, CameraMount
+from qbotd.geometry import Pose2D
+from qbotd.world.fakenect import write_recording
+
+FAKENECT_LIB = Path("/usr/lib/x86_64-linux-gnu/fakenect/libfreenect.so")
+BALL = (2.0, 0.3)  # robot frame, metres
+BALL_RADIUS_M = 0.12
+
+
+def _freenect_importable() -> bool:
+    probe = "import sys, os; sys.setdlopenflags(os.RTLD_LAZY | os.RTLD_GLOBAL); import freenect"
+    env = {**os.environ, "LD_PRELOAD": str(FAKENECT_LIB), "FAKENECT_PATH": "/nonexistent"}
+    return subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, timeout=30).returncode == 0
+
+
+needs_fakenect = pytest.mark.skipif(
+    not FAKENECT_LIB.exists(), reason=f"{FAKENECT_LIB} missing: apt-get install libfreenect-dev libusb-1.0-0-dev"
+)
+
+
+@pytest.fixture(scope="module")
+def freenect_ok() -> None:
+    if not _freenect_importable():
+        pytest.skip("python binding 'freenect' not installed: pip install 'qbotd[kinect]' (needs libfreenect-dev)")
+
+
+def ball_frames(n: int) -> list[tuple[np.ndarray[Any, Any], np.ndarray[Any, Any]]]:
+    from qbotd.world.render import KinectNoise, Renderer
+    from qbotd.world.scene import CameraPose, RectRoom, Scene, Sphere
+
+    scene = Scene(
+        spheres=(Sphere(BALL[0], BALL[1], BALL_RADIUS_M, BALL_RADIUS_M, (235, 205, 30), is_target=True),),
+        room=RectRoom(-3.0, -3.0, 5.0, 3.0),
+    )
+    renderer = Renderer(CameraIntrinsics(), KinectNoise.ideal())
+    rgb, depth = renderer.render(scene, CameraPose(Pose2D()))
+    return [(rgb, depth)] * n
+
+
+SCRIPT = textwrap.dedent(
+    """
+    import asyncio, json, os, sys, time
+    from qbotd.drivers.qbot2.kinect import CameraFault, KinectCamera
+
+    async def main():
+        want = int(sys.argv[1])
+        cam = KinectCamera(frame_timeout_s=0.5)
+        await cam.start()
+        frames = []
+        for _ in range(want):
+            frames.append(await cam.read_frame())
+        result = {"seqs": [f.seq for f in frames], "depth_mode": cam.depth_mode}
+        if frames:
+            result.update(shape_rgb=list(frames[-1].rgb.shape), shape_depth=list(frames[-1].depth_mm.shape),
+                          dtype_depth=str(frames[-1].depth_mm.dtype))
+        if sys.argv[2] == "detect":
+            from qbotd.camera_model import CameraMount
+            from qbotd.perception.pipeline import VisionPipeline
+            from qbotd.perception.settings import VisionSettings
+            obs = VisionPipeline(VisionSettings(), frames[-1].intrinsics, CameraMount()).process(frames[-1]).target
+            result["target"] = {"detected": obs.detected, "bearing_rad": obs.bearing_rad,
+                                "range_m": obs.range_m, "x_m": obs.x_m, "y_m": obs.y_m, "reason": obs.reason}
+        if sys.argv[2] == "depth":
+            result["depth_row"] = frames[-1].depth_mm[240, ::64].tolist()
+            result["depth_top"] = frames[-1].depth_mm[5, ::64].tolist()
+            result["rgb_pixel"] = frames[-1].rgb[240, 320].tolist()
+        if sys.argv[2] == "until_fault":
+            last = time.monotonic()
+            try:
+                while True:
+                    await cam.read_frame()
+                    last = time.monotonic()
+            except CameraFault as exc:
+                result["fault"] = str(exc)
+                result["fault_after_s"] = time.monotonic() - last
+                result["status"] = cam.info()["status"]
+        print("RESULT " + json.dumps(result), flush=True)
+        os._exit(0)  # a capture thread parked inside libfreenect cannot be joined
+
+    asyncio.run(main())
+    """
+)
+
+
+def run_camera(recording: Path | None, *args: str, preload: bool = True, prelude: str = "") -> dict[str, Any]:
+    env = dict(os.environ)
+    if preload:
+        env["LD_PRELOAD"] = str(FAKENECT_LIB)
+        env["FAKENECT_PATH"] = str(recording)
+    else:
+        env.pop("LD_PRELOAD", None)
+    proc = subprocess.run(
+        [sys.executable, "-c", prelude + SCRIPT, *args], env=env, capture_output=True, text=True, timeout=60
+    )
+    lines = [line for line in proc.stdout.splitlines() if line.startswith("RESULT ")]
+    assert proc.returncode == 0 and lines, f"rc={proc.returncode}\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}"
+    result: dict[str, Any] = json.loads(lines[-1][len("RESULT ") :])
+    return result
+
+
+@needs_fakenect
+@pytest.mark.slow
+def test_kinect_driver_on_a_recording_detects_the_ball(tmp_path: Path, freenect_ok: None) -> None:
+    frames = ball_frames(40)
+    write_recording(tmp_path / "rec", frames)
+    result = run_camera(tmp_path / "rec", "8", "detect")
+    assert result["seqs"] == list(range(8))
+    assert result["shape_rgb"] == [480, 640, 3] and result["shape_depth"] == [480, 640]
+    assert result["dtype_depth"] == "uint16" and result["depth_mode"] == "raw11"
+    target = result["target"]
+    assert target["detected"], target["reason"]
+    mount = CameraMount()
+    true_bearing = math.atan2(BALL[1], BALL[0] - mount.forward_m)
+    assert target["bearing_rad"] == pytest.approx(true_bearing, abs=0.02)
+    assert target["x_m"] == pytest.approx(BALL[0], abs=0.1)
+    assert target["y_m"] == pytest.approx(BALL[1], abs=0.05)
+
+
+@needs_fakenect
+def test_frames_stopping_raise_camera_fault(tmp_path: Path, freenect_ok: None) -> None:
+    # Debian's fakenect stops at the end of the recording: the driver must notice within 0.5 s
+    write_recording(tmp_path / "rec", ball_frames(6))
+    result = run_camera(tmp_path / "rec", "3", "until_fault")
+    assert "no frame from the Kinect" in result["fault"]
+    assert 0.45 <= result["fault_after_s"] < 2.0
+    assert result["status"] == "streaming"  # the thread is still waiting, not crashed
+
+
+@needs_fakenect
+def test_depth_comes_back_in_millimetres(tmp_path: Path, freenect_ok: None) -> None:
+    ramp = np.tile(np.linspace(500, 4000, 640).astype(np.uint16), (480, 1))
+    ramp[:10] = 0
+    rgb = np.zeros((480, 640, 3), np.uint8)
+    rgb[..., 0] = 200
+    write_recording(tmp_path / "rec", [(rgb, ramp)] * 10)
+    result = run_camera(tmp_path / "rec", "2", "depth")
+    row = np.array(result["depth_row"], dtype=float)
+    expected = ramp[240, ::64].astype(float)
+    assert np.all(np.abs(row - expected) <= 0.013 * expected + 2)  # 11-bit quantisation
+    assert result["depth_top"] == [0] * len(result["depth_top"])  # no reading stays 0
+    assert result["rgb_pixel"] == [200, 0, 0]  # RGB order kept
+
+
+def test_missing_binding_says_what_to_install() -> None:
+    code = textwrap.dedent(
+        """
+        import asyncio, sys
+        sys.modules["freenect"] = None  # as if the module were not installed
+        from qbotd.drivers.qbot2.kinect import KinectCamera, KinectUnavailable
+        try:
+            asyncio.run(KinectCamera().start())
+        except KinectUnavailable as exc:
+            print("MESSAGE", exc)
+        """
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert "MESSAGE" in proc.stdout, proc.stderr
+    assert "libfreenect-dev" in proc.stdout and "libusb-1.0-0-dev" in proc.stdout
+    assert "qbotd[kinect]" in proc.stdout and "--camera none" in proc.stdout
+
+
+@pytest.mark.skipif(not Path("/usr/lib/x86_64-linux-gnu/libfreenect.so.0.5").exists(), reason="libfreenect0.5 not installed")
+def test_no_kinect_plugged_in_is_a_fault_not_a_hang(freenect_ok: None) -> None:
+    result = run_camera(None, "0", "until_fault", preload=False)
+    assert "no Kinect at index 0" in result["fault"]
+    assert result["status"] == "fault"
+    assert result["depth_mode"] == "registered"  # a real device gets registered depth
+
+
+def test_kinect_refuses_other_image_sizes() -> None:
+    from qbotd.drivers.qbot2.kinect import KinectCamera
+
+    with pytest.raises(ValueError, match="640×480"):
+        KinectCamera(CameraIntrinsics(width_px=320, height_px=240))
