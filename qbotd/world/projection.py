@@ -316,6 +316,7 @@ def sphere_visibility(intrinsics: CameraIntrinsics, camera: CameraPose, scene: S
         return SphereVisibility(None, 0.0, 0.0, "", math.nan, math.nan)
     cam = camera_origin_world(camera)
     centre = (sphere.x_m, sphere.y_m, sphere.z_m)
+    scene = _occluder_candidates(scene, cam, sphere)
     w = tuple(centre[i] - cam[i] for i in range(3))
     dist = math.sqrt(sum(v * v for v in w))
     wn = tuple(v / dist for v in w)
@@ -354,6 +355,27 @@ def sphere_visibility(intrinsics: CameraIntrinsics, camera: CameraPose, scene: S
         worst,
         su / vis if vis > 0 else math.nan,
         sv / vis if vis > 0 else math.nan,
+    )
+
+
+def _near_segment(ax: float, ay: float, bx: float, by: float, px: float, py: float, reach: float) -> bool:
+    """Whether (px, py) lies within ``reach`` of the planar segment a → b."""
+    dx, dy = bx - ax, by - ay
+    den = dx * dx + dy * dy
+    s = 0.0 if den < 1e-18 else min(1.0, max(0.0, ((px - ax) * dx + (py - ay) * dy) / den))
+    return math.hypot(ax + s * dx - px, ay + s * dy - py) < reach
+
+
+def _occluder_candidates(scene: Scene, cam: Vec3, sphere: Sphere) -> Scene:
+    """The scene reduced to objects that can possibly cut a line of sight to ``sphere``: those
+    whose footprint comes within the ball's radius of the planar camera → ball segment."""
+    ax, ay, bx, by, r = cam[0], cam[1], sphere.x_m, sphere.y_m, sphere.radius_m
+    return Scene(
+        spheres=tuple(s for s in scene.spheres if s is sphere or _near_segment(ax, ay, bx, by, s.x_m, s.y_m, s.radius_m + r)),
+        cylinders=tuple(c for c in scene.cylinders if _near_segment(ax, ay, bx, by, c.x_m, c.y_m, c.radius_m + r)),
+        boxes=tuple(b for b in scene.boxes if _near_segment(ax, ay, bx, by, b.x_m, b.y_m, 0.5 * math.hypot(b.size_x_m, b.size_y_m) + r)),
+        room=scene.room,
+        chamber=scene.chamber,
     )
 
 
