@@ -70,6 +70,8 @@ class EstimateView:
     y_m: float
     vx_mps: float = 0.0
     vy_mps: float = 0.0
+    last_update_s: float = -math.inf
+    """When the last observation (anyone's) was fused, fleet clock."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -83,6 +85,8 @@ class FleetSettings:
     """Without a fresh estimate for this long, encircle asks for detection."""
     estimate_max_age_s: float = 1.0
     allow_reverse: bool = True
+    look_when_older_s: float = 0.0
+    """Turn around to look only when nobody has seen the target for this long."""
     min_dwell_s: float = 3.0
     """Keep a driving direction at least this long (each switch costs a half turn)."""
     """Drive backward when the target is behind the direction of travel (camera faces it)."""
@@ -141,6 +145,8 @@ class FleetController:
         ahead = abs(wrap_angle(to_target - heading_of_travel)) < math.radians(80 if not self.reverse else 70)
         want = True if behind else False if ahead else self.reverse
         if want == self.reverse or now_s - self._switched_s < self.settings.min_dwell_s:
+            return
+        if now_s - est.last_update_s < self.settings.look_when_older_s:
             return
         d = abs(self.settings.safety.point_ahead_m) * (-1.0 if want else 1.0)
         new = point_ahead(pose.x_m, pose.y_m, pose.theta_rad, d)

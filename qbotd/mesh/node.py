@@ -33,6 +33,7 @@ import zmq
 import zmq.asyncio
 
 from qbotd.config.fleet import FleetConfig
+from qbotd.geometry import wrap_angle
 from qbotd.logsetup import get_logger
 from qbotd.mesh import keys as keyfiles
 from qbotd.mesh.peers import PeerTable
@@ -114,7 +115,7 @@ def make_state(local: LocalState, robot_id: str, boot_id: int, seq: int) -> Stat
     """The wire message for ``local`` (the one place a :class:`State` is assembled)."""
     return State(
         VERSION, robot_id, boot_id, seq, local.stamp_s, local.frame, local.x_m, local.y_m,
-        local.theta_rad, local.linear_mps, local.angular_radps, local.point_ahead_m, local.mode[:32],
+        wrap_angle(local.theta_rad), local.linear_mps, local.angular_radps, local.point_ahead_m, local.mode[:32],
         local.target, local.estimate,
     )
 

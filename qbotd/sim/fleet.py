@@ -38,6 +38,7 @@ from qbotd.mesh.schema import Inbox, State, encode
 from qbotd.perception.observation import TargetObservation
 from qbotd.world.scenario import RobotSpec, Scenario, load_scenario
 from qbotd.world.scene import CameraPose, Scene
+from qbotd.world.sensor import GeometricSensor, SensorNoise
 from qbotd.world.world import World
 
 Behavior = Literal["encircle", "formation", "follow"]
@@ -152,52 +153,10 @@ def build_scenario(opts: SimOptions, limits: DriverLimits) -> Scenario:
     return msgspec.structs.replace(base, robots=robots, room=room, noise=noise)
 
 
-def _cone_sensor(intrinsics: CameraIntrinsics, mount: CameraMount, seed: int, noisy: bool) -> ObserveFn:
-    """Stand-in until ``qbotd.world.sensor`` lands: the target centre inside the horizontal field
-    of view, 0.4–6 m, not hidden behind another robot; Kinect-like range/bearing noise."""
-    rng = np.random.default_rng([seed, 0x5E45])
-    half_fov = math.atan2(intrinsics.width_px / 2, intrinsics.fx_px)
-
-    def observe(scene: Scene, camera: CameraPose, stamp_s: float) -> TargetObservation:
-        tgt = next((s for s in scene.spheres if s.is_target), None)
-        if tgt is None:
-            return TargetObservation.missing(stamp_s, "no target")
-        pose = camera.robot
-        cx, cy = pose.to_world(camera.forward_m, 0.0)
-        bx, by = Pose2D(cx, cy, pose.theta_rad).to_body(tgt.x_m, tgt.y_m)
-        rng_m = math.hypot(bx, by)
-        bearing = math.atan2(by, bx)
-        if bx <= 0 or abs(bearing) > half_fov or not 0.4 <= rng_m <= 6.0:
-            return TargetObservation.missing(stamp_s, "out of view")
-        for c in scene.cylinders:
-            ox, oy = Pose2D(cx, cy, pose.theta_rad).to_body(c.x_m, c.y_m)
-            if 0 < ox < bx and abs(oy - by * ox / bx) < c.radius_m:
-                return TargetObservation.missing(stamp_s, "occluded")
-        if noisy:
-            rng_m += float(rng.normal(0.0, 0.003 + 0.0025 * rng_m * rng_m))
-            bearing += float(rng.normal(0.0, 0.003))
-        x, y = rng_m * math.cos(bearing) + camera.forward_m, rng_m * math.sin(bearing)
-        return TargetObservation(True, stamp_s, bearing_rad=bearing, range_m=rng_m, x_m=x, y_m=y, confidence=1.0)
-
-    return observe
-
-
 def _geometric_sensor(intrinsics: CameraIntrinsics, mount: CameraMount, seed: int, noisy: bool) -> ObserveFn:
-    """The renderer's rendering-free sensor (``qbotd.world.sensor``)."""
-    try:
-        from qbotd.world import sensor as _sensor_module  # noqa: F401
-    except ImportError:
-        return _cone_sensor(intrinsics, mount, seed, noisy)
-    from qbotd.world.sensor import GeometricSensor, SensorNoise  # type: ignore[import-not-found,unused-ignore]
-
-    noise = SensorNoise() if noisy else SensorNoise.none()
-    sensor = GeometricSensor(intrinsics, mount, noise, seed)
-
-    def observe(scene: Scene, camera: CameraPose, stamp_s: float) -> TargetObservation:
-        result: TargetObservation = sensor.observe(scene, camera, stamp_s)
-        return result
-
-    return observe
+    """The renderer's rendering-free sensor: same detection rules and noise as vision on frames."""
+    sensor = GeometricSensor(intrinsics, mount, SensorNoise() if noisy else SensorNoise.ideal(), seed)
+    return sensor.observe
 
 
 class FleetSim:
