@@ -28,3 +28,15 @@ class ControlSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, k
     """Start slowing and steering around obstacles at this range, m."""
     search_direction: Literal["ccw", "cw", "last_seen"] = "last_seen"
     search_rate_radps: Annotated[float, msgspec.Meta(gt=0.0, le=3.14)] = 0.6
+    tracking_zeta: Annotated[float, msgspec.Meta(gt=0.0, lt=1.0)] = 0.7
+    """Trajectory tracking damping ζ (seed eq. 15–18), in (0, 1)."""
+    tracking_a_radps: Positive = 1.0
+    """Trajectory tracking natural frequency a, rad/s (seed eq. 17–18; DFL: k_p = a², k_d = 2ζa)."""
+    tracking_b: Positive = 3.0
+    """Nonlinear tracking gain b (seed eq. 15–16); 3 makes it match the linear design on the seed circle."""
+    pursuit_feedforward: bool = True
+    """Add the target's estimated receding speed to the pursuit speed (holds the stand-off on a
+    moving target); False = the plain proportional law v = K_v (d − d_goal)."""
+    pursuit_max_reverse_mps: Annotated[float, msgspec.Meta(ge=0.0, le=0.7)] = 0.0
+    """Pursuit may back away from a target closer than the stand-off at up to this speed, m/s
+    (0 = never reverse: v = K_v (d − d_goal) clamped at zero)."""
