@@ -203,6 +203,11 @@ class _Rays:
         with np.errstate(divide="ignore"):
             floor_t = np.where(self.up < -1e-12, height_m / -np.minimum(self.up, -1e-12), np.inf)
         self.floor_t = floor_t.astype(np.float32)  # (H, 1)
+        self.fwd32 = self.fwd.astype(np.float32)
+        self.left32 = self.left.astype(np.float32)
+        self.up32 = self.up.astype(np.float32)
+        self.len2_row32 = self.len2_row.astype(np.float32)
+        self.len2_col32 = self.len2_col.astype(np.float32)
         self.floor_t_full = np.ascontiguousarray(np.broadcast_to(self.floor_t, (h, w)))
         self.floor_rows = self.floor_t[:, 0] < np.inf
         self.neg_up = np.ascontiguousarray(-self.up[:, 0])
@@ -233,6 +238,14 @@ class _Frame:
 def _normal_pool(seed: int, size: int) -> F32:
     """A seeded pool of standard normals (shared by renderers with the same seed)."""
     pool = np.random.default_rng([seed, 0x4B1]).standard_normal(size, dtype=np.float32)
+    pool.flags.writeable = False
+    return pool
+
+
+@lru_cache(maxsize=8)
+def _scaled_pool(seed: int, size: int, scale: float) -> F32:
+    """``_normal_pool`` times ``scale`` (the depth noise σ), cached so a frame saves a multiply."""
+    pool = _normal_pool(seed, size) * np.float32(scale)
     pool.flags.writeable = False
     return pool
 
@@ -519,8 +532,8 @@ class Renderer:
     def _commit(
         self,
         box: tuple[int, int, int, int],
-        t: F64,
-        lambert: F64,
+        t: F32 | F64,
+        lambert: F32 | F64,
         color: Rgb,
         lighting: Lighting,
         z: F32,
@@ -537,7 +550,10 @@ class Renderer:
         w8 = win.view(np.uint8)
         cv2.copyTo(t32, w8, zb)
         if rgb is not None:
-            idx = np.clip(lambert * 255.0 + 0.5, 0.0, 255.0).astype(np.uint8)
+            with np.errstate(invalid="ignore"):
+                idx = np.clip(lambert * np.float32(255.0) + np.float32(0.5), 0.0, 255.0).astype(np.uint8)
+            if idx.shape != t.shape:
+                idx = np.ascontiguousarray(np.broadcast_to(idx, t.shape))
             shaded = cv2.LUT(cv2.merge((idx, idx, idx)), _palette(color, lighting))
             cv2.copyTo(shaded, w8, rgb[r0:r1, c0:c1])
         if self._labels is not None:
@@ -548,52 +564,74 @@ class Renderer:
         r0, r1, c0, c1 = box
         return rays.fwd_rows(r0, r1), rays.left[:, c0:c1], rays.up[r0:r1]
 
+    def _block32(self, rays: _Rays, box: tuple[int, int, int, int]) -> tuple[F32, F32, F32]:
+        r0, r1, c0, c1 = box
+        f = rays.fwd32 if rays.fwd32.shape[0] == 1 else rays.fwd32[r0:r1]
+        return f, rays.left32[:, c0:c1], rays.up32[r0:r1]
+
     def _sphere(
         self, scene: Scene, rays: _Rays, frame: _Frame, sph: Sphere, box: tuple[int, int, int, int], z: F32, rgb: U8 | None, label: int
     ) -> bool:
-        f, lft, up = self._block(rays, box)
+        f, lft, up = self._block32(rays, box)
         sf, sl = frame.to_level(sph.x_m, sph.y_m)
         su = sph.z_m - rays.height_m
         r0, r1, c0, c1 = box
-        a = rays.len2_row[r0:r1] + rays.len2_col[:, c0:c1]
-        b = f * sf + lft * sl + up * su
-        c = sf * sf + sl * sl + su * su - sph.radius_m**2
-        disc = b * b - a * c
-        hit = disc >= 0.0
-        t = np.where(hit, (b - np.sqrt(np.maximum(disc, 0.0))) / a, np.inf)
-        t[t <= 1e-6] = np.inf
+        # |t·d − S|² = r²  →  a t² − 2 b t + c = 0, near root t = c / (b + √(b² − a c)) (stable)
+        a = rays.len2_row32[r0:r1] + rays.len2_col32[:, c0:c1]
+        b = (f * np.float32(sf) + up * np.float32(su)) + lft * np.float32(sl)
+        c = np.float32(sf * sf + sl * sl + su * su - sph.radius_m**2)
+        if c <= 0:
+            return False  # camera inside the ball
+        disc = b * b
+        disc -= a * c
+        miss = disc < 0
+        np.maximum(disc, 0, out=disc)
+        np.sqrt(disc, out=disc)
+        disc += b
+        with np.errstate(divide="ignore"):
+            t = c / disc
+        t[miss | (b <= 0)] = np.inf
+        # Lambert: n·L = (t·(d·L) − S·L) / r
         lf, ll, lu = frame.light
+        d_dot_l = (f * np.float32(lf) + up * np.float32(lu)) + lft * np.float32(ll)
         with np.errstate(invalid="ignore"):
-            lam = np.maximum(0.0, ((t * f - sf) * lf + (t * lft - sl) * ll + (t * up - su) * lu) / sph.radius_m)
-        lam[~np.isfinite(lam)] = 0.0
+            lam = (t * d_dot_l - np.float32(sf * lf + sl * ll + su * lu)) * np.float32(1.0 / sph.radius_m)
         return self._commit(box, t, lam, sph.color, scene.lighting, z, rgb, label)
 
     def _cylinder(
         self, scene: Scene, rays: _Rays, frame: _Frame, cyl: Cylinder, box: tuple[int, int, int, int], z: F32, rgb: U8 | None, label: int
     ) -> bool:
-        f, lft, up = self._block(rays, box)
+        f, lft, up = self._block32(rays, box)
         pf, pl = frame.to_level(cyl.x_m, cyl.y_m)
         h = rays.height_m
         top = cyl.height_m - h
+        r = cyl.radius_m
+        # Side: only the horizontal direction matters — one value per column when untilted.
         a = f * f + lft * lft
-        b = f * pf + lft * pl
-        c = pf * pf + pl * pl - cyl.radius_m**2
+        b = f * np.float32(pf) + lft * np.float32(pl)
+        c = np.float32(pf * pf + pl * pl - r * r)
+        if c <= 0:
+            return False  # camera inside (its own body)
         disc = b * b - a * c
-        with np.errstate(invalid="ignore", divide="ignore"):
-            t_side = (b - np.sqrt(np.maximum(disc, 0.0))) / a
-            zh = t_side * up
-            side_ok = (disc >= 0) & (t_side > 1e-6) & (zh >= -h) & (zh <= top)
-            t_side = np.where(side_ok, t_side, np.inf)
-            t_top = np.where(np.abs(up) > 1e-12, top / up, np.inf)
-            tf, tl = t_top * f - pf, t_top * lft - pl
-            top_ok = (t_top > 1e-6) & (tf * tf + tl * tl <= cyl.radius_m**2)
-            t_top = np.where(top_ok, t_top, np.inf)
-            use_top = t_top < t_side
-            t = np.where(use_top, t_top, t_side)
-            lf, ll, lu = frame.light
-            nf, nl = (t * f - pf) / cyl.radius_m, (t * lft - pl) / cyl.radius_m
-            lam = np.where(use_top, max(0.0, lu), np.maximum(0.0, nf * lf + nl * ll))
-        lam[~np.isfinite(lam)] = 0.0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_side = c / (b + np.sqrt(np.maximum(disc, 0)))
+        t_side[(disc < 0) | (b <= 0)] = np.inf
+        lf, ll, lu = frame.light
+        with np.errstate(invalid="ignore"):
+            lam_side = ((t_side * f - np.float32(pf)) * np.float32(lf) + (t_side * lft - np.float32(pl)) * np.float32(ll)) * np.float32(1.0 / r)
+        zh = t_side * up  # hit height relative to the camera
+        with np.errstate(invalid="ignore"):
+            t = np.where((zh >= np.float32(-h)) & (zh <= np.float32(top)), t_side, np.float32(np.inf))
+        lam = np.broadcast_to(lam_side, t.shape)
+        if top < 0:
+            # camera above the top: the top cap z = height is visible, at t = top / up (rows looking down)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t_top = np.where(up < 0, np.float32(top) / up, np.float32(np.inf))
+                tf = t_top * f - np.float32(pf)
+                tl = t_top * lft - np.float32(pl)
+                on_top = (tf * tf + tl * tl <= np.float32(r * r)) & (t_top < t)
+            t = np.where(on_top, t_top, t)
+            lam = np.where(on_top, np.float32(max(0.0, lu)), lam)
         return self._commit(box, t, lam, cyl.color, scene.lighting, z, rgb, label)
 
     def _box(
@@ -636,9 +674,12 @@ class Renderer:
 
     # ---------------------------------------------------------------------------------- sensor
 
-    def _pool_slice(self, n: int) -> F32:
+    def _pool_slice(self, n: int, scale: float = 1.0) -> F32:
+        """n seeded standard normals (times ``scale``) from the pool, at a random offset."""
         off = int(self._rng.integers(0, self._npool.size - n + 1))
-        return self._npool[off : off + n]
+        if scale == 1.0:
+            return self._npool[off : off + n]
+        return _scaled_pool(self.seed, self._npool.size, scale)[off : off + n]
 
     def _kinect_depth(self, z: F32, boxes: list[tuple[int, int, int, int]]) -> U16:
         """Metres (inf = nothing) → Kinect mm with holes, noise, range limits, quantisation."""
@@ -660,39 +701,34 @@ class Renderer:
                     lose = _silhouette(blk, nz.edge_jump_fraction) & (u < np.float32(_normal_quantile(nz.edge_hole_probability)))
                     holes[e0:e1, f0:f1] |= lose.view(np.uint8)
             z[holes.view(bool)] = 0.0
-        mm = np.multiply(z, np.float32(1000.0))
-        np.minimum(mm, np.float32(1000.0 * (2 * nz.max_range_m + 1.0)), out=mm)  # inf → finite, still out of range
-        if nz.depth_model != "none" and nz.depth_sigma_mm_per_m2 > 0:
-            n = self._pool_slice(mm.size).reshape(mm.shape)
-            if nz.depth_model == "quadratic":
-                # σ [mm] = k·z² [m] = k·1e-6·z² [mm]
-                noise = np.multiply(mm, mm)
-                noise *= n
-                noise *= np.float32(nz.depth_sigma_mm_per_m2 * 1e-6)
-                mm += noise
-            else:
-                # Gaussian noise on the 11-bit disparity, then whole disparity steps
-                sigma_raw = nz.depth_sigma_mm_per_m2 * 1e-3 / -_RAW_A
-                with np.errstate(divide="ignore"):
-                    raw = np.float32(1000.0) / mm
-                raw -= np.float32(_RAW_B)
-                raw *= np.float32(1.0 / _RAW_A)
-                raw += n * np.float32(sigma_raw)
-                np.rint(raw, out=raw)
-                raw *= np.float32(_RAW_A)
-                raw += np.float32(_RAW_B)
-                with np.errstate(divide="ignore"):
-                    mm = np.float32(1000.0) / raw
-                mm[~(mm > 0)] = 0.0
+        # Range limits apply to the measured value; cut the truth well beyond the far limit first
+        # (this also turns inf = nothing into 0 = no reading).
+        cv2.threshold(z, 1.25 * nz.max_range_m, 0.0, cv2.THRESH_TOZERO_INV, dst=z)
+        if nz.depth_model == "quadratic" and nz.depth_sigma_mm_per_m2 > 0:
+            n = self._pool_slice(z.size, nz.depth_sigma_mm_per_m2 * 1e-3).reshape(z.shape)
+            cv2.add(z, cv2.multiply(cv2.multiply(z, z), n), dst=z)  # z + σ·z²·N(0,1)
+        elif nz.depth_model == "disparity" and nz.depth_sigma_mm_per_m2 > 0:
+            # Gaussian noise on the 11-bit disparity, then whole disparity steps
+            n = self._pool_slice(z.size, nz.depth_sigma_mm_per_m2 * 1e-3 / -_RAW_A).reshape(z.shape)
+            with np.errstate(divide="ignore"):
+                raw = np.float32(1.0) / z
+            raw -= np.float32(_RAW_B)
+            raw *= np.float32(1.0 / _RAW_A)
+            raw += n
+            np.rint(raw, out=raw)
+            raw *= np.float32(_RAW_A)
+            raw += np.float32(_RAW_B)
+            with np.errstate(divide="ignore"):
+                np.divide(np.float32(1.0), raw, out=z)
+            z[~(z > 0)] = 0.0
         if nz.dropout_probability > 0:
-            u = self._pool_slice(mm.size).reshape(mm.shape)
-            mm[u < np.float32(_normal_quantile(nz.dropout_probability))] = 0.0
-        # range limits on the measured value, then round to whole millimetres
-        lo = np.nextafter(np.float32(1000.0 * nz.min_range_m), np.float32(0.0))
-        cv2.threshold(mm, float(lo), 0.0, cv2.THRESH_TOZERO, dst=mm)
-        cv2.threshold(mm, 1000.0 * nz.max_range_m, 0.0, cv2.THRESH_TOZERO_INV, dst=mm)
-        mm += np.float32(0.5)
-        return mm.astype(np.uint16)
+            u = self._pool_slice(z.size).reshape(z.shape)
+            z[u < np.float32(_normal_quantile(nz.dropout_probability))] = 0.0
+        lo = np.nextafter(np.float32(nz.min_range_m), np.float32(0.0))
+        cv2.threshold(z, float(lo), 0.0, cv2.THRESH_TOZERO, dst=z)
+        cv2.threshold(z, nz.max_range_m, 0.0, cv2.THRESH_TOZERO_INV, dst=z)
+        out = cv2.multiply(z, 1000.0, dtype=cv2.CV_16U)  # rounds to whole millimetres
+        return np.asarray(out, dtype=np.uint16)
 
     def _sensor_rgb(self, rgb: U8, yaw_rate_radps: float) -> None:
         nz = self.noise

@@ -1,0 +1,130 @@
+"""``qbotd bench render``: time one 640×480 RGB-D frame of the synthetic Kinect (target ≤ 5 ms
+median on one core), and the rendering-free geometric sensor that replaces it in large sims."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import platform
+import time
+from typing import Any
+
+
+def register(sub: Any) -> None:
+    p: argparse.ArgumentParser = sub.add_parser(
+        "render", help="time the synthetic Kinect renderer and the geometric sensor (one core)"
+    )
+    p.add_argument("--frames", type=_positive_int, default=300, help="frames to render (default 300)")
+    p.add_argument("--tilt-deg", type=float, default=0.0, help="camera tilt, degrees down (default 0, the config default)")
+    p.add_argument("--noise", choices=("realistic", "ideal"), default="realistic", help="Kinect noise model (default realistic)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(handler=run)
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a number >= 1, got {value}")
+    return value
+
+
+def machine() -> dict[str, Any]:
+    """What the numbers were measured on (``wall`` times suffer when other processes share the
+    cores: compare ``load_average`` with ``nproc``)."""
+    model = platform.processor() or ""
+    try:
+        with open("/proc/cpuinfo", encoding="ascii", errors="replace") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    model = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return {"cpu": model, "nproc": os.cpu_count(), "python": platform.python_version(), "threads": 1}
+
+
+def bench_scene() -> Any:
+    """A representative lab scene: room, target, a distractor, two other robots, two boxes."""
+    from qbotd.world.scene import Box, Cylinder, RectRoom, Scene, Sphere
+
+    return Scene(
+        spheres=(Sphere(1.8, 0.3, 0.12, 0.12, (235, 205, 30), True), Sphere(2.6, -0.9, 0.12, 0.12, (200, 40, 40))),
+        cylinders=(Cylinder(1.2, -0.6, 0.175, 0.45, (40, 40, 48), "qbot2"), Cylinder(3.0, 0.8, 0.175, 0.45, (40, 40, 48), "qbot3")),
+        boxes=(Box(2.2, 1.4, 0.5, 0.5, 0.4, (150, 90, 40), 0.3), Box(-1.5, -1.0, 0.6, 0.4, 0.5, (90, 110, 150))),
+        room=RectRoom(-3.0, -3.0, 4.0, 3.0),
+    )
+
+
+def _percentile(sorted_ms: list[float], q: float) -> float:
+    k = min(len(sorted_ms) - 1, max(0, math.ceil(q * len(sorted_ms)) - 1))
+    return sorted_ms[k]
+
+
+def run(args: argparse.Namespace) -> int:
+    import cv2
+    import numpy as np
+
+    from qbotd.camera_model import CameraIntrinsics, CameraMount
+    from qbotd.cli.common import print_json
+    from qbotd.geometry import Pose2D
+    from qbotd.world.render import KinectNoise, Renderer
+    from qbotd.world.scene import CameraPose
+    from qbotd.world.sensor import GeometricSensor
+
+    cv2.setNumThreads(1)
+    intr = CameraIntrinsics()
+    noise = KinectNoise.realistic() if args.noise == "realistic" else KinectNoise.ideal()
+    renderer = Renderer(intr, noise, seed=0)
+    scene = bench_scene()
+    tilt = math.radians(args.tilt_deg)
+    # The robot turns on the spot and creeps forward: every frame is a new pose (no pose cache).
+    poses = [CameraPose(Pose2D(0.002 * i % 0.5, 0.0, 0.35 * math.sin(0.05 * i)), tilt_rad=tilt) for i in range(args.frames)]
+    for pose in poses[:5]:
+        renderer.render(scene, pose)
+    times: list[float] = []
+    cpu: list[float] = []
+    for pose in poses:
+        t0, c0 = time.perf_counter(), time.thread_time()
+        renderer.render(scene, pose)
+        times.append((time.perf_counter() - t0) * 1e3)
+        cpu.append((time.thread_time() - c0) * 1e3)
+    sensor = GeometricSensor(intr, CameraMount(tilt_rad=tilt), seed=0)
+    obs_us: list[float] = []
+    obst_us: list[float] = []
+    for pose in poses:
+        t0 = time.perf_counter()
+        sensor.observe(scene, pose, 0.0)
+        t1 = time.perf_counter()
+        sensor.obstacles(scene, pose, 0.0)
+        t2 = time.perf_counter()
+        obs_us.append((t1 - t0) * 1e6)
+        obst_us.append((t2 - t1) * 1e6)
+    times.sort()
+    result = {
+        "frames": len(times),
+        "width_px": intr.width_px,
+        "height_px": intr.height_px,
+        "noise": args.noise,
+        "tilt_deg": args.tilt_deg,
+        "median_ms": round(float(np.median(times)), 3),
+        "p99_ms": round(_percentile(times, 0.99), 3),
+        "mean_ms": round(float(np.mean(times)), 3),
+        "cpu_median_ms": round(float(np.median(cpu)), 3),
+        "load_average": round(os.getloadavg()[0], 2),
+        "sensor_observe_median_us": round(float(np.median(obs_us)), 1),
+        "sensor_obstacles_median_us": round(float(np.median(obst_us)), 1),
+        "machine": machine(),
+    }
+    if args.json:
+        print_json(result)
+    else:
+        m = result["machine"]
+        print(f"render {intr.width_px}x{intr.height_px} RGB-D, {args.noise} noise, tilt {args.tilt_deg:g} deg, {len(times)} frames, 1 thread")
+        print(f"  median {result['median_ms']:.2f} ms   p99 {result['p99_ms']:.2f} ms   mean {result['mean_ms']:.2f} ms   (CPU time median {result['cpu_median_ms']:.2f} ms)")
+        print(f"geometric sensor: observe {result['sensor_observe_median_us']:.0f} us, obstacles {result['sensor_obstacles_median_us']:.0f} us (median)")
+        print(f"machine: {m['cpu']} ({m['nproc']} cpus), Python {m['python']}, load average {result['load_average']}")
+    return 0
