@@ -33,8 +33,13 @@ class Candidate:
     area_px: float
     bbox: tuple[int, int, int, int]
     """x, y, width, height."""
+    hull_area_px: float = math.nan
+    """Pixels inside the blob's convex hull (NaN = not measured): a ball broken up by highlights,
+    shadows or a thin occluder keeps the round hull of the whole ball."""
     color_fraction: float = 1.0
     """Fraction of the blob's pixels of target colour (1 for colour-mask blobs)."""
+    at_border: bool = False
+    """The box touches the image border: the blob may be cut, so its aspect says little."""
     depth_m: float = math.nan
     """Median depth (optical z) of the blob's pixels with a reading."""
     range_m: float = math.nan
@@ -48,12 +53,23 @@ class Candidate:
 
     @property
     def fill(self) -> float:
-        return self.area_px / max(1.0, float(self.bbox[2] * self.bbox[3]))
+        """Share of the bounding box inside the outline (convex hull): π/4 for a disc."""
+        inside = self.hull_area_px if math.isfinite(self.hull_area_px) else self.area_px
+        return min(1.0, inside / max(1.0, float(self.bbox[2] * self.bbox[3])))
+
+    @property
+    def density(self) -> float:
+        """Share of the hull that is target colour (1 = solid)."""
+        if not math.isfinite(self.hull_area_px) or self.hull_area_px <= 0:
+            return 1.0
+        return min(1.0, self.area_px / self.hull_area_px)
 
     @property
     def aspect(self) -> float:
+        """Short over long side of the box (at least 0.5 for a blob cut by the image border)."""
         w, h = self.bbox[2], self.bbox[3]
-        return min(w, h) / max(1, w, h)
+        ratio = min(w, h) / max(1, w, h)
+        return max(ratio, 0.5) if self.at_border else ratio
 
     @property
     def radius_px(self) -> float:
@@ -63,33 +79,71 @@ class Candidate:
 
 
 def components(
-    mask: npt.NDArray[np.uint8], connectivity: int, min_area_px: float, scale: int, limit: int = 12
+    mask: npt.NDArray[np.uint8],
+    connectivity: int,
+    min_area_px: float,
+    scale: int,
+    limit: int = 12,
+    strong: npt.NDArray[np.bool_] | None = None,
 ) -> list[Candidate]:
     """Blobs of ``mask`` (computed at 1/``scale`` resolution) with full-resolution area ≥
-    ``min_area_px``, largest first, at most ``limit`` of them."""
+    ``min_area_px``, largest first, at most ``limit`` of them; with ``strong``, only blobs that
+    contain a strong pixel."""
     import cv2
 
-    count, _labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=connectivity)
+    count, labels, stats, centroids = cv2.connectedComponentsWithStatsWithAlgorithm(
+        mask, connectivity, cv2.CV_32S, cv2.CCL_BBDT
+    )
     if count <= 1:
         return []
     areas = stats[1:, cv2.CC_STAT_AREA].astype(np.float64) * (scale * scale)
+    if strong is not None:  # hysteresis: a blob needs at least one strong pixel
+        seeded = np.bincount(labels[strong > 0], minlength=count)[1:] > 0
+        areas = np.where(seeded, areas, 0.0)
     order = np.argsort(-areas)[:limit]
     out = []
     half = (scale - 1) / 2.0
     for i in order:
-        if areas[i] < min_area_px:
+        if areas[i] < min_area_px or areas[i] == 0.0:
             break
-        x, y, w, h = (int(v) * scale for v in stats[i + 1, :4])
+        sx, sy, sw, sh = (int(v) for v in stats[i + 1, :4])
+        hull = hull_area(labels[sy : sy + sh, sx : sx + sw] == i + 1) * (scale * scale)
         u, v = centroids[i + 1]
-        out.append(Candidate(u * scale + half, v * scale + half, float(areas[i]), (x, y, w, h)))
+        bbox = (sx * scale, sy * scale, sw * scale, sh * scale)
+        out.append(Candidate(u * scale + half, v * scale + half, float(areas[i]), bbox, hull_area_px=hull))
     return out
 
 
-def shape_reason(c: Candidate) -> str:
-    """Why a blob cannot be a ball from its shape alone ("" if it can)."""
+def hull_area(blob: npt.NDArray[np.bool_] | npt.NDArray[np.uint8]) -> float:
+    """Pixel count of the convex hull of a binary crop."""
+    return hull_geometry(blob)[0]
+
+
+def hull_geometry(blob: npt.NDArray[np.bool_] | npt.NDArray[np.uint8]) -> tuple[float, float, float]:
+    """(pixel count, centroid u, centroid v) of the convex hull of a binary crop.  The count is
+    the polygon's area through pixel centres plus half its perimeter plus one (exact for
+    axis-aligned rectangles, close for discs)."""
+    import cv2
+
+    contours, _ = cv2.findContours(blob.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    if not contours:
+        return 0.0, math.nan, math.nan
+    hull = cv2.convexHull(np.concatenate(contours))
+    m = cv2.moments(hull)
+    if m["m00"] > 0:
+        u, v = m["m10"] / m["m00"], m["m01"] / m["m00"]
+    else:
+        u, v = float(hull[:, 0, 0].mean()), float(hull[:, 0, 1].mean())
+    return float(cv2.contourArea(hull) + 0.5 * cv2.arcLength(hull, True) + 1.0), u, v
+
+
+def shape_reason(c: Candidate, *, cut_by_border: bool = False) -> str:
+    """Why a blob cannot be a ball from its shape alone ("" if it can).  ``cut_by_border``: the
+    blob touches the image border and depth confirmed its size, so a box-like outline (a disc
+    cut by the frame edge) is allowed."""
     if c.aspect < 0.3:
         return f"elongated blob ({c.bbox[2]}×{c.bbox[3]} px)"
-    if c.fill > 0.93 and c.area_px >= 150:
+    if c.fill > 0.88 and c.area_px >= 150 and not cut_by_border:
         return f"not round: fills {c.fill:.0%} of its box (a rectangle, not a ball)"
     if c.fill < 0.2:
         return f"not round: fills only {c.fill:.0%} of its box"
@@ -107,7 +161,7 @@ def shape_confidence(c: Candidate, min_area_px: float) -> float:
     """0–1 from fill, aspect and size (see module doc)."""
     fill_term = math.exp(-(((c.fill - DISC_FILL) / 0.25) ** 2))
     size_term = 1.0 - math.exp(-c.area_px / min_area_px)
-    return fill_term * math.sqrt(c.aspect) * size_term * c.color_fraction
+    return fill_term * math.sqrt(c.aspect) * size_term * c.color_fraction * math.sqrt(c.density)
 
 
 def depth_agreement(radius_px: float, expected_radius_px: float, tolerance: float) -> tuple[float, str]:

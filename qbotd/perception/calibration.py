@@ -10,7 +10,8 @@ It starts as the ``[vision]`` settings' HSV/RGB box and is replaced by a learned
   to 16 levels per channel and smoothed with a Gaussian of σ = 1 level (so colours between the
   samples' are not holes); the score of each colour is its likelihood ratio
   P(colour | target) / P(colour | background), stored as ``128 + 16·log2(ratio)``.  Colours with a
-  ratio ≥ 30 are target colour.  Background colours that also occur in the box (carpet seen past a
+  ratio ≥ 30 are target colour; ratios from 7.5 to 30 are *weak* target colour, which only extends
+  a blob that has target-colour pixels (hysteresis, see ``color.ColorModel``).  Background colours that also occur in the box (carpet seen past a
   partly hidden ball, a robot's black frame) score low, so a loose box does not poison the model.
 * **Without labels** (the daemon's recalibration mode, :class:`Recalibrator`): the robot is
   stationary; for each recent frame the recalibrator searches with *relaxed* thresholds — the
@@ -52,6 +53,8 @@ Box = tuple[float, float, float, float]
 
 LUT_BITS = 4
 RATIO_THRESHOLD = 30.0
+WEAK_OCTAVES = 1.0
+"""Weak target colour: a likelihood ratio up to 2² = 4 times below the strong threshold."""
 SCORE_OFFSET = 128
 SCORE_PER_OCTAVE = 16.0
 
@@ -67,6 +70,8 @@ class ColorCalibration(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
     rgb_upper: tuple[UInt8, UInt8, UInt8] = (255, 255, 90)
     lut_bits: Annotated[int, msgspec.Meta(ge=3, le=6)] = LUT_BITS
     lut_threshold: UInt8 = 0
+    lut_weak_threshold: UInt8 = 0
+    """Scores from here up to ``lut_threshold`` are "weak" target colour (0 = no weak level)."""
     lut: str = ""
     """base64 of zlib-compressed uint8 scores, (2**lut_bits)**3 of them, index (r, g, b)."""
     source: str = "settings"
@@ -138,57 +143,149 @@ def _quantise(rgb: npt.NDArray[np.uint8], bits: int) -> npt.NDArray[np.intp]:
     return (q[..., 0] << (2 * bits)) | (q[..., 1] << bits) | q[..., 2]
 
 
+@dataclass(frozen=True, slots=True)
+class _FrameCounts:
+    """One labelled frame's colour histograms (target, background) and target HSV samples."""
+
+    rgb: npt.NDArray[np.uint8]
+    box: Box | None
+    target: npt.NDArray[np.float64]
+    background: npt.NDArray[np.float64]
+    hsv: npt.NDArray[np.uint8] | None
+
+
+def _counts(rgb: npt.NDArray[np.uint8], box: Box | None) -> _FrameCounts:
+    import cv2
+
+    n = 1 << (3 * LUT_BITS)
+    index = _quantise(rgb, LUT_BITS)
+    if box is None:
+        empty = np.zeros(n, np.float64)
+        return _FrameCounts(rgb, None, empty, np.bincount(index.ravel(), minlength=n).astype(np.float64), None)
+    inner, outer = _ellipse_masks(rgb.shape[:2], box)
+    hsv = np.asarray(cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV), dtype=np.uint8)[inner]
+    return _FrameCounts(
+        rgb,
+        box,
+        np.bincount(index[inner], minlength=n).astype(np.float64),
+        np.bincount(index[outer], minlength=n).astype(np.float64),
+        hsv,
+    )
+
+
+def _scores(target: npt.NDArray[np.float64], background: npt.NDArray[np.float64]) -> npt.NDArray[np.uint8]:
+    """The smoothed log-likelihood-ratio table (see module doc)."""
+    from scipy import ndimage
+
+    levels = 1 << LUT_BITS
+    p_target = ndimage.gaussian_filter(target.reshape(levels, levels, levels), 1.0)
+    p_background = ndimage.gaussian_filter(background.reshape(levels, levels, levels), 1.0)
+    p_target /= max(p_target.sum(), 1e-12)
+    p_background /= max(p_background.sum(), 1e-12)
+    ratio = p_target / (p_background + 1e-6)
+    out: npt.NDArray[np.uint8] = np.clip(
+        np.rint(SCORE_OFFSET + SCORE_PER_OCTAVE * np.log2(ratio + 1e-12)), 0, 255
+    ).astype(np.uint8)
+    return out
+
+
+def _threshold(ratio: float) -> int:
+    return int(round(SCORE_OFFSET + SCORE_PER_OCTAVE * math.log2(ratio)))
+
+
+def _calibration(
+    scores: npt.NDArray[np.uint8], ratio: float, weak_octaves: float, base: ColorCalibration | None, source: str, pixels: int
+) -> ColorCalibration:
+    threshold = _threshold(ratio)
+    weak = max(1, threshold - int(SCORE_PER_OCTAVE * weak_octaves)) if weak_octaves > 0 else 0
+    return ColorCalibration(
+        color_space="learned",
+        hsv_lower=base.hsv_lower if base else (20, 100, 40),
+        hsv_upper=base.hsv_upper if base else (35, 255, 255),
+        rgb_lower=base.rgb_lower if base else (150, 120, 0),
+        rgb_upper=base.rgb_upper if base else (255, 255, 90),
+        lut_bits=LUT_BITS,
+        lut_threshold=threshold,
+        lut_weak_threshold=weak,
+        lut=encode_lut(scores),
+        source=source,
+        target_pixels=pixels,
+        created=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+    )
+
+
+def _fold_score(cal: ColorCalibration, frame: _FrameCounts, settings: VisionSettings) -> tuple[int, float]:
+    """(hit − 2·false, margin) of the pipeline with ``cal`` on one held-out labelled frame; the
+    margin is the confidence of the best candidate in the box minus that of the best one outside."""
+    from qbotd.camera_model import CameraMount
+    from qbotd.drivers.contracts import RgbdFrame
+    from qbotd.perception.evaluation import image_intrinsics, in_box
+    from qbotd.perception.pipeline import VisionPipeline
+
+    h, w = frame.rgb.shape[:2]
+    intr = image_intrinsics(w, h)
+    pipe = VisionPipeline(settings, intr, CameraMount())
+    pipe.apply_calibration(cal)
+    det = pipe.process_detailed(RgbdFrame(frame.rgb, np.zeros((0, 0), np.uint16), 0.0, 0, intr))
+    t = det.perception.target
+    inside = [c.confidence for c in det.candidates if not c.reason and frame.box and in_box(c.u_px, c.v_px, frame.box)]
+    outside = [c.confidence for c in det.candidates if not c.reason and not (frame.box and in_box(c.u_px, c.v_px, frame.box))]
+    margin = (max(inside) if inside else 0.0) - (max(outside) if outside else 0.0)
+    if not t.detected:
+        return 0, margin
+    hit = frame.box is not None and in_box(t.u_px, t.v_px, frame.box)
+    return (1, margin) if hit else (-2, margin)
+
+
+SELECTION_GRID: tuple[tuple[float, float], ...] = tuple(
+    (ratio, weak) for ratio in (15.0, 30.0, 60.0, 120.0) for weak in (0.0, WEAK_OCTAVES)
+)
+"""(likelihood-ratio threshold, weak octaves) pairs the calibration chooses from."""
+
+
 def learn_from_labels(
     samples: Iterable[tuple[npt.NDArray[np.uint8], Box | None]],
     base: ColorCalibration | None = None,
     *,
     source: str = "labels",
+    settings: VisionSettings | None = None,
 ) -> ColorCalibration:
     """Learn a ``learned`` colour model from RGB frames with their target box (None = no target).
 
+    With at least three frames with a target, the threshold pair (strong likelihood ratio, weak
+    level) is chosen from ``SELECTION_GRID`` by leave-one-out over the given frames: a model is
+    learned from all frames but one and the pipeline (``settings``, no depth) run on the one left
+    out; the pair with the most hits (a false detection costs two) and then the largest margin
+    between the true candidate and the best wrong one wins.  Only the labelled frames are used.
+
     Raises ``ValueError`` when no frame has a target box with pixels inside it.
     """
-    from scipy import ndimage
-
-    bits = LUT_BITS
-    levels = 1 << bits
-    target = np.zeros(levels**3, np.float64)
-    background = np.zeros(levels**3, np.float64)
-    hsv_samples: list[npt.NDArray[np.uint8]] = []
-    import cv2
-
-    for rgb, box in samples:
-        index = _quantise(rgb, bits)
-        if box is None:
-            background += np.bincount(index.ravel(), minlength=levels**3)
-            continue
-        inner, outer = _ellipse_masks(rgb.shape[:2], box)
-        target += np.bincount(index[inner], minlength=levels**3)
-        background += np.bincount(index[outer], minlength=levels**3)
-        hsv_samples.append(np.asarray(cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV), dtype=np.uint8)[inner])
+    frames = [_counts(rgb, box) for rgb, box in samples]
+    target = np.sum([f.target for f in frames], axis=0)
+    background = np.sum([f.background for f in frames], axis=0)
     if target.sum() == 0:
         raise ValueError("no labelled target pixels to learn from (every box empty or missing)")
-    p_target = ndimage.gaussian_filter(target.reshape(levels, levels, levels), 1.0)
-    p_background = ndimage.gaussian_filter(background.reshape(levels, levels, levels), 1.0)
-    p_target /= p_target.sum()
-    p_background /= max(p_background.sum(), 1e-12)
-    ratio = p_target / (p_background + 1e-6)
-    scores = np.clip(np.rint(SCORE_OFFSET + SCORE_PER_OCTAVE * np.log2(ratio + 1e-12)), 0, 255).astype(np.uint8)
-    threshold = int(round(SCORE_OFFSET + SCORE_PER_OCTAVE * math.log2(RATIO_THRESHOLD)))
-    hsv_lower, hsv_upper = _hsv_box(np.vstack(hsv_samples), scores, threshold, base)
-    return ColorCalibration(
-        color_space="learned",
-        hsv_lower=hsv_lower,
-        hsv_upper=hsv_upper,
-        rgb_lower=base.rgb_lower if base else (150, 120, 0),
-        rgb_upper=base.rgb_upper if base else (255, 255, 90),
-        lut_bits=bits,
-        lut_threshold=threshold,
-        lut=encode_lut(scores),
-        source=source,
-        target_pixels=int(target.sum()),
-        created=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-    )
+    settings = settings or VisionSettings()
+    choice = (RATIO_THRESHOLD, 0.0)
+    if sum(f.box is not None for f in frames) >= 3:
+        best: tuple[int, float] | None = None
+        for ratio, weak in SELECTION_GRID:
+            hits, margin = 0, 0.0
+            for f in frames:
+                rest_t, rest_b = target - f.target, background - f.background
+                if rest_t.sum() == 0:
+                    continue
+                cal = _calibration(_scores(rest_t, rest_b), ratio, weak, base, source, 0)
+                h, m = _fold_score(cal, f, settings)
+                hits += h
+                margin += m
+            if best is None or (hits, margin) > best:
+                best, choice = (hits, margin), (ratio, weak)
+    scores = _scores(target, background)
+    cal = _calibration(scores, choice[0], choice[1], base, source, int(target.sum()))
+    hsv = [f.hsv for f in frames if f.hsv is not None]
+    lower, upper = _hsv_box(np.vstack(hsv), scores, cal.lut_threshold, base)
+    return msgspec.structs.replace(cal, hsv_lower=lower, hsv_upper=upper)
 
 
 def _hsv_box(

@@ -43,8 +43,20 @@ def encode_lut(table: npt.NDArray[np.uint8]) -> str:
     return base64.b64encode(zlib.compress(np.ascontiguousarray(table, np.uint8).tobytes(), 9)).decode("ascii")
 
 
+WEAK = 128
+STRONG = 255
+
+
 class ColorModel:
-    """A compiled colour calibration: ``mask(rgb)`` is the thresholded image."""
+    """A compiled colour calibration.
+
+    ``levels(rgb)`` is the thresholded image with three levels: 0 = not target colour,
+    ``STRONG`` (255) = target colour, ``WEAK`` (128) = plausibly target colour (a learned model's
+    colours between its weak and strong thresholds; box thresholds have no weak level).  Blob
+    detection grows blobs over weak pixels but keeps only blobs with strong pixels (hysteresis,
+    as in Canny's edge linking): the whole ball, shadowed side included, without letting weak
+    background colours start blobs of their own.
+    """
 
     def __init__(self, cal: ColorCalibration) -> None:
         self.calibration = cal
@@ -53,13 +65,18 @@ class ColorModel:
             import cv2
 
             table = decode_lut(cal.lut, cal.lut_bits)
+            weak_at = cal.lut_weak_threshold or cal.lut_threshold
+            levels = np.where(table >= cal.lut_threshold, STRONG, np.where(table >= weak_at, WEAK, 0))
             # A plain 3-D numpy array reaches OpenCV as a 2-D Mat with 16 channels and the
             # back-projection silently reads garbage; wrap it as a true 3-D Mat.
-            self._hist = cv2.Mat(  # type: ignore[no-untyped-call]
-                np.where(table >= cal.lut_threshold, 255.0, 0.0).astype(np.float32), wrap_channels=False)
+            self._hist = cv2.Mat(levels.astype(np.float32), wrap_channels=False)  # type: ignore[no-untyped-call]
 
-    def mask(self, rgb: npt.NDArray[np.uint8]) -> Mask:
-        """Binary mask (255 = target colour) of an RGB uint8 image of any size."""
+    @property
+    def has_weak_level(self) -> bool:
+        return self._hist is not None and 0 < self.calibration.lut_weak_threshold < self.calibration.lut_threshold
+
+    def levels(self, rgb: npt.NDArray[np.uint8]) -> Mask:
+        """The three-level image (see class doc) of an RGB uint8 image of any size."""
         import cv2
 
         cal = self.calibration
@@ -74,6 +91,13 @@ class ColorModel:
         upper_part = cv2.inRange(hsv, lo, (179, hi[1], hi[2]))
         lower_part = cv2.inRange(hsv, (0, lo[1], lo[2]), hi)
         return _u8(cv2.bitwise_or(upper_part, lower_part))
+
+    def mask(self, rgb: npt.NDArray[np.uint8]) -> Mask:
+        """Binary mask (255 = target colour, strong level only) of an RGB uint8 image."""
+        out = self.levels(rgb)
+        if self.has_weak_level:
+            out = np.where(out == STRONG, STRONG, 0).astype(np.uint8)
+        return out
 
 
 def _u8(image: Any) -> Mask:

@@ -92,6 +92,11 @@ def split_calibration(labels: Sequence[Label], first: int) -> tuple[dict[str, li
     return calib, rest
 
 
+def in_box(u_px: float, v_px: float, box: Box) -> bool:
+    """Whether a point lies inside a labelled box (edges included)."""
+    return abs(u_px - box[0]) <= box[2] / 2 and abs(v_px - box[1]) <= box[3] / 2
+
+
 def image_intrinsics(width_px: int, height_px: int) -> CameraIntrinsics:
     """Nominal intrinsics for an image from an unknown camera: Kinect focal length scaled to the
     width, principal point at the centre (bearings are then approximate; detection is unaffected)."""
@@ -117,7 +122,7 @@ class Tally:
         if found is None:
             return "miss" if box is not None else "correct_reject"
         u, v = found
-        if box is not None and abs(u - box[0]) <= box[2] / 2 and abs(v - box[1]) <= box[3] / 2:
+        if box is not None and in_box(u, v, box):
             self.detected += 1
             self.errors_px.append(math.hypot(u - box[0], v - box[1]))
             return "hit"
@@ -156,7 +161,7 @@ def evaluate(
     for subset, chosen in calib.items():
         if chosen:
             frames = [(read_rgb(images_dir / lab.image), lab.box) for lab in chosen]
-            cals[subset] = learn_from_labels(frames, calibration, source=f"first {len(chosen)} of {subset}")
+            cals[subset] = learn_from_labels(frames, calibration, source=f"first {len(chosen)} of {subset}", settings=settings)
     total = Tally()
     per_subset: dict[str, Tally] = {}
     pipelines: dict[tuple[str, int, int], VisionPipeline] = {}

@@ -63,7 +63,7 @@ def read_rgb(path: Path) -> RgbArray:
     bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if bgr is None:
         raise FrameError(f"{path}: not a readable image")
-    return check_rgb(np.ascontiguousarray(bgr[:, :, ::-1]))
+    return check_rgb(np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), dtype=np.uint8))
 
 
 def read_depth_mm(path: Path, depth_scale_m: float) -> DepthArray:

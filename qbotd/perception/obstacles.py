@@ -1,9 +1,9 @@
 """Obstacles from depth: the nearest thing in the driving corridor, and free/blocked sectors.
 
-Every 4th depth pixel (in both directions) is back-projected through the pinhole model and the
+Every 8th depth pixel (in both directions) is back-projected through the pinhole model and the
 camera mount (``qbotd.camera_model``) into the robot frame (x forward, y left, z up, origin on the
 floor under the axle).  Per-pixel ray coefficients are precomputed, so a frame costs a few array
-operations on 160×120 values.
+operations on 80×60 values.
 
 * Floor: points lower than ``obstacle_floor_margin_m`` are floor (this uses the camera height and
   tilt); points above ``obstacle_max_height_m`` are overhangs.  Both are ignored.
@@ -29,7 +29,7 @@ from qbotd.camera_model import CameraIntrinsics, CameraMount
 from qbotd.perception.observation import ObstacleReport
 from qbotd.perception.settings import VisionSettings
 
-STEP = 4
+STEP = 8
 
 
 class ObstacleDetector:
@@ -45,9 +45,10 @@ class ObstacleDetector:
         a = (us - intrinsics.cx_px) / intrinsics.fx_px
         b = (vs - intrinsics.cy_px) / intrinsics.fy_px
         c, s = math.cos(mount.tilt_rad), math.sin(mount.tilt_rad)
-        self._kx = (c - s * b)[:, None] * np.ones_like(a)[None, :]
-        self._ky = np.broadcast_to(-a[None, :], self._kx.shape).copy()
-        self._kz = (-s - c * b)[:, None] * np.ones_like(a)[None, :]
+        ones = np.ones((b.size, a.size), np.float32)
+        self._kx = ((c - s * b)[:, None] * ones).astype(np.float32)
+        self._ky = (-a[None, :] * ones).astype(np.float32)
+        self._kz = ((-s - c * b)[:, None] * ones).astype(np.float32)
         self._forward_m = mount.forward_m
         self._height_m = mount.height_m
         half_fov = math.atan(max(intrinsics.cx_px, intrinsics.width_px - 1 - intrinsics.cx_px) / intrinsics.fx_px)
@@ -78,10 +79,13 @@ class ObstacleDetector:
         valid = z > 0
         corridor_cols = valid[:, self._corridor_columns]
         valid_fraction = float(corridor_cols.mean()) if corridor_cols.size else 0.0
-        xr = self._forward_m + z * self._kx
+        xr = z * self._kx
+        xr += np.float32(self._forward_m)
         yr = z * self._ky
-        zr = self._height_m + z * self._kz
-        obstacle = valid & (zr >= s.obstacle_floor_margin_m) & (zr <= s.obstacle_max_height_m) & (xr > 0)
+        zr = z * self._kz
+        zr += np.float32(self._height_m)
+        obstacle = (zr >= s.obstacle_floor_margin_m) & (zr <= s.obstacle_max_height_m) & (xr > 0)
+        obstacle &= valid
         in_corridor = obstacle & (np.abs(yr) <= self._half_width_m)
         nearest_m, nearest_bearing = math.inf, 0.0
         xs = xr[in_corridor]
@@ -90,7 +94,7 @@ class ObstacleDetector:
             idx = np.argpartition(xs, k - 1)[k - 1]
             nearest_m = float(xs[idx])
             nearest_bearing = float(math.atan2(float(yr[in_corridor][idx]), nearest_m))
-        near = obstacle & (np.hypot(xr, yr) <= s.obstacle_sector_range_m)
+        near = obstacle & (xr * xr + yr * yr <= np.float32(s.obstacle_sector_range_m**2))
         per_column = near.sum(axis=0)
         per_sector = np.bincount(self._sector_of_column, weights=per_column, minlength=s.obstacle_sectors)
         free = tuple(bool(n < k) for n in per_sector)

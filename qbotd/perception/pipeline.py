@@ -44,6 +44,7 @@ from qbotd.perception.obstacles import ObstacleDetector
 from qbotd.perception.settings import VisionSettings
 
 REFINE_TOP = 3
+"""Proposals that get depth-corroborated and ranked; only the winner is refined."""
 NO_DEPTH_FACTOR = 0.7
 """Confidence multiplier when the frame has no depth image at all."""
 NO_READING_FACTOR = 0.6
@@ -103,11 +104,14 @@ class VisionPipeline:
         intr = self._intrinsics_for(frame, rgb.shape)
         s = self.settings
         ds = s.downscale if min(rgb.shape[0], rgb.shape[1]) >= 64 * s.downscale else 1
-        small = _shrink(rgb, ds)
-        proposals = self._proposer(self, small, ds)
-        proposals.sort(key=lambda c: -c.confidence)
-        checked = [self._corroborate(self._refine(rgb, c, ds), rgb, depth, intr) for c in proposals[:REFINE_TOP]]
-        best = blobs.rank(checked, s.method)
+        proposals, checked, best = self._search(rgb, depth, intr, ds)
+        if ds > 1 and s.fine_fallback and (best is None or best.confidence < s.min_confidence):
+            # Nothing convincing at the coarse scale: a small or far ball may have been lost in
+            # the shrink.  Search again at full resolution (costs ~4× the proposal stage).
+            fine = self._search(rgb, depth, intr, 1)
+            if fine[2] is not None and (best is None or fine[2].confidence > best.confidence):
+                proposals, checked, best = fine
+                ds = 1
         if best is not None and best.confidence < s.min_confidence:
             best_rejected = replace(best, reason=f"low confidence {best.confidence:.2f} < {s.min_confidence:.2f}")
             checked = [best_rejected if c is best else c for c in checked]
@@ -121,8 +125,35 @@ class VisionPipeline:
 
     # -- stages -------------------------------------------------------------------------------
 
+    def _search(
+        self, rgb: npt.NDArray[np.uint8], depth: npt.NDArray[np.uint16] | None, intr: CameraIntrinsics, ds: int
+    ) -> tuple[list[Candidate], list[Candidate], Candidate | None]:
+        """(proposals, checked candidates, winner or None) at 1/``ds`` resolution.
+
+        The few best proposals are ranked on their coarse geometry; only the winner is refined at
+        full resolution and checked again with its exact pixels."""
+        proposals = self._proposer(self, _shrink(rgb, ds), ds)
+        proposals.sort(key=lambda c: -c.confidence)
+        checked = [self._corroborate(_at_border(c, rgb.shape), depth, intr) for c in proposals[:REFINE_TOP]]
+        best = blobs.rank(checked, self.settings.method)
+        if best is not None:
+            refined = self._corroborate(_at_border(self._refine(rgb, best, ds), rgb.shape), depth, intr)
+            checked = [refined if c is best else c for c in checked]
+            best = refined if not refined.reason else None
+        return proposals, checked, best
+
     def color_mask(self, rgb: npt.NDArray[np.uint8]) -> npt.NDArray[np.uint8]:
+        """Binary target-colour mask (strong level) of an RGB image."""
         return self._model.mask(rgb)
+
+    def color_masks(
+        self, rgb: npt.NDArray[np.uint8], scale: int
+    ) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.bool_] | None]:
+        """(closed weak-or-strong mask, strong pixels or None without a weak level) for blobs."""
+        levels = close_mask(self._model.levels(rgb), scale)
+        if not self._model.has_weak_level:
+            return levels, None
+        return levels, levels == 255
 
     def _intrinsics_for(self, frame: RgbdFrame, shape: tuple[int, ...]) -> CameraIntrinsics:
         h, w = shape[0], shape[1]
@@ -147,28 +178,37 @@ class VisionPipeline:
         x1, y1 = min(w_img, x + w + m), min(h_img, y + h + m)
         if c.color_fraction < 1.0:  # a non-colour proposal (hough, mog2): keep its geometry
             return c
-        roi = close_mask(self._model.mask(np.ascontiguousarray(rgb[y0:y1, x0:x1])), ds)
-        count, labels, stats, cents = cv2.connectedComponentsWithStats(roi, connectivity=self.settings.connectivity)
+        roi, strong = self.color_masks(np.ascontiguousarray(rgb[y0:y1, x0:x1]), ds)
+        count, labels, stats, cents = cv2.connectedComponentsWithStatsWithAlgorithm(
+            roi, self.settings.connectivity, cv2.CV_32S, cv2.CCL_BBDT
+        )
         if count <= 1:
             return c
-        k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+        areas = stats[1:, cv2.CC_STAT_AREA]
+        if strong is not None:
+            areas = np.where(np.bincount(labels[strong], minlength=count)[1:] > 0, areas, 0)
+            if not areas.any():
+                return c
+        k = 1 + int(np.argmax(areas))
         bx, by, bw, bh, area = (int(v) for v in stats[k])
         comp = np.where(labels == k, 255, 0).astype(np.uint8)
+        comp = np.ascontiguousarray(comp[by : by + bh, bx : bx + bw])
+        hull, hu, hv = blobs.hull_geometry(comp)
+        solid = hull <= 0 or area >= 0.9 * hull
         return replace(
             c,
-            u_px=float(cents[k][0]) + x0,
-            v_px=float(cents[k][1]) + y0,
+            hull_area_px=hull,
+            # A solid blob's pixel centroid is exact; a broken-up one's is pulled towards the
+            # parts the threshold kept, so use the centroid of its hull (the whole ball's outline).
+            u_px=(float(cents[k][0]) if solid else hu + bx) + x0,
+            v_px=(float(cents[k][1]) if solid else hv + by) + y0,
             area_px=float(area),
             bbox=(bx + x0, by + y0, bw, bh),
-            component=np.ascontiguousarray(comp[by : by + bh, bx : bx + bw]),
+            component=comp,
         )
 
     def _corroborate(
-        self,
-        c: Candidate,
-        rgb: npt.NDArray[np.uint8],
-        depth: npt.NDArray[np.uint16] | None,
-        intr: CameraIntrinsics,
+        self, c: Candidate, depth: npt.NDArray[np.uint16] | None, intr: CameraIntrinsics
     ) -> Candidate:
         """Shape checks, then depth: median range, sphere size consistency, confidence."""
         s = self.settings
@@ -183,25 +223,33 @@ class VisionPipeline:
         patch = depth[y : y + h, x : x + w]
         if c.component is not None and c.component.shape == patch.shape:
             readings = patch[(c.component > 0) & (patch > 0)]
-        else:
-            readings = patch[patch > 0]
+        else:  # coarse geometry: the central half of the box is mostly the blob's own pixels
+            inner = patch[h // 4 : h - h // 4, w // 4 : w - w // 4]
+            readings = inner[inner > 0]
         radius_m = 0.5 * s.target_diameter_m
         if readings.size < 3:
             # No reading on the blob: a hole, or beyond the sensor's range.  Beyond the range a
             # sphere is at most this big; anything larger cannot be a far target.
-            far = intr.fx_px * radius_m / math.sqrt(max(s.depth_max_m**2 - radius_m**2, 1e-6))
-            if not reason and c.radius_px > far * (1.0 + s.size_tolerance):
+            # Nearer than the minimum range it is at least as big as at that range.
+            far = _apparent_radius_px(intr, radius_m, s.depth_max_m + radius_m)
+            near = _apparent_radius_px(intr, radius_m, s.depth_min_m + radius_m)
+            too_big = c.radius_px > far * (1.0 + s.size_tolerance)
+            too_small = c.radius_px < near * (1.0 - s.size_tolerance)
+            if not reason and too_big and too_small:
                 reason = (
-                    f"no depth reading, yet too large for a target beyond the {s.depth_max_m:g} m depth "
-                    f"range (radius {c.radius_px:.1f} px > {far:.1f} px)"
+                    f"no depth reading, yet a target beyond the {s.depth_max_m:g} m range would be smaller "
+                    f"and one nearer than {s.depth_min_m:g} m bigger (radius {c.radius_px:.1f} px)"
                 )
             return blobs.with_score(c, shape_conf * NO_READING_FACTOR, reason)
-        z_centre = float(np.median(readings)) * 0.001 + SPHERE_MEDIAN_DEPTH * radius_m
+        z_centre = _median(readings) * 0.001 + SPHERE_MEDIAN_DEPTH * radius_m
         xo = (c.u_px - intr.cx_px) / intr.fx_px * z_centre
         yo = (c.v_px - intr.cy_px) / intr.fy_px * z_centre
         range_m = math.sqrt(xo * xo + yo * yo + z_centre * z_centre)
-        expected = intr.fx_px * radius_m / math.sqrt(max(range_m**2 - radius_m**2, 1e-6))
+        expected = _apparent_radius_px(intr, radius_m, range_m)
         agreement, size_reason = blobs.depth_agreement(c.radius_px, expected, s.size_tolerance)
+        if reason and not size_reason and c.at_border and c.color_fraction >= 1.0 and s.method != "largest":
+            # Cut by the image border, a near ball's outline is no longer round; depth vouches.
+            reason = blobs.shape_reason(c, cut_by_border=True)
         c = replace(c, depth_m=z_centre - SPHERE_MEDIAN_DEPTH * radius_m, range_m=range_m, expected_radius_px=expected)
         return blobs.with_score(c, shape_conf * (0.5 + 0.5 * agreement), reason or size_reason)
 
@@ -249,6 +297,23 @@ class VisionPipeline:
         return det
 
 
+def _median(values: npt.NDArray[np.uint16]) -> float:
+    """Median (upper median for an even count) without ``np.median``'s per-call overhead."""
+    k = values.size // 2
+    return float(np.partition(values, k)[k])
+
+
+def _at_border(c: Candidate, shape: tuple[int, ...]) -> Candidate:
+    x, y, w, h = c.bbox
+    touches = x <= 0 or y <= 0 or x + w >= shape[1] or y + h >= shape[0]
+    return replace(c, at_border=touches) if touches != c.at_border else c
+
+
+def _apparent_radius_px(intr: CameraIntrinsics, radius_m: float, range_m: float) -> float:
+    """Image radius of a sphere whose centre is ``range_m`` away: f·tan(asin(r/d))."""
+    return intr.fx_px * radius_m / math.sqrt(max(range_m**2 - radius_m**2, 1e-6))
+
+
 def close_mask(mask: npt.NDArray[np.uint8], scale: int) -> npt.NDArray[np.uint8]:
     """Morphological closing with a (2·scale+1)² square at full resolution (3×3 at 1/scale):
     a ball broken up by a highlight, a shadow or a thin occluder becomes one blob again."""
@@ -264,12 +329,14 @@ def _shrink(rgb: npt.NDArray[np.uint8], ds: int) -> npt.NDArray[np.uint8]:
     import cv2
 
     h, w = rgb.shape[:2]
+    # Area averaging (not nearest): a small ball's colour survives the shrink.
     return np.asarray(cv2.resize(rgb, (w // ds, h // ds), interpolation=cv2.INTER_AREA), dtype=np.uint8)
 
 
 def _color_proposals(p: VisionPipeline, small: npt.NDArray[np.uint8], ds: int) -> list[Candidate]:
     s = p.settings
-    found = blobs.components(close_mask(p.color_mask(small), 1), s.connectivity, s.min_area_px, ds)
+    mask, strong = p.color_masks(small, 1)
+    found = blobs.components(mask, s.connectivity, s.min_area_px, ds, strong=strong)
     if s.method == "largest":
         return [replace(c, confidence=c.area_px) for c in found]
     return [replace(c, confidence=_prior(c, s.min_area_px)) for c in found]

@@ -31,14 +31,18 @@ class VisionSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw
     """A calibration TOML written by ``qbotd vision calibrate`` or the recalibration mode; "" = none."""
     downscale: Annotated[int, msgspec.Meta(ge=1, le=4)] = 2
     """Threshold and label at 1/downscale resolution, then refine the winner at full resolution."""
-    min_confidence: Fraction = 0.25
+    fine_fallback: bool = True
+    """When the coarse search finds nothing convincing, search again at full resolution."""
+    min_confidence: Fraction = 0.15
     """Below this the best candidate is reported as rejected, not detected."""
     size_tolerance: Annotated[float, msgspec.Meta(gt=0.0, le=1.0)] = 0.5
     """Apparent radius may differ from the sphere's expected radius at the measured range by this
     fraction (larger allowed down to 1 − tolerance·1.5 for a partly hidden ball)."""
+    depth_min_m: Annotated[float, msgspec.Meta(ge=0.0, le=5.0)] = 0.5
     depth_max_m: Annotated[float, msgspec.Meta(gt=0.5, le=20.0)] = 4.0
-    """Farthest reliable depth reading (Kinect v1: ~4 m).  A blob with no depth reading must be
-    small enough to be a target beyond this range."""
+    """The depth sensor's reliable range (Kinect v1: 0.5–4 m).  A blob with no depth reading must be
+    small enough to be a target beyond ``depth_max_m`` or big enough to be nearer than
+    ``depth_min_m``."""
     obstacle_margin_m: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 0.05
     """Added to the robot radius on each side to make the driving corridor."""
     obstacle_floor_margin_m: Annotated[float, msgspec.Meta(ge=0.0, le=0.5)] = 0.04
@@ -47,5 +51,5 @@ class VisionSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw
     """Points higher than this (overhangs the robot passes under) are ignored."""
     obstacle_sectors: Annotated[int, msgspec.Meta(ge=1, le=64)] = 7
     obstacle_sector_range_m: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 1.0
-    obstacle_min_points: Annotated[int, msgspec.Meta(ge=1)] = 4
-    """Depth points (at 1/4 resolution) needed to call something an obstacle: speckle is ignored."""
+    obstacle_min_points: Annotated[int, msgspec.Meta(ge=1)] = 3
+    """Depth points (every 8th pixel) needed to call something an obstacle: speckle is ignored."""
