@@ -84,7 +84,9 @@ def safety_state(basic: p.BasicSensorData, stamp_s: float) -> SafetyState:
 
 
 def _approach(current: float, target: float, step: float) -> float:
-    return current + max(-step, min(step, target - current))
+    if abs(target - current) <= step:
+        return target  # exactly: current + (target − current) may truncate one mm/s short
+    return current + (step if target > current else -step)
 
 
 class KobukiBase:

@@ -197,6 +197,17 @@ class SimulatedKobuki:
         with self._lock:
             return [c for c in self.commands if isinstance(c.command, p.BaseControl)]
 
+    def feedback_packet(self) -> bytes:
+        """The feedback packet the base would send now (tests and benchmarks build streams with it)."""
+        with self._lock:
+            return self._feedback_packet(self.body.pose)
+
+    def advance(self, dt_s: float) -> bytes:
+        """Step the simulation by ``dt_s`` without the thread; returns that step's packet."""
+        with self._lock:
+            self._advance(dt_s)
+            return self._feedback_packet(self.body.pose)
+
     def last_base_control(self) -> p.BaseControl | None:
         controls = self.base_controls()
         command = controls[-1].command if controls else None
@@ -261,14 +272,17 @@ class SimulatedKobuki:
         self._rng_state = (self._rng_state * 6364136223846793005 + 1442695040888963407) % (1 << 64)
         return std * ((self._rng_state >> 11) / float(1 << 53) * 2.0 - 1.0) * math.sqrt(3.0)
 
+    def _advance(self, dt_s: float) -> None:
+        self.body.step(dt_s)
+        wheels = self.body.wheels
+        self._ticks[0] += wheels.left_mps * dt_s * p.TICKS_PER_M
+        self._ticks[1] += wheels.right_mps * dt_s * p.TICKS_PER_M
+        self._timestamp_ms += dt_s * 1000.0
+
     def _step(self, dt_s: float) -> None:
         with self._lock:
-            pose = self.body.step(dt_s)
-            wheels = self.body.wheels
-            self._ticks[0] += wheels.left_mps * dt_s * p.TICKS_PER_M
-            self._ticks[1] += wheels.right_mps * dt_s * p.TICKS_PER_M
-            self._timestamp_ms += dt_s * 1000.0
-            packet = self._feedback_packet(pose)
+            self._advance(dt_s)
+            packet = self._feedback_packet(self.body.pose)
             if self._silent:
                 self._garbage.clear()
                 return
@@ -339,8 +353,19 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m qbotd.world.kobuki_sim", description=__doc__.splitlines()[0])
     parser.add_argument("--link", default="", help="also create this symlink to the pty (e.g. /tmp/kobuki)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--log-commands", action="store_true",
+        help="print each Base Control as 'command <monotonic_s> <speed_mm_s> <radius_mm>' on stdout",
+    )
     args = parser.parse_args(argv)
     sim = SimulatedKobuki(SimKobukiSettings(seed=args.seed))
+    if args.log_commands:
+        def log(received: ReceivedCommand) -> None:
+            command = received.command
+            if isinstance(command, p.BaseControl):
+                print(f"command {received.arrival_s:.9f} {command.speed_mm_s} {command.radius_mm}", flush=True)
+
+        sim.on_command = log
     done = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: done.set())
     device = sim.start(args.link)

@@ -160,7 +160,7 @@ async def test_link_loss_stops_and_reconnects(base: KobukiBase, sim: SimulatedKo
 async def test_garbage_and_truncated_packets_do_not_disturb_the_link(base: KobukiBase, sim: SimulatedKobuki) -> None:
     before = base.info()["feedback_packets"]
     assert isinstance(before, int)
-    good = sim._feedback_packet(sim.body.pose)
+    good = sim.feedback_packet()
     for k in range(20):
         sim.inject(bytes(range(k, 256, 7)) + b"\xaa\x55\x30" + good[: 10 + k])
         await asyncio.sleep(0.02)

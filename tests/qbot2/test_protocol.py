@@ -210,7 +210,7 @@ def test_simulated_default_feedback_packet_has_the_reference_shape() -> None:
     from qbotd.world.kobuki_sim import SimulatedKobuki
 
     sim = SimulatedKobuki()
-    packet = sim._feedback_packet(sim.body.pose)
+    packet = sim.feedback_packet()
     assert packet[:5] == bytes.fromhex("aa554d010f")
     assert len(packet) == 3 + 77 + 1
     ids = [sub_id for sub_id, _ in p.iter_sub_payloads(packet[3:-1])]
