@@ -1,0 +1,126 @@
+"""``qbotd run``: the per-robot daemon as a process (signals, logging, systemd notify).
+
+The :class:`qbotd.daemon.app.Daemon` itself is process-agnostic; this entry point adds what is
+process-global: structlog configuration, SIGTERM/SIGINT handling (wheels zero, driver closed,
+exit 0 within 1 s), and the sd_notify protocol (READY=1 once startup passes, STATUS= on mode
+changes, WATCHDOG=1 from the control loop, STOPPING=1 on shutdown).  Exit codes: 0 stopped by a
+signal, 1 a task crashed (systemd restarts it), 2 bad config or arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import TYPE_CHECKING, Any
+
+from qbotd.cli.common import CliError, add_config_options, robot_config_from_args
+
+if TYPE_CHECKING:
+    from qbotd.config.robot import RobotConfig
+    from qbotd.telemetry.sink import TelemetrySink
+
+
+def register(sub: Any) -> None:
+    p: argparse.ArgumentParser = sub.add_parser(
+        "run",
+        help="run the robot daemon (modes, vision, control loop, control socket)",
+        description="Run one robot's daemon in the foreground.  Stop it with SIGTERM or Ctrl-C.",
+    )
+    add_config_options(p)
+    p.add_argument("--robot-id", help="override robot.id (also names the socket and the fake robot)")
+    p.add_argument("--driver", help="override robot.driver: fake or qbot2")
+    p.add_argument("--serial", metavar="PATH", help="override serial.device (qbot2 driver), e.g. /dev/kobuki")
+    p.add_argument("--camera", choices=["fake", "kinect", "none"], help="override camera.kind")
+    p.add_argument("--socket", metavar="PATH", help="control socket path (default: RobotConfig.socket_path())")
+    p.add_argument("--scenario", metavar="FILE", help="override fake.scenario (in-process world)")
+    p.add_argument("--world", metavar="ENDPOINT", help="override fake.world_endpoint, e.g. tcp://127.0.0.1:5600")
+    p.add_argument("--log-level", choices=["debug", "info", "warning", "error"], help="override robot.log_level")
+    add_sink_options(p)
+    p.set_defaults(handler=run_command)
+
+
+def add_sink_options(parser: argparse.ArgumentParser) -> None:
+    """Telemetry flags (``--record``, ``--foxglove``); the telemetry area adds them here."""
+
+
+def build_sink(args: argparse.Namespace, config: RobotConfig) -> TelemetrySink:
+    """The telemetry sink for this run, from the flags :func:`add_sink_options` added.
+
+    The telemetry area extends this (MCAP ``--record DIR``, live ``--foxglove HOST:PORT``).
+    """
+    from qbotd.telemetry.sink import NullSink
+
+    return NullSink()
+
+
+def overrides_from_args(args: argparse.Namespace) -> list[tuple[str, Any]]:
+    """Flag → config key overrides, applied after ``--set`` (flags win)."""
+    pairs = [
+        ("robot.id", args.robot_id),
+        ("robot.driver", args.driver),
+        ("serial.device", args.serial),
+        ("camera.kind", args.camera),
+        ("fake.scenario", args.scenario),
+        ("fake.world_endpoint", args.world),
+        ("robot.log_level", args.log_level),
+        ("robot.socket_path", getattr(args, "socket", None)),
+    ]
+    return [(key, value) for key, value in pairs if value is not None]
+
+
+def run_command(args: argparse.Namespace) -> int:
+    config = robot_config_from_args(args, overrides_from_args(args))
+    from qbotd.logsetup import configure
+
+    configure(config.robot.id, config.robot.log_level)
+    sink = build_sink(args, config)
+    import asyncio
+
+    try:
+        return asyncio.run(_main(config, sink))
+    finally:
+        sink.close()
+
+
+async def _main(config: RobotConfig, sink: TelemetrySink) -> int:
+    import asyncio
+    import signal
+
+    from qbotd.config.loader import ConfigError
+    from qbotd.daemon.app import Daemon, DaemonCrashed
+    from qbotd.daemon.control_socket import SocketInUseError
+    from qbotd.daemon.notify import Notifier
+    from qbotd.drivers.registry import DriverRegistryError, create_driver
+    from qbotd.logsetup import get_logger
+
+    log = get_logger("run")
+    notifier = Notifier.from_env()
+    try:
+        driver = create_driver(config)
+    except DriverRegistryError as exc:
+        raise CliError(str(exc), exit_code=2) from None
+    daemon = Daemon(config, driver, sink=sink)
+    daemon.on_ready.append(lambda mode: notifier.ready(f"{config.robot.id}: {mode}"))
+    daemon.on_mode.append(
+        lambda mode, previous, cause: notifier.status(f"{config.robot.id}: {mode} ({cause})")
+    )
+    daemon.on_tick.append(notifier.watchdog)
+    loop = asyncio.get_running_loop()
+    signals = (signal.SIGTERM, signal.SIGINT)
+    for sig in signals:
+        loop.add_signal_handler(sig, daemon.request_stop)
+    try:
+        await daemon.run()
+    except DaemonCrashed as exc:
+        notifier.stopping(f"crashed: {exc}")
+        log.error("daemon crashed", error=str(exc))
+        return 1
+    except (ConfigError, SocketInUseError) as exc:
+        raise CliError(str(exc), exit_code=2) from None
+    except OSError as exc:
+        raise CliError(f"cannot start: {exc}") from None
+    finally:
+        for sig in signals:
+            loop.remove_signal_handler(sig)
+        notifier.stopping()
+        notifier.close()
+    return 0

@@ -1,0 +1,815 @@
+"""The per-robot daemon: one supervised ``asyncio.TaskGroup`` of named tasks.
+
+::
+
+    camera ──capture──▶ [latest frame] ──vision (worker thread)──▶ [latest perception]
+                                                                          │ wake
+    driver safety listener ──▶ safety ──stop wheels──┐                    ▼
+    modes (startup checks, then the AsyncMachine) ◀──┴── requests ── control (fixed rate) ──▶ base
+    status (battery/safety/pose → telemetry)      socket (NDJSON)      components (mesh, …)
+
+Everything runs on the running event loop's clock (``loop.time()``, ``asyncio.sleep``,
+``asyncio.timeout``), so a fast-forwarding loop (looptime, ``qbotd sim``) runs the daemon faster
+than real time.  Nothing process-global happens here — no signals, no logging setup, no
+sd_notify: ``qbotd run`` does those and hooks in through :attr:`Daemon.on_ready`,
+:attr:`Daemon.on_tick` and :attr:`Daemon.on_mode`.
+
+A task that raises brings the robot to a safe stop (wheels zero, driver closed) and :meth:`run`
+raises :class:`DaemonCrashed`; :meth:`stop` ends :meth:`run` normally.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import dataclasses
+import math
+import traceback
+from collections import deque
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+from qbotd.behaviors.commands import STOP, VelocityCommand
+from qbotd.behaviors.diffdrive import limit_command
+from qbotd.behaviors.modes import ManualCommand, ModeContext, TargetEstimate, TargetMemory
+from qbotd.config.loader import ConfigError
+from qbotd.config.robot import RobotConfig
+from qbotd.daemon.control_loop import ControlLoop, percentile
+from qbotd.daemon.control_socket import ControlServer, Handler, RequestError
+from qbotd.daemon.machine import FAULT, PREVIOUS, STARTUP, ModeEnv, ModeMachine, ModeSpec, default_modes
+from qbotd.daemon.slots import LatestSlot
+from qbotd.drivers.contracts import BatteryState, Driver, Odometry, RgbdFrame, SafetyState
+from qbotd.logsetup import get_logger
+from qbotd.perception.observation import Perception
+from qbotd.telemetry import sink as tm
+from qbotd.telemetry.sink import NullSink, TelemetrySink
+
+SAFE_MODES = frozenset({"stopped", "manual", "recalibration"})
+"""Modes that may be entered while a safety sensor is active (they never drive forward on their own)."""
+
+
+class PerceptionPipeline(Protocol):
+    """What the vision task runs on each frame (``qbotd.perception.pipeline.VisionPipeline``)."""
+
+    def process(self, frame: RgbdFrame) -> Perception: ...
+
+    def apply_calibration(self, cal: Any) -> None: ...
+
+
+class Component(Protocol):
+    """An extension the daemon supervises (e.g. the fleet mesh).
+
+    ``start(daemon)`` runs after the driver started and before any task (bind sockets, register
+    status sections / socket commands / an estimate source); ``run()`` is a task in the daemon's
+    TaskGroup (a crash there is a daemon crash); ``stop()`` runs at shutdown, after the wheels
+    stopped, and must be idempotent and quick.
+    """
+
+    name: str
+
+    async def start(self, daemon: Daemon) -> None: ...
+
+    async def run(self) -> None: ...
+
+    async def stop(self) -> None: ...
+
+
+class DaemonCrashed(Exception):
+    """A daemon task failed; the wheels were stopped and the driver closed."""
+
+
+@dataclass(frozen=True, slots=True)
+class DaemonOptions:
+    """In-process knobs (not in robot.toml: they depend on how the daemon is hosted)."""
+
+    vision_inline: bool = False
+    """Run vision on the event loop instead of the worker thread.  For fast-forwarded clocks
+    (looptime, ``qbotd sim``): a worker thread runs in real time, so with it the virtual clock can
+    only advance as fast as the thread finishes."""
+    serve_socket: bool = True
+    socket_path: Path | None = None
+    """Overrides ``config.socket_path()``."""
+    status_period_s: float = 0.1
+    battery_period_s: float = 1.0
+    image_period_s: float = 0.5
+    """Camera images go to telemetry at most this often."""
+    startup_rate_window_s: float = 0.5
+    """How long startup measures the camera's frame rate."""
+    recalibration_settle_s: float = 0.3
+    """Recalibration ignores frames for this long after entry (the robot is still braking)."""
+    calibration_out: Path | None = None
+    """Where recalibration saves; default ``vision.calibration_file`` or next to the socket."""
+
+
+@dataclass(slots=True)
+class _Captured:
+    frame: RgbdFrame
+    arrival_s: float
+
+
+@dataclass(slots=True)
+class _Processed:
+    perception: Perception
+    arrival_s: float
+    done_s: float
+
+
+@dataclass(slots=True)
+class _Counters:
+    frames: int = 0
+    frame_errors: int = 0
+    camera_errors: int = 0
+    camera_stalls: int = 0
+    vision_errors: int = 0
+    processed: int = 0
+    nonfinite_commands: int = 0
+    safety_events: int = 0
+    recalibrations: int = 0
+    vision_ms: deque[float] = field(default_factory=lambda: deque(maxlen=500))
+
+
+class Daemon:
+    """One robot's daemon, constructible in-process from a config and a driver."""
+
+    def __init__(
+        self,
+        config: RobotConfig,
+        driver: Driver,
+        *,
+        sink: TelemetrySink | None = None,
+        components: Sequence[Component] = (),
+        modes: Sequence[ModeSpec] = (),
+        pipeline: PerceptionPipeline | None = None,
+        options: DaemonOptions = DaemonOptions(),
+    ) -> None:
+        self.config = config
+        self.driver = driver
+        self.sink: TelemetrySink = sink or NullSink()
+        self.components = list(components)
+        self.options = options
+        self.robot_id = config.robot.id
+        self.log = get_logger("daemon", robot_id=self.robot_id)
+        self.has_camera = config.camera.kind != "none" and driver.camera is not None
+        self.limits = driver.base.limits
+        self.mode_specs = [*default_modes(), *modes]
+        self.machine: ModeMachine | None = None
+        self.pipeline = pipeline
+        self.loop = ControlLoop(config.control.rate_hz, self._tick)
+        self.frames: LatestSlot[_Captured] = LatestSlot()
+        self.perceptions: LatestSlot[_Processed] = LatestSlot()
+        self.latest: _Processed | None = None
+        self.memory = TargetMemory()
+        self.odometry: Odometry | None = None
+        self.safety = SafetyState()
+        self.battery: BatteryState | None = None
+        self.manual: ManualCommand | None = None
+        self.last_command = STOP
+        self.last_wheels = (0.0, 0.0)
+        self.counters = _Counters()
+        self.camera_stalled = False
+        self.estimate_source: Callable[[], TargetEstimate | None] | None = None
+        """Set by the fleet component: the fused target estimate behaviors see as ``ctx.estimate``."""
+        self.context_sources: dict[str, Callable[[], object]] = {}
+        """Extra behavior inputs: ``ctx.extras[key] = source()`` every tick (e.g. ``"peers"``)."""
+        self.status_sections: dict[str, Callable[[], Any]] = {"peers": lambda: []}
+        """Extra ``status`` keys; a component replaces ``peers`` with its own provider."""
+        self.socket_commands: dict[str, Handler] = {}
+        """Control-socket commands; a component may add its own in ``start`` (e.g. ``fleet``)."""
+        self.on_ready: list[Callable[[str], object]] = []
+        """Called once with the first mode after startup passed."""
+        self.on_mode: list[Callable[[str, str, str], object]] = []
+        """Called with (mode, previous, cause) on every mode change."""
+        self.on_tick: list[Callable[[float], object]] = []
+        """Called after every control tick with the loop time (e.g. the systemd watchdog)."""
+        self.ready = False
+        self.started_s = math.nan
+        self.crash: str | None = None
+        self._executor: ThreadPoolExecutor | None = None
+        self._server: ControlServer | None = None
+        self._stop_event: asyncio.Event | None = None
+        self._safety_event: asyncio.Event | None = None
+        self._recalibrator: Any = None
+        self._recal_since_s = 0.0
+        self._last_image_s = -math.inf
+        self._started = False
+        self._closed = False
+        self._tasks_running: list[asyncio.Task[Any]] = []
+        self.socket_path = options.socket_path or config.socket_path()
+        self.socket_commands.update(
+            ping=lambda req: {"pong": True, "robot_id": self.robot_id},
+            status=lambda req: self.status(),
+            mode=self._cmd_mode,
+            drive=self._cmd_drive,
+        )
+
+    # -- lifecycle ------------------------------------------------------------------------------
+
+    async def start(self) -> None:
+        """Start the driver, bind the control socket and start components (idempotent)."""
+        if self._started:
+            return
+        self._started = True
+        loop = asyncio.get_running_loop()
+        self.started_s = loop.time()
+        self._stop_event = asyncio.Event()
+        self._safety_event = asyncio.Event()
+        self.machine = ModeMachine(
+            self.mode_specs, self._mode_env, loop.time, camera=self.has_camera, config=self.config
+        )
+        self.machine.listeners.append(self._mode_changed)
+        if not self.options.vision_inline:
+            self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"vision-{self.robot_id}")
+        try:
+            await self.driver.start()
+            self.driver.base.add_safety_listener(self._on_safety)
+            if self.options.serve_socket:
+                self._server = ControlServer(self.socket_path, self.socket_commands)
+                await self._server.start()
+            for component in self.components:
+                await component.start(self)
+        except BaseException:
+            await self._shutdown()
+            raise
+        self.log.info(
+            "daemon started",
+            driver=self.driver.name,
+            camera=self.config.camera.kind if self.has_camera else "none",
+            socket=str(self.socket_path) if self._server else None,
+        )
+
+    async def stop(self) -> None:
+        """Ask :meth:`run` to finish (wheels zero, driver closed); safe from any task or callback."""
+        if self._stop_event is not None:
+            self._stop_event.set()
+        if not self._started:
+            await self._shutdown()
+
+    def request_stop(self) -> None:
+        """Synchronous :meth:`stop` for signal handlers."""
+        if self._stop_event is not None:
+            self._stop_event.set()
+
+    async def run(self) -> None:
+        """Run every task until :meth:`stop`; raises :class:`DaemonCrashed` if one fails."""
+        await self.start()
+        task = asyncio.current_task()
+        cancelling = task.cancelling() if task is not None else 0
+        try:
+            async with asyncio.TaskGroup() as group:
+                self._tasks_running = [
+                    group.create_task(coro, name=f"{self.robot_id}:{name}") for name, coro in self._tasks()
+                ]
+                group.create_task(self._watch_stop(), name=f"{self.robot_id}:stop-watch")
+        except* Exception as eg:
+            # Python 3.11's TaskGroup leaves the parent's cancel request pending when a child
+            # fails; take it back so the shutdown below can still await the driver.
+            while task is not None and task.cancelling() > cancelling:
+                task.uncancel()
+            self.crash = "; ".join(f"{type(e).__name__}: {e}" for e in eg.exceptions)
+            for exc in eg.exceptions:
+                self.log.error(
+                    "task crashed, stopping the robot",
+                    error=f"{type(exc).__name__}: {exc}",
+                    traceback="".join(traceback.format_exception(exc)),
+                )
+            await self._shutdown()
+            raise DaemonCrashed(self.crash) from eg.exceptions[0]
+        finally:
+            await self._shutdown()
+
+    def _tasks(self) -> list[tuple[str, Any]]:
+        tasks: list[tuple[str, Any]] = [
+            ("safety", self._safety_task()),
+            ("modes", self._modes_task()),
+            ("control", self.loop.run()),
+            ("status", self._status_task()),
+        ]
+        if self.has_camera:
+            tasks += [("capture", self._capture_task()), ("vision", self._vision_task())]
+        if self._server is not None:
+            tasks.append(("socket", self._server.serve_forever()))
+        tasks += [(f"component:{c.name}", c.run()) for c in self.components]
+        return tasks
+
+    async def _watch_stop(self) -> None:
+        """Ends the TaskGroup normally on :meth:`stop`: wheels first, then cancel the tasks."""
+        assert self._stop_event is not None
+        await self._stop_event.wait()
+        self.log.info("stop requested")
+        with contextlib.suppress(Exception):
+            async with asyncio.timeout(0.3):
+                await self.driver.base.stop()
+        for running in self._tasks_running:
+            running.cancel()
+
+    async def _shutdown(self) -> None:
+        """Wheels zero, components and driver closed, socket removed.  Idempotent, bounded."""
+        if self._closed:
+            return
+        self._closed = True
+        with contextlib.suppress(Exception):
+            async with asyncio.timeout(0.3):
+                await self.driver.base.stop()
+        self.last_command = STOP
+        for component in self.components:
+            try:
+                async with asyncio.timeout(0.3):
+                    await component.stop()
+            except Exception as exc:
+                self.log.warning("component stop failed", component=component.name, error=repr(exc))
+        if self._server is not None:
+            await self._server.close()
+        try:
+            async with asyncio.timeout(0.5):
+                await self.driver.close()
+        except Exception as exc:
+            self.log.warning("driver close failed", error=repr(exc))
+        if self._executor is not None:
+            self._executor.shutdown(wait=False, cancel_futures=True)
+        self.log.info("daemon stopped", final_command=[self.last_command.linear_mps, self.last_command.angular_radps])
+
+    # -- modes ----------------------------------------------------------------------------------
+
+    def _mode_env(self, previous: str, cause: str) -> ModeEnv:
+        return ModeEnv(self.config, self.limits, previous, cause)
+
+    def _mode_changed(self, mode: str, previous: str, cause: str) -> None:
+        now = asyncio.get_running_loop().time()
+        self.sink.record(tm.topic(self.robot_id, tm.MODE), now, {"mode": mode, "previous": previous, "cause": cause})
+        if mode == "recalibration":
+            self._start_recalibration(now)
+        elif previous == "recalibration":
+            self._recalibrator = None
+        if mode != "manual":
+            self.manual = None
+        for listener in self.on_mode:
+            listener(mode, previous, cause)
+
+    @property
+    def mode(self) -> str:
+        return self.machine.mode if self.machine is not None else STARTUP
+
+    def check_mode(self, mode: str) -> str | None:
+        """Why ``mode`` may not be entered now, or ``None``."""
+        if mode in (FAULT, STARTUP):
+            return f"{mode} cannot be requested"
+        if self.mode == STARTUP:
+            return "startup has not finished"
+        if self.machine is not None and self.machine.fault_reason.startswith("startup"):
+            return f"startup failed ({self.machine.fault_reason}); restart the daemon"
+        if self.safety.triggered and mode not in SAFE_MODES:
+            return f"safety sensor active: {', '.join(self.safety.active())}"
+        if self.camera_stalled and mode not in SAFE_MODES - {"recalibration"}:
+            return "camera fault: no frames"
+        spec = next((s for s in self.mode_specs if s.name == mode), None)
+        if spec is not None and spec.entry_check is not None:
+            return spec.entry_check(self)
+        return None
+
+    def request_mode(self, name: str, cause: str = "operator") -> str:
+        """Operator/extension request: returns the resolved mode or raises ``RequestError``."""
+        assert self.machine is not None
+        try:
+            mode = self.machine.resolve(name)
+        except KeyError as exc:
+            raise RequestError(str(exc.args[0])) from None
+        reason = self.check_mode(mode)
+        if reason is not None:
+            raise RequestError(f"cannot enter {mode}: {reason}")
+        self.machine.request(mode, cause)
+        return mode
+
+    async def _modes_task(self) -> None:
+        assert self.machine is not None
+        reason = await self._startup_checks()
+        if reason is not None:
+            await self.machine.apply(FAULT, f"startup: {reason}")
+        else:
+            initial = self.config.modes.initial_mode
+            if initial not in self.machine.specs:
+                self.log.warning("initial mode unavailable", initial_mode=initial, reason="no camera")
+                initial = "stopped"
+            await self.machine.apply(initial, "startup passed")
+            self.ready = True
+            for listener in self.on_ready:
+                listener(initial)
+        await self.machine.run()
+
+    async def _startup_checks(self) -> str | None:
+        """Self-diagnostics (seed §4.3 startup); ``None`` = pass, else the reason."""
+        loop = asyncio.get_running_loop()
+        base = self.driver.base
+        modes = self.config.modes
+        try:
+            self.battery = await base.read_battery()
+            self.safety = await base.read_safety()
+        except Exception as exc:
+            return f"base does not answer: {exc!r}"
+        if self.battery.percent < modes.min_battery_percent:
+            return f"battery {self.battery.percent:.0f}% < {modes.min_battery_percent:.0f}%"
+        if self.safety.triggered:
+            return f"safety sensor active: {', '.join(self.safety.active())}"
+        if not self.has_camera:
+            return None
+        try:
+            if self.pipeline is None:
+                self.pipeline = await self._process(self._build_pipeline)
+        except (ConfigError, OSError, ValueError) as exc:
+            return f"calibration/vision setup failed: {exc}"
+        deadline = loop.time() + modes.startup_frame_timeout_s
+        while self.counters.frames == 0:
+            if loop.time() >= deadline:
+                return f"camera delivered no frame within {modes.startup_frame_timeout_s:g} s"
+            await asyncio.sleep(0.01)
+        first, t0 = self.counters.frames, loop.time()
+        await asyncio.sleep(self.options.startup_rate_window_s)
+        rate = (self.counters.frames - first) / (loop.time() - t0)
+        if rate < modes.min_frame_rate_hz:
+            return f"camera frame rate {rate:.1f} Hz < {modes.min_frame_rate_hz:g} Hz"
+        return None
+
+    def _build_pipeline(self) -> PerceptionPipeline:
+        from qbotd.perception.pipeline import VisionPipeline
+
+        camera = self.driver.camera
+        intrinsics = camera.intrinsics if camera is not None else self.config.camera.intrinsics()
+        return VisionPipeline(
+            self.config.vision, intrinsics, self.config.camera.mount(), robot_radius_m=self.limits.robot_radius_m
+        )
+
+    # -- safety ---------------------------------------------------------------------------------
+
+    def _on_safety(self, state: SafetyState) -> None:
+        """Driver callback (loop thread): latch and wake the safety task at once."""
+        was = self.safety.triggered
+        self.safety = state
+        if state.triggered and not was and self._safety_event is not None:
+            self._safety_event.set()
+
+    async def _safety_task(self) -> None:
+        assert self._safety_event is not None and self.machine is not None
+        while True:
+            await self._safety_event.wait()
+            self._safety_event.clear()
+            if not self.safety.triggered:
+                continue
+            await self.driver.base.stop()
+            self.last_command = STOP
+            active = self.safety.active()
+            self.counters.safety_events += 1
+            now = asyncio.get_running_loop().time()
+            self.sink.record(tm.topic(self.robot_id, tm.SAFETY), now, {"active": active})
+            self.log.warning("safety stop", active=active, mode=self.mode)
+            if self.mode == STARTUP:
+                continue
+            bumper_only = all(name.startswith("bumper") for name in active)
+            target = "stopped" if bumper_only else FAULT
+            if self.mode not in (target, FAULT):
+                self.machine.request(target, f"safety: {', '.join(active)}")
+
+    # -- capture and vision ---------------------------------------------------------------------
+
+    async def _capture_task(self) -> None:
+        camera = self.driver.camera
+        assert camera is not None and self.machine is not None
+        loop = asyncio.get_running_loop()
+        frame_timeout = self.config.camera.frame_timeout_s
+        # The first frame may take longer (device start-up, renderer warm-up): startup's own limit.
+        timeout = max(frame_timeout, self.config.modes.startup_frame_timeout_s)
+        while True:
+            try:
+                async with asyncio.timeout(timeout):
+                    frame = await camera.read_frame()
+            except TimeoutError:
+                self._camera_stall(f"no frame for {timeout:g} s")
+                continue
+            except Exception as exc:
+                self.counters.camera_errors += 1
+                self._camera_stall(f"camera error: {exc!r}")
+                await asyncio.sleep(frame_timeout)
+                continue
+            timeout = frame_timeout
+            self.counters.frames += 1
+            self.frames.put(_Captured(frame, loop.time()))
+            if self.camera_stalled:
+                self._camera_resumed()
+
+    def _camera_stall(self, reason: str) -> None:
+        assert self.machine is not None
+        if self.camera_stalled:
+            return
+        self.camera_stalled = True
+        self.counters.camera_stalls += 1
+        self.log.error("camera fault, stopping", reason=reason)
+        if self.mode not in (STARTUP, "stopped", "manual", FAULT):
+            self.machine.request(FAULT, f"fault: camera {reason}")
+
+    def _camera_resumed(self) -> None:
+        assert self.machine is not None
+        self.camera_stalled = False
+        self.log.info("camera frames resumed")
+        if self.mode == FAULT and self.machine.fault_reason.startswith("fault: camera"):
+            resume = self.machine.resume_mode
+            self.machine.request("detection" if resume not in ("manual", "stopped") else resume, "event: camera frames resumed")
+
+    async def _process(self, fn: Callable[..., Any], *args: Any) -> Any:
+        if self._executor is None:
+            return fn(*args)
+        return await asyncio.get_running_loop().run_in_executor(self._executor, fn, *args)
+
+    async def _vision_task(self) -> None:
+        from qbotd.perception.errors import FrameError
+
+        loop = asyncio.get_running_loop()
+        while True:
+            captured = await self.frames.get()
+            pipeline = self.pipeline
+            if pipeline is None:
+                continue
+            try:
+                perception: Perception = await self._process(pipeline.process, captured.frame)
+            except FrameError as exc:
+                self.counters.frame_errors += 1
+                if self.counters.frame_errors <= 5 or self.counters.frame_errors % 100 == 0:
+                    self.log.warning("bad frame skipped", error=str(exc), count=self.counters.frame_errors)
+                continue
+            perception = _restamp(perception, captured.arrival_s)
+            done = loop.time()
+            self.counters.processed += 1
+            self.counters.vision_ms.append(perception.target.processing_ms)
+            self.perceptions.put(_Processed(perception, captured.arrival_s, done))
+            self.loop.wake()
+            self._record_perception(perception, captured.frame, done)
+            if self._recalibrator is not None:
+                await self._recalibrate_step(captured.frame, perception, done)
+
+    def _record_perception(self, perception: Perception, frame: RgbdFrame, now: float) -> None:
+        t = perception.target
+        self.sink.record(tm.topic(self.robot_id, tm.TARGET), now, _target_dict(t))
+        o = perception.obstacles
+        self.sink.record(
+            tm.topic(self.robot_id, tm.OBSTACLES),
+            now,
+            {
+                "nearest_m": o.nearest_m,
+                "nearest_bearing_rad": o.nearest_bearing_rad,
+                "sectors_free": list(o.sectors_free),
+                "sector_bearings_rad": list(o.sector_bearings_rad),
+                "valid_fraction": o.valid_fraction,
+            },
+        )
+        if now - self._last_image_s >= self.options.image_period_s:
+            self._last_image_s = now
+            marks = [{"u_px": t.u_px, "v_px": t.v_px, "radius_px": t.radius_px}] if t.detected else []
+            self.sink.record_image(tm.topic(self.robot_id, tm.IMAGE), now, frame.rgb, marks)
+
+    # -- recalibration --------------------------------------------------------------------------
+
+    def _start_recalibration(self, now: float) -> None:
+        from qbotd.perception.calibration import Recalibrator
+
+        camera = self.driver.camera
+        intrinsics = camera.intrinsics if camera is not None else self.config.camera.intrinsics()
+        self._recalibrator = Recalibrator(self.config.vision, intrinsics, self.config.camera.mount())
+        self._recal_since_s = now
+        self.counters.recalibrations += 1
+
+    def calibration_path(self) -> Path:
+        if self.options.calibration_out is not None:
+            return self.options.calibration_out
+        if self.config.vision.calibration_file:
+            return Path(self.config.vision.calibration_file)
+        return self.socket_path.with_name(f"qbotd-{self.robot_id}.calibration.toml")
+
+    async def _recalibrate_step(self, frame: RgbdFrame, perception: Perception, now: float) -> None:
+        from qbotd.perception.calibration import save_calibration
+
+        recal = self._recalibrator
+        assert self.machine is not None and self.pipeline is not None
+        if now - self._recal_since_s < self.options.recalibration_settle_s:
+            return
+        await self._process(recal.add, frame, perception.target)
+        cal = await self._process(recal.result)
+        if self._recalibrator is not recal:
+            return
+        if cal is None:
+            if recal.frames >= 10:
+                self._recalibrator = None
+                self.machine.request(PREVIOUS, "event: recalibration found no target, thresholds kept")
+            return
+        self._recalibrator = None
+        await self._process(self.pipeline.apply_calibration, cal)
+        path = self.calibration_path()
+        try:
+            await self._process(save_calibration, cal, path)
+        except OSError as exc:
+            self.log.warning("calibration not saved", path=str(path), error=str(exc))
+        self.log.info("recalibrated", frames=recal.frames, path=str(path))
+        self.machine.request(PREVIOUS, f"event: recalibrated from {recal.frames} frames")
+
+    # -- control --------------------------------------------------------------------------------
+
+    def context(self, now: float) -> ModeContext:
+        """What the active behavior sees this tick."""
+        latest = self.latest
+        estimate = self.estimate_source() if self.estimate_source is not None else None
+        return ModeContext(
+            now_s=now,
+            limits=self.limits,
+            target=latest.perception.target if latest else None,
+            obstacles=latest.perception.obstacles if latest else None,
+            pose=self.odometry.pose if self.odometry else None,
+            last_seen=self.memory.last,
+            estimate=estimate,
+            manual=self.manual,
+            safety=self.safety,
+            extras={key: source() for key, source in self.context_sources.items()},
+        )
+
+    async def _tick(self, now: float, periodic: bool) -> None:
+        assert self.machine is not None
+        base = self.driver.base
+        self.odometry = await base.read_odometry()
+        fresh = self.perceptions.take() if self.perceptions.fresh else None
+        if fresh is not None:
+            self.latest = fresh
+            self.memory.observe(fresh.perception.target, self.odometry.pose)
+        mode = self.machine.mode
+        step = self.machine.behavior.step(self.context(now))
+        if step.request is not None and step.request.mode != mode:
+            self.machine.request(step.request.mode, f"event: {step.request.cause}", source=mode)
+        command = step.command
+        if not command.is_finite():
+            self.counters.nonfinite_commands += 1
+            command = STOP
+        if mode in (STARTUP, FAULT) or (self.safety.triggered and mode != "manual"):
+            command = STOP
+        limited = limit_command(command, self.limits)
+        await base.set_velocity(limited.command.linear_mps, limited.command.angular_radps)
+        sent = asyncio.get_running_loop().time()
+        self.last_command = limited.command
+        self.last_wheels = (limited.left_mps, limited.right_mps)
+        if fresh is not None:
+            self.loop.stats.latencies_s.append(sent - fresh.arrival_s)
+        self.sink.record(
+            tm.topic(self.robot_id, tm.WHEEL_COMMAND),
+            sent,
+            {
+                "linear_mps": limited.command.linear_mps,
+                "angular_radps": limited.command.angular_radps,
+                "left_mps": limited.left_mps,
+                "right_mps": limited.right_mps,
+                "saturated": limited.saturated,
+            },
+        )
+        for listener in self.on_tick:
+            listener(sent)
+
+    # -- status ---------------------------------------------------------------------------------
+
+    async def _status_task(self) -> None:
+        loop = asyncio.get_running_loop()
+        base = self.driver.base
+        next_battery = loop.time()
+        while True:
+            await asyncio.sleep(self.options.status_period_s)
+            now = loop.time()
+            if now >= next_battery:
+                next_battery = now + self.options.battery_period_s
+                self.battery = await base.read_battery()
+                polled = await base.read_safety()
+                if polled != self.safety:
+                    self._on_safety(polled)
+            if self.odometry is not None:
+                pose = self.odometry.pose
+                self.sink.record(
+                    tm.topic(self.robot_id, tm.POSE),
+                    now,
+                    {**pose.as_dict(), "frame_id": self.odometry.frame_id},
+                )
+
+    def status(self) -> dict[str, Any]:
+        """The ``status`` reply (see docs/daemon.md for the fields)."""
+        loop = asyncio.get_running_loop()
+        now = loop.time()
+        machine = self.machine
+        latest = self.latest
+        target: dict[str, Any] | None = None
+        if latest is not None:
+            target = {**_target_dict(latest.perception.target), "age_s": now - latest.done_s}
+        last_seen = self.memory.last
+        camera: dict[str, Any] = {
+            "kind": self.config.camera.kind if self.has_camera else "none",
+            "frames": self.counters.frames,
+            "dropped_frames": self.frames.dropped,
+            "frame_errors": self.counters.frame_errors,
+            "camera_errors": self.counters.camera_errors,
+            "stalls": self.counters.camera_stalls,
+            "stalled": self.camera_stalled,
+            "processed": self.counters.processed,
+            "vision_ms_p50": percentile(self.counters.vision_ms, 50),
+            "perceptions_dropped": self.perceptions.dropped,
+        }
+        result: dict[str, Any] = {
+            "robot_id": self.robot_id,
+            "driver": self.driver.name,
+            "mode": self.mode,
+            "mode_since_s": now - machine.since_s if machine else 0.0,
+            "mode_cause": machine.cause if machine else "",
+            "previous_mode": machine.previous if machine else "",
+            "fault": machine.fault_reason if machine and self.mode == FAULT else "",
+            "ready": self.ready,
+            "uptime_s": now - self.started_s,
+            "modes": sorted(machine.specs) if machine else [],
+            "pose": self.odometry.pose.as_dict() if self.odometry else None,
+            "pose_frame": self.odometry.frame_id if self.odometry else None,
+            "target": target,
+            "last_seen_age_s": now - last_seen.stamp_s if last_seen else None,
+            "command": {
+                "linear_mps": self.last_command.linear_mps,
+                "angular_radps": self.last_command.angular_radps,
+                "left_mps": self.last_wheels[0],
+                "right_mps": self.last_wheels[1],
+            },
+            "loop": self.loop.stats.summary(),
+            "battery": (
+                {"voltage_v": self.battery.voltage_v, "percent": self.battery.percent, "charging": self.battery.charging}
+                if self.battery
+                else None
+            ),
+            "safety": {"triggered": self.safety.triggered, "active": self.safety.active(), "events": self.counters.safety_events},
+            "camera": camera,
+            "dropped_frames": self.frames.dropped,
+            "recalibrations": self.counters.recalibrations,
+        }
+        for key, provider in self.status_sections.items():
+            result[key] = provider()
+        return result
+
+    # -- control socket commands ----------------------------------------------------------------
+
+    def _cmd_mode(self, req: Mapping[str, Any]) -> Mapping[str, Any]:
+        name = req.get("mode")
+        if not isinstance(name, str):
+            raise RequestError("mode: expected a string field 'mode'")
+        mode = self.request_mode(name, "operator")
+        return {"mode": mode, "previous": self.mode}
+
+    def _cmd_drive(self, req: Mapping[str, Any]) -> Mapping[str, Any]:
+        values = []
+        for key in ("linear_mps", "angular_radps"):
+            value = req.get(key, 0.0)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise RequestError(f"drive: {key} must be a finite number, got {value!r}")
+            values.append(float(value))
+        if self.mode != "manual":
+            raise RequestError(f"drive: not in manual mode (mode is {self.mode}; run `qbotd mode manual` first)")
+        asked = VelocityCommand(values[0], values[1])
+        limited = limit_command(asked, self.limits).command
+        self.manual = ManualCommand(limited, asyncio.get_running_loop().time())
+        return {
+            "linear_mps": limited.linear_mps,
+            "angular_radps": limited.angular_radps,
+            "limited": limited != asked,
+            "expires_s": self.config.modes.manual_command_expiry_s,
+        }
+
+    # -- fault injection (tests, bring-up) ------------------------------------------------------
+
+    def inject_control_stall(self, duration_s: float) -> None:
+        """Hold the control loop for ``duration_s`` (the base's own watchdog must stop the wheels)."""
+        self.loop.stall(duration_s)
+
+
+def _restamp(perception: Perception, arrival_s: float) -> Perception:
+    """Put the observation on the loop clock (the frame's arrival); keep the driver's stamp in extras.
+
+    Behaviors compare stamps with ``ctx.now_s`` (loop time); driver stamps are on the driver's
+    clock (world time for the fake), which need not share the loop's origin.
+    """
+    extras = {**perception.extras, "frame_stamp_s": perception.target.stamp_s}
+    return dataclasses.replace(
+        perception,
+        target=dataclasses.replace(perception.target, stamp_s=arrival_s),
+        obstacles=dataclasses.replace(perception.obstacles, stamp_s=arrival_s),
+        extras=extras,
+    )
+
+
+def _target_dict(t: Any) -> dict[str, Any]:
+    return {
+        "detected": t.detected,
+        "stamp_s": t.stamp_s,
+        "bearing_rad": t.bearing_rad,
+        "range_m": t.range_m,
+        "x_m": t.x_m,
+        "y_m": t.y_m,
+        "u_px": t.u_px,
+        "v_px": t.v_px,
+        "confidence": t.confidence,
+        "processing_ms": t.processing_ms,
+        "reason": t.reason,
+    }

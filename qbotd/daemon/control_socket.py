@@ -1,0 +1,220 @@
+"""The control socket: newline-delimited JSON over a Unix domain socket (mode 0600).
+
+Protocol (one JSON object per line, UTF-8, each request answered by exactly one reply line)::
+
+    → {"cmd": "status"}                                  ← {"ok": true, "result": {...}}
+    → {"cmd": "mode", "mode": "follow"}                  ← {"ok": true, "result": {"mode": "follow", ...}}
+    → {"cmd": "drive", "linear_mps": 0.1, "angular_radps": 0.0}
+    → {"cmd": "ping"}                                    ← {"ok": true, "result": {"pong": true}}
+    → anything malformed / unknown / too long            ← {"ok": false, "error": "…"}
+
+An optional ``"id"`` in a request is echoed in its reply.  A request line may be at most
+:data:`MAX_REQUEST_BYTES`; a longer one is answered with an error and the connection closed.  A
+client that sends nothing for :data:`IDLE_TIMEOUT_S` is disconnected, replies that cannot be
+written within :data:`WRITE_TIMEOUT_S` drop the client, and at most :data:`MAX_CLIENTS` connections
+are served at once — so no client can block or exhaust the daemon.  Handlers run on the event loop
+and must be quick (they read state and queue requests; they never wait for the robot).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import math
+import os
+import socket
+import stat
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+from qbotd.logsetup import get_logger
+
+MAX_REQUEST_BYTES = 4096
+IDLE_TIMEOUT_S = 10.0
+WRITE_TIMEOUT_S = 1.0
+MAX_CLIENTS = 16
+
+Handler = Callable[[Mapping[str, Any]], Mapping[str, Any]]
+"""A command: takes the request object, returns the result object or raises :class:`RequestError`."""
+
+
+class RequestError(Exception):
+    """A request the daemon refuses; its message goes back to the client."""
+
+
+class SocketInUseError(Exception):
+    """Another live daemon already serves the socket path."""
+
+
+def _json_safe(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, Mapping):
+        return {str(k): _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    return value
+
+
+def encode(obj: Mapping[str, Any]) -> bytes:
+    """One reply line (NaN/inf become null so every JSON reader can parse it)."""
+    return json.dumps(_json_safe(obj), separators=(",", ":")).encode() + b"\n"
+
+
+def dispatch(handlers: Mapping[str, Handler], line: bytes) -> dict[str, Any]:
+    """Parse one request line and run its handler; every failure becomes an error reply."""
+    try:
+        request = json.loads(line)
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        return {"ok": False, "error": f"malformed request: {exc}"}
+    if not isinstance(request, dict):
+        return {"ok": False, "error": "malformed request: expected a JSON object"}
+    reply: dict[str, Any] = {"id": request["id"]} if "id" in request else {}
+    cmd = request.get("cmd")
+    if not isinstance(cmd, str) or cmd not in handlers:
+        known = ", ".join(sorted(handlers))
+        return {**reply, "ok": False, "error": f"unknown command {cmd!r} (known: {known})"}
+    try:
+        result = handlers[cmd](request)
+    except RequestError as exc:
+        return {**reply, "ok": False, "error": str(exc)}
+    return {**reply, "ok": True, "result": dict(result)}
+
+
+def _claim_path(path: Path) -> None:
+    """Remove a stale socket file; refuse when a live daemon answers on it."""
+    if not path.exists() and not path.is_symlink():
+        return
+    if not stat.S_ISSOCK(path.lstat().st_mode):
+        raise SocketInUseError(f"{path} exists and is not a socket")
+    probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    probe.settimeout(0.5)
+    try:
+        probe.connect(str(path))
+    except (ConnectionRefusedError, FileNotFoundError):
+        path.unlink(missing_ok=True)
+        return
+    except OSError:
+        path.unlink(missing_ok=True)
+        return
+    finally:
+        probe.close()
+    raise SocketInUseError(f"another qbotd is already serving {path}")
+
+
+class ControlServer:
+    """Serves :data:`Handler` s on ``path`` until :meth:`close`."""
+
+    def __init__(self, path: Path, handlers: Mapping[str, Handler]) -> None:
+        self.path = path
+        self.handlers = handlers
+        self._server: asyncio.AbstractServer | None = None
+        self._clients: set[asyncio.StreamWriter] = set()
+        self.requests = 0
+        self.errors = 0
+        self.refused_clients = 0
+        self._log = get_logger("control_socket", path=str(path))
+
+    async def start(self) -> None:
+        """Bind the socket (0600).  Raises :class:`SocketInUseError` if a live daemon owns it."""
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        _claim_path(self.path)
+        self._server = await asyncio.start_unix_server(
+            self._serve, path=str(self.path), limit=MAX_REQUEST_BYTES + 1
+        )
+        os.chmod(self.path, 0o600)
+
+    async def serve_forever(self) -> None:
+        """The socket's task: serve until cancelled."""
+        assert self._server is not None, "start() first"
+        await self._server.serve_forever()
+
+    async def close(self) -> None:
+        for writer in list(self._clients):
+            writer.close()
+        if self._server is not None:
+            self._server.close()
+            with contextlib.suppress(asyncio.TimeoutError):
+                await asyncio.wait_for(self._server.wait_closed(), 0.2)
+            self._server = None
+        with contextlib.suppress(OSError):
+            if self.path.exists() and stat.S_ISSOCK(self.path.lstat().st_mode):
+                self.path.unlink()
+
+    async def _write(self, writer: asyncio.StreamWriter, reply: Mapping[str, Any]) -> None:
+        writer.write(encode(reply))
+        await asyncio.wait_for(writer.drain(), WRITE_TIMEOUT_S)
+
+    async def _serve(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        if len(self._clients) >= MAX_CLIENTS:
+            self.refused_clients += 1
+            with contextlib.suppress(Exception):
+                await self._write(writer, {"ok": False, "error": "too many clients"})
+            writer.close()
+            return
+        self._clients.add(writer)
+        try:
+            while True:
+                try:
+                    line = await asyncio.wait_for(reader.readuntil(b"\n"), IDLE_TIMEOUT_S)
+                except asyncio.LimitOverrunError:
+                    self.errors += 1
+                    await self._write(
+                        writer, {"ok": False, "error": f"request too long (max {MAX_REQUEST_BYTES} bytes)"}
+                    )
+                    return
+                except asyncio.IncompleteReadError as exc:
+                    if exc.partial.strip():
+                        self.errors += 1
+                        await self._write(writer, {"ok": False, "error": "malformed request: no newline"})
+                    return
+                if not line.strip():
+                    continue
+                self.requests += 1
+                try:
+                    reply = dispatch(self.handlers, line)
+                except Exception:
+                    # A handler bug must not take the daemon down; report it and keep serving.
+                    self._log.exception("control handler failed")
+                    reply = {"ok": False, "error": "internal error (see the daemon's log)"}
+                if not reply.get("ok"):
+                    self.errors += 1
+                await self._write(writer, reply)
+        except (asyncio.TimeoutError, ConnectionError, BrokenPipeError):
+            return
+        finally:
+            self._clients.discard(writer)
+            writer.close()
+
+
+class DaemonNotRunning(Exception):
+    """No daemon answers on the socket."""
+
+
+def request(path: Path, payload: Mapping[str, Any], timeout_s: float = 3.0) -> dict[str, Any]:
+    """Client side (blocking, for the CLI): send one request, return the reply object."""
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    sock.settimeout(timeout_s)
+    try:
+        try:
+            sock.connect(str(path))
+        except (FileNotFoundError, ConnectionRefusedError) as exc:
+            raise DaemonNotRunning(f"no qbotd daemon is running on {path} ({exc.strerror})") from None
+        except PermissionError:
+            raise DaemonNotRunning(f"permission denied on {path} (run as the daemon's user)") from None
+        sock.sendall(json.dumps(payload).encode() + b"\n")
+        buf = b""
+        while not buf.endswith(b"\n"):
+            try:
+                chunk = sock.recv(65536)
+            except TimeoutError:
+                raise DaemonNotRunning(f"the daemon on {path} did not answer within {timeout_s} s") from None
+            if not chunk:
+                raise DaemonNotRunning(f"the daemon on {path} closed the connection")
+            buf += chunk
+        reply: dict[str, Any] = json.loads(buf)
+        return reply
+    finally:
+        sock.close()

@@ -1,0 +1,129 @@
+"""The control socket over a real Unix domain socket: protocol, errors, bounded clients."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import socket
+import stat
+from collections.abc import AsyncIterator, Mapping
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from qbotd.daemon import control_socket as cs
+from qbotd.daemon.control_socket import ControlServer, DaemonNotRunning, RequestError, SocketInUseError
+
+
+def handlers() -> dict[str, cs.Handler]:
+    def echo(req: Mapping[str, Any]) -> Mapping[str, Any]:
+        return {"echo": req.get("value"), "nan": float("nan")}
+
+    def refuse(req: Mapping[str, Any]) -> Mapping[str, Any]:
+        raise RequestError("not now")
+
+    def broken(req: Mapping[str, Any]) -> Mapping[str, Any]:
+        raise ZeroDivisionError("bug")
+
+    return {"echo": echo, "refuse": refuse, "broken": broken}
+
+
+@pytest.fixture
+async def server(tmp_path: Path) -> AsyncIterator[ControlServer]:
+    srv = ControlServer(tmp_path / "run" / "q.sock", handlers())
+    await srv.start()
+    task = asyncio.create_task(srv.serve_forever())
+    yield srv
+    task.cancel()
+    await srv.close()
+
+
+async def roundtrip(path: Path, raw: bytes) -> dict[str, Any]:
+    reader, writer = await asyncio.open_unix_connection(str(path))
+    writer.write(raw)
+    await writer.drain()
+    line = await asyncio.wait_for(reader.readline(), 5)
+    writer.close()
+    reply: dict[str, Any] = json.loads(line)
+    return reply
+
+
+async def test_socket_is_private_and_answers_requests(server: ControlServer) -> None:
+    mode = stat.S_IMODE(os.stat(server.path).st_mode)
+    assert mode == 0o600
+    reply = await roundtrip(server.path, b'{"cmd": "echo", "value": 7, "id": "a1"}\n')
+    assert reply == {"id": "a1", "ok": True, "result": {"echo": 7, "nan": None}}
+
+
+@pytest.mark.parametrize(
+    ("raw", "error"),
+    [
+        (b"not json\n", "malformed request"),
+        (b"[1, 2]\n", "expected a JSON object"),
+        (b'{"cmd": "launch"}\n', "unknown command 'launch'"),
+        (b'{"nocmd": 1}\n', "unknown command None"),
+        (b'{"cmd": "refuse"}\n', "not now"),
+        (b'{"cmd": "broken"}\n', "internal error"),
+        (b"\xff\xfe\n", "malformed request"),
+    ],
+)
+async def test_bad_requests_get_error_replies(server: ControlServer, raw: bytes, error: str) -> None:
+    reply = await roundtrip(server.path, raw)
+    assert reply["ok"] is False
+    assert error in reply["error"]
+    # ... and the server still serves the next client.
+    assert (await roundtrip(server.path, b'{"cmd": "echo", "value": 1}\n'))["ok"] is True
+
+
+async def test_oversized_request_is_refused(server: ControlServer) -> None:
+    reply = await roundtrip(server.path, b'{"cmd": "echo", "value": "' + b"x" * (cs.MAX_REQUEST_BYTES * 2) + b'"}\n')
+    assert reply["ok"] is False and "too long" in reply["error"]
+
+
+async def test_a_silent_client_does_not_block_others(server: ControlServer) -> None:
+    silent = [await asyncio.open_unix_connection(str(server.path)) for _ in range(3)]
+    half = silent[0][1]
+    half.write(b'{"cmd": "ec')  # and never finishes the line
+    await half.drain()
+    for _ in range(5):
+        assert (await roundtrip(server.path, b'{"cmd": "echo", "value": 2}\n'))["result"]["echo"] == 2
+    for _, writer in silent:
+        writer.close()
+
+
+async def test_too_many_clients_are_refused_not_queued(server: ControlServer) -> None:
+    held = [await asyncio.open_unix_connection(str(server.path)) for _ in range(cs.MAX_CLIENTS)]
+    await asyncio.sleep(0.05)
+    reader, writer = await asyncio.open_unix_connection(str(server.path))
+    line = await asyncio.wait_for(reader.readline(), 5)
+    assert json.loads(line) == {"ok": False, "error": "too many clients"}
+    writer.close()
+    for _, w in held:
+        w.close()
+
+
+async def test_blocking_client_helper(server: ControlServer, tmp_path: Path) -> None:
+    reply = await asyncio.to_thread(cs.request, server.path, {"cmd": "echo", "value": "hi"})
+    assert reply["result"]["echo"] == "hi"
+    with pytest.raises(DaemonNotRunning, match="no qbotd daemon is running"):
+        cs.request(tmp_path / "absent.sock", {"cmd": "status"})
+
+
+async def test_stale_socket_is_replaced_and_a_live_one_is_not(tmp_path: Path) -> None:
+    path = tmp_path / "stale.sock"
+    stale = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    stale.bind(str(path))
+    stale.close()  # the file stays, nobody listens: a crashed daemon's leftover
+    first = ControlServer(path, handlers())
+    await first.start()
+    second = ControlServer(path, handlers())
+    with pytest.raises(SocketInUseError, match="already serving"):
+        await second.start()
+    await first.close()
+    assert not path.exists()
+    regular = tmp_path / "file.sock"
+    regular.write_text("not a socket")
+    with pytest.raises(SocketInUseError, match="not a socket"):
+        await ControlServer(regular, handlers()).start()

@@ -1,0 +1,271 @@
+"""The daemon in-process on a FakeDriver and a scenario world, on a fast-forwarded loop clock."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from qbotd.daemon.app import DaemonCrashed
+from qbotd.daemon.control_socket import RequestError
+from qbotd.geometry import Pose2D
+
+from daemon_harness import REPO, robot_config, start_daemon, write_scenario
+
+SINGLE = REPO / "config" / "scenarios" / "single.toml"
+
+HIDDEN = """
+    name = "hidden"
+    description = "the ball lies behind a wall of boxes: nothing to find"
+    [room]
+    min_x_m = -3.0
+    min_y_m = -3.0
+    max_x_m = 3.0
+    max_y_m = 3.0
+    [[robots]]
+    name = "qbot1"
+    [[boxes]]
+    x_m = 1.8
+    y_m = 0.0
+    size_x_m = 0.3
+    size_y_m = 1.6
+    height_m = 0.6
+    [target]
+    motion = { kind = "static", x_m = 2.4, y_m = 0.0 }
+"""
+
+WALL = """
+    name = "wall"
+    description = "a wall 0.6 m ahead of the robot"
+    [room]
+    min_x_m = -3.0
+    min_y_m = -3.0
+    max_x_m = 1.0
+    max_y_m = 3.0
+    [[robots]]
+    name = "qbot1"
+    x_m = 0.2
+    [target]
+    motion = { kind = "static", x_m = -2.0, y_m = 2.0 }
+"""
+
+
+@pytest.mark.looptime
+async def test_target_behind_is_found_and_followed_to_standoff() -> None:
+    """single.toml: the ball is 2 m behind.  Stated time: at the stand-off within 25 s."""
+    h = await start_daemon(robot_config(SINGLE))
+    await h.wait_mode("detection", 10)
+    took = await h.wait_mode("follow", 15)
+    assert h.daemon.machine is not None and h.daemon.machine.cause.startswith("event: target seen")
+    assert took < 15
+    standoff = h.daemon.config.control.standoff_m
+
+    def at_standoff() -> bool:
+        t = h.daemon.latest.perception.target if h.daemon.latest else None
+        return bool(t and t.detected and abs(t.range_m - standoff) < 0.1)
+
+    await h.wait_for(at_standoff, 25)
+    await asyncio.sleep(2.0)  # it holds there
+    assert h.daemon.mode == "follow"
+    target = h.daemon.latest.perception.target  # type: ignore[union-attr]
+    assert abs(target.range_m - standoff) < 0.1
+    assert abs(target.bearing_rad) < math.radians(5)
+    # Ground truth: camera-to-centre range 0.8 m ↔ axle-to-centre ≈ 0.1 + √(0.8² − 0.18²) ≈ 0.88 m.
+    assert h.distance_to_target_m() == pytest.approx(0.88, abs=0.1)
+    status = h.daemon.status()
+    assert status["mode"] == "follow" and status["target"]["detected"]
+    assert status["loop"]["ticks"] > 0 and status["camera"]["frames"] > 0
+    await h.stop()
+
+
+@pytest.mark.looptime
+async def test_target_hidden_for_more_than_target_lost_returns_to_detection() -> None:
+    h = await start_daemon(robot_config(SINGLE))
+    await h.wait_mode("follow", 25)
+    await asyncio.sleep(1.0)
+    # Turn the robot's back to the ball (teleport in the world): it no longer sees it.
+    pose = h.world.pose(h.name)
+    h.world.place(h.name, Pose2D(pose.x_m, pose.y_m, pose.theta_rad + math.pi))
+    lost_at = asyncio.get_running_loop().time()
+    await h.wait_mode("detection", 10)
+    waited = asyncio.get_running_loop().time() - lost_at
+    lost_s = h.daemon.config.modes.target_lost_s
+    assert lost_s <= waited < lost_s + 1.0
+    assert h.daemon.machine is not None and "target not seen" in h.daemon.machine.cause
+    # ... and detection finds it again (it was last seen behind: it turns back that way).
+    await h.wait_mode("follow", 15)
+    await h.stop()
+
+
+@pytest.mark.slow
+@pytest.mark.looptime
+async def test_nothing_found_for_detection_timeout_goes_to_recalibration_and_back(tmp_path: Path) -> None:
+    cal_out = tmp_path / "cal.toml"
+    from qbotd.daemon.app import DaemonOptions
+
+    h = await start_daemon(
+        robot_config(write_scenario(tmp_path, HIDDEN)),
+        options=DaemonOptions(vision_inline=True, serve_socket=False, calibration_out=cal_out),
+    )
+    await h.wait_mode("detection", 10)
+    took = await h.wait_mode("recalibration", 70)
+    assert took == pytest.approx(h.daemon.config.modes.detection_timeout_s, abs=1.0)
+    assert h.daemon.machine is not None and h.daemon.machine.cause == "timeout: no target found"
+    # Recalibration is stationary.
+    await asyncio.sleep(0.3)
+    assert h.wheel_speeds() == pytest.approx((0.0, 0.0), abs=1e-3)
+    await h.wait_mode("detection", 25)
+    assert "recalibration" in h.daemon.machine.cause
+    assert h.daemon.counters.recalibrations == 1
+    await h.stop()
+
+
+@pytest.mark.looptime
+async def test_bumper_hit_stops_at_once_and_moves_to_stopped(tmp_path: Path) -> None:
+    h = await start_daemon(robot_config(write_scenario(tmp_path, WALL), ("modes.initial_mode", "manual")))
+    await h.wait_mode("manual", 10)
+
+    def drive() -> None:
+        h.daemon._cmd_drive({"linear_mps": 0.3, "angular_radps": 0.0})
+
+    drive()
+    # Keep the command alive like `qbotd drive --duration` does, until the bumper stops it all.
+    while h.daemon.mode == "manual":
+        drive()
+        await asyncio.sleep(0.1)
+        assert asyncio.get_running_loop().time() < 60
+    assert h.daemon.mode == "stopped"
+    assert h.daemon.machine is not None and h.daemon.machine.cause.startswith("safety: bumper")
+    assert h.daemon.counters.safety_events >= 1
+    assert h.wheel_speeds() == pytest.approx((0.0, 0.0), abs=1e-3)
+    with pytest.raises(RequestError, match="safety sensor active"):
+        h.daemon.request_mode("follow")
+    # The operator may back off in manual mode (reverse only while the bumper is pressed).
+    h.daemon.request_mode("manual")
+    await h.wait_mode("manual", 2)
+    for _ in range(10):
+        h.daemon._cmd_drive({"linear_mps": -0.2, "angular_radps": 0.0})
+        await asyncio.sleep(0.1)
+    assert not h.daemon.safety.triggered
+    await h.stop()
+
+
+@pytest.mark.looptime
+async def test_manual_command_expires_after_half_a_second() -> None:
+    h = await start_daemon(robot_config(SINGLE, ("modes.initial_mode", "manual")))
+    await h.wait_mode("manual", 10)
+    reply = h.daemon._cmd_drive({"linear_mps": 0.2, "angular_radps": 0.0})
+    assert reply["linear_mps"] == pytest.approx(0.2) and reply["expires_s"] == 0.5
+    await asyncio.sleep(0.4)
+    assert h.daemon.last_command.linear_mps == pytest.approx(0.2)
+    assert h.wheel_speeds()[0] > 0.1
+    await asyncio.sleep(0.2)  # 0.6 s after the only command
+    assert h.daemon.last_command.linear_mps == 0.0
+    await asyncio.sleep(0.5)
+    assert h.wheel_speeds() == pytest.approx((0.0, 0.0), abs=1e-3)
+    with pytest.raises(RequestError, match="finite number"):
+        h.daemon._cmd_drive({"linear_mps": "fast"})
+    await h.stop()
+
+
+@pytest.mark.looptime
+async def test_stalled_control_loop_is_stopped_by_the_base_watchdog() -> None:
+    h = await start_daemon(robot_config(SINGLE, ("modes.initial_mode", "manual")))
+    await h.wait_mode("manual", 10)
+    h.daemon._cmd_drive({"linear_mps": 0.0, "angular_radps": 1.0})
+    await asyncio.sleep(0.3)
+    assert abs(h.wheel_speeds()[1]) > 0.05
+    h.daemon._cmd_drive({"linear_mps": 0.0, "angular_radps": 1.0})
+    h.daemon.inject_control_stall(1.0)  # the loop sends nothing for a second
+    await asyncio.sleep(0.5)
+    assert h.wheel_speeds() == pytest.approx((0.0, 0.0), abs=1e-3)
+    assert any(e.kind == "watchdog" for e in h.world.events)
+    await h.stop()
+
+
+@pytest.mark.looptime
+async def test_camera_that_stops_delivering_faults_and_recovers() -> None:
+    h = await start_daemon(robot_config(SINGLE))
+    await h.wait_mode("detection", 10)
+    camera: Any = h.driver.camera
+    original = camera.read_frame
+    gate = asyncio.Event()
+
+    async def frozen() -> Any:
+        await gate.wait()
+        return await original()
+
+    camera.read_frame = frozen  # the device stops answering (an unplugged Kinect)
+    await h.wait_mode("fault", 5)
+    assert h.daemon.camera_stalled
+    assert "camera" in h.daemon.status()["fault"]
+    await asyncio.sleep(0.5)
+    assert h.daemon.last_command.angular_radps == 0.0
+    assert h.wheel_speeds() == pytest.approx((0.0, 0.0), abs=1e-3)
+    camera.read_frame = original
+    gate.set()
+    await h.wait_mode("detection", 5)
+    assert h.daemon.machine is not None and h.daemon.machine.cause == "event: camera frames resumed"
+    await h.stop()
+
+
+class CrashingComponent:
+    """An extension whose task fails after a while (a mesh that hits a bug)."""
+
+    name = "crasher"
+
+    def __init__(self) -> None:
+        self.stopped = False
+
+    async def start(self, daemon: Any) -> None:
+        self.daemon = daemon
+
+    async def run(self) -> None:
+        await asyncio.sleep(3.0)
+        raise RuntimeError("component bug")
+
+    async def stop(self) -> None:
+        self.stopped = True
+
+
+@pytest.mark.looptime
+async def test_crashed_task_stops_the_robot_and_the_daemon_fails(capsys: pytest.CaptureFixture[str]) -> None:
+    comp = CrashingComponent()
+    h = await start_daemon(robot_config(SINGLE), components=[comp])
+    await h.wait_mode("detection", 10)
+    await asyncio.sleep(0.5)
+    assert abs(h.wheel_speeds()[0]) > 0.03  # searching: turning in place
+    with pytest.raises(DaemonCrashed, match="component bug"):
+        await asyncio.wait_for(h.task, 10)
+    assert comp.stopped
+    assert h.wheel_speeds() == pytest.approx((0.0, 0.0), abs=1e-3)
+    assert h.daemon.crash == "RuntimeError: component bug"
+    logged = capsys.readouterr().out
+    assert "task crashed, stopping the robot" in logged and "Traceback" in logged
+
+
+@pytest.mark.looptime
+async def test_no_camera_offers_only_manual_and_stopped() -> None:
+    h = await start_daemon(robot_config(SINGLE, ("camera.kind", "none")))
+    await h.wait_mode("stopped", 5)
+    assert h.daemon.machine is not None and sorted(h.daemon.machine.specs) == ["manual", "stopped"]
+    with pytest.raises(RequestError, match="no camera"):
+        h.daemon.request_mode("detect")
+    assert h.daemon.request_mode("manual") == "manual"
+    await h.wait_mode("manual", 2)
+    await h.stop()
+
+
+@pytest.mark.looptime
+async def test_low_battery_fails_startup_into_fault(tmp_path: Path) -> None:
+    body = Path(SINGLE).read_text() + "\n[battery]\nstart_v = 13.3\n"
+    h = await start_daemon(robot_config(write_scenario(tmp_path, body)))
+    await h.wait_mode("fault", 10)
+    assert h.daemon.machine is not None and h.daemon.machine.fault_reason.startswith("startup: battery")
+    assert not h.daemon.ready
+    with pytest.raises(RequestError, match="startup failed"):
+        h.daemon.request_mode("detect")
+    await h.stop()
