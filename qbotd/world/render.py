@@ -177,6 +177,21 @@ def _wall_colours(scene: Scene, wid: npt.NDArray[np.intp], lam: F64) -> U8:
     return out
 
 
+@lru_cache(maxsize=32)
+def _constant_image(shape: tuple[int, ...], colour: tuple[int, int, int]) -> U8:
+    """A read-only image of one colour (source for masked copies)."""
+    img = np.empty(shape, dtype=np.uint8)
+    img[:] = colour
+    img.flags.writeable = False
+    return img
+
+
+def _inside_room(scene: Scene, frame: _Frame) -> bool:
+    """Whether the camera is inside the room (or there is no room)."""
+    r = scene.room
+    return r is None or (r.min_x_m < frame.x_m < r.max_x_m and r.min_y_m < frame.y_m < r.max_y_m)
+
+
 class _Rays:
     """Per-pixel rays of one (intrinsics, height, tilt), in the camera's level frame.
 
@@ -375,6 +390,20 @@ class Renderer:
     def _background_depth(self, scene: Scene, rays: _Rays, frame: _Frame, rgb: U8 | None) -> F32:
         """Depth (float32 m, inf = nothing) of floor and walls; paints the walls into ``rgb``."""
         z = rays.floor_t_full.copy()
+        if scene.room is None and scene.chamber is None:
+            return z
+        if scene.room is not None and scene.chamber is not None:
+            # Both: draw each wall system z-tested, so a ray over the nearer one's top can still
+            # meet the farther one.
+            self._walls_into(Scene(room=scene.room, lighting=scene.lighting), rays, frame, z, rgb)
+            return self._walls_into(Scene(chamber=scene.chamber, lighting=scene.lighting), rays, frame, z, rgb, ztest=True)
+        return self._walls_into(scene, rays, frame, z, rgb)
+
+    def _walls_into(self, scene: Scene, rays: _Rays, frame: _Frame, z: F32, rgb: U8 | None, ztest: bool = False) -> F32:
+        """Draw the scene's walls into ``z`` (and ``rgb``) where they are nearer.  Without
+        ``ztest`` the untilted fast path assumes ``z`` holds only the floor."""
+        if rays.fwd.shape[0] != 1 and _inside_room(scene, frame):
+            return self._tilted_walls(scene, rays, frame, z, rgb)
         hits = self._walls(scene, rays, frame)
         if hits is None:
             return z
@@ -396,7 +425,10 @@ class Renderer:
                 cv2.compare(rays.rows_full, cv2.repeat(v_top.astype(np.int32)[None, :], rays.h, 1), cv2.CMP_GE),
                 cv2.compare(rays.rows_full, cv2.repeat(v_bot.astype(np.int32)[None, :], rays.h, 1), cv2.CMP_LT),
             )
-            cv2.copyTo(cv2.repeat(tt.astype(np.float32)[None, :], rays.h, 1), mask, z)
+            t_img = cv2.repeat(tt.astype(np.float32)[None, :], rays.h, 1)
+            if ztest:
+                mask = cv2.bitwise_and(mask, cv2.compare(t_img, z, cv2.CMP_LT))
+            cv2.copyTo(t_img, mask, z)
             if rgb is not None:
                 cv2.copyTo(cv2.repeat(colour, rays.h, 1), mask, rgb)
             shown = mask > 0
@@ -406,6 +438,82 @@ class Renderer:
             np.copyto(z, t.astype(np.float32), where=shown)
             if rgb is not None:
                 cv2.copyTo(colour, shown.view(np.uint8), rgb)
+        if self._labels is not None:
+            self._labels[shown] = LABEL_WALL
+        return z
+
+    def _tilted_walls(self, scene: Scene, rays: _Rays, frame: _Frame, z: F32, rgb: U8 | None) -> F32:
+        """Walls for a tilted camera inside the room (rays differ per row and column).
+
+        A vertical plane with outward normal n at distance d is hit at t = d / (n·ray); n·ray is
+        α·fwd[row] + β·left[col], an outer sum, so from inside the room the wall seen is the one
+        with the largest n·ray/d.  The chamber is a per-pixel quadratic."""
+        c, s = frame.cos_t, frame.sin_t
+        f, lft = rays.fwd32, rays.left32
+        lx, ly, _ = frame.light
+        wlx, wly = c * lx - s * ly, s * lx + c * ly
+        t: F32 | None = None
+        faces: list[tuple[F32, tuple[int, int, int]]] = []
+        if scene.room is not None:
+            room = scene.room
+            planes = (
+                (-1.0, 0.0, frame.x_m - room.min_x_m),
+                (1.0, 0.0, room.max_x_m - frame.x_m),
+                (0.0, -1.0, frame.y_m - room.min_y_m),
+                (0.0, 1.0, room.max_y_m - frame.y_m),
+            )
+            for nx, ny, d in planes:
+                d = max(d, 1e-6)
+                v = f * np.float32((nx * c + ny * s) / d) + lft * np.float32((-nx * s + ny * c) / d)
+                lam = max(0.0, -(nx * wlx + ny * wly))  # the inner face's normal is −n
+                faces.append((v, _constant_rgb(room.color, float(shade_factor(scene.lighting, lam)))))
+            invz = np.maximum(np.maximum(faces[0][0], faces[1][0]), np.maximum(faces[2][0], faces[3][0]))
+            with np.errstate(divide="ignore"):
+                t = np.divide(np.float32(1.0), invz)
+            room_invz = invz
+        chamber_near: BoolA | None = None
+        chamber_rgb: U8 | None = None
+        if scene.chamber is not None:
+            ch = scene.chamber
+            ox, oy = frame.x_m - ch.x_m, frame.y_m - ch.y_m
+            of, ol = c * ox + s * oy, -s * ox + c * oy  # level-frame offset from the chamber's centre
+            a = f * f + lft * lft
+            b = f * np.float32(of) + lft * np.float32(ol)
+            cc = np.float32(of * of + ol * ol - ch.radius_m**2)
+            disc = b * b - a * cc
+            with np.errstate(invalid="ignore", divide="ignore"):
+                sq = np.sqrt(np.maximum(disc, 0))
+                if cc < 0:
+                    tc = (sq - b) / a  # from inside: the far crossing
+                else:
+                    tc = np.where((disc >= 0) & (b < 0), cc / (sq - b), np.float32(np.inf))
+                hf, hl = tc * f + np.float32(of), tc * lft + np.float32(ol)  # hit point from the centre
+                flip = np.where(hf * f + hl * lft > 0, np.float32(-1.0 / ch.radius_m), np.float32(1.0 / ch.radius_m))
+                lam_c = np.clip((hf * np.float32(lx) + hl * np.float32(ly)) * flip, 0.0, 1.0)
+            tc32: F32 = tc.astype(np.float32)
+            if rgb is not None:
+                idx = (lam_c * np.float32(255.0) + np.float32(0.5)).astype(np.uint8)
+                chamber_rgb = np.asarray(cv2.LUT(cv2.merge((idx, idx, idx)), _palette(ch.color, scene.lighting)), dtype=np.uint8)
+            if t is None:
+                t, chamber_near = tc32, np.ones(tc32.shape, dtype=bool)
+            else:
+                chamber_near = tc32 < t
+                np.minimum(t, tc32, out=t)
+        assert t is not None
+        if scene.room is not None and scene.chamber is not None and chamber_near is not None:
+            top_minus_h: float | F32 = np.where(chamber_near, np.float32(scene.chamber.height_m), np.float32(scene.room.height_m)) - np.float32(rays.height_m)
+        else:
+            top_minus_h = (scene.room.height_m if scene.room is not None else scene.chamber.height_m if scene.chamber is not None else 0.0) - rays.height_m
+        with np.errstate(invalid="ignore"):
+            shown = (t * rays.up32 <= top_minus_h) & (t < z)
+        m8 = shown.view(np.uint8)
+        cv2.copyTo(t, m8, z)
+        if rgb is not None:
+            for v, colour in faces:
+                face = cv2.bitwise_and(cv2.compare(v, room_invz, cv2.CMP_EQ), m8)
+                cv2.copyTo(_constant_image(rgb.shape, colour), face, rgb)
+            if chamber_rgb is not None and chamber_near is not None:
+                cv2.copyTo(chamber_rgb, (shown & chamber_near).view(np.uint8), rgb)
         if self._labels is not None:
             self._labels[shown] = LABEL_WALL
         return z

@@ -15,7 +15,7 @@ from qbotd.camera_model import CameraIntrinsics
 from qbotd.geometry import Pose2D
 from qbotd.world.projection import project_world_sphere, world_to_optical
 from qbotd.world.render import LABEL_BOX, LABEL_CYLINDER, LABEL_SPHERE, LABEL_WALL, KinectNoise, Renderer
-from qbotd.world.scene import Box, CameraPose, Cylinder, Lighting, RectRoom, Scene, Sphere
+from qbotd.world.scene import Box, CameraPose, CircularChamber, Cylinder, Lighting, RectRoom, Scene, Sphere
 
 INTR = CameraIntrinsics()
 YELLOW = (230, 200, 20)
@@ -264,3 +264,58 @@ def test_noise_validation() -> None:
         KinectNoise(edge_hole_probability=1.5)
     with pytest.raises(ValueError, match="rgb_sigma"):
         KinectNoise(rgb_sigma=-1.0)
+
+
+def _expected_wall_depth(camera: CameraPose, scene: Scene, u: float, v: float) -> float:
+    """Independent ray cast of one pixel against floor, room walls and chamber: optical z (m)."""
+    from qbotd.world.projection import camera_origin_world, optical_to_world, pixel_ray
+
+    o = camera_origin_world(camera)
+    p = optical_to_world(camera, *pixel_ray(INTR, u, v))
+    d = [p[i] - o[i] for i in range(3)]  # world direction with optical z = 1, so t = depth
+    best = math.inf
+    if d[2] < 0:
+        best = o[2] / -d[2]
+    if scene.room is not None:
+        r = scene.room
+        for axis, value in ((0, r.min_x_m), (0, r.max_x_m), (1, r.min_y_m), (1, r.max_y_m)):
+            if abs(d[axis]) > 1e-12:
+                t = (value - o[axis]) / d[axis]
+                if 0 < t < best and 0 <= o[2] + t * d[2] <= r.height_m:
+                    best = t
+    if scene.chamber is not None:
+        ch = scene.chamber
+        px, py = o[0] - ch.x_m, o[1] - ch.y_m
+        a = d[0] ** 2 + d[1] ** 2
+        b = px * d[0] + py * d[1]
+        c = px * px + py * py - ch.radius_m**2
+        t = (-b + math.sqrt(b * b - a * c)) / a
+        if 0 < t < best and 0 <= o[2] + t * d[2] <= ch.height_m:
+            best = t
+    return best
+
+
+@pytest.mark.parametrize("tilt", [0.0, 0.2, -0.1])
+@pytest.mark.parametrize(
+    "scene",
+    [
+        Scene(room=RectRoom(-2.0, -1.5, 3.0, 2.5, height_m=0.8)),
+        Scene(chamber=CircularChamber(0.3, -0.2, 2.2, height_m=0.6)),
+        Scene(room=RectRoom(-2.0, -1.5, 3.0, 2.5, height_m=0.8), chamber=CircularChamber(0.3, -0.2, 2.6, height_m=0.5)),
+    ],
+)
+def test_floor_and_walls_match_an_independent_ray_cast(tilt: float, scene: Scene) -> None:
+    camera = CameraPose(Pose2D(0.4, 0.3, 2.5), tilt_rad=tilt)
+    renderer = Renderer(INTR, KinectNoise.ideal())
+    z = renderer.depth_m(scene, camera)
+    _, depth, labels = renderer.render_labels(scene, camera)
+    rng = np.random.default_rng(1)
+    for u, v in zip(rng.integers(0, 640, 60), rng.integers(0, 480, 60)):
+        expected = _expected_wall_depth(camera, scene, float(u), float(v))
+        if math.isinf(expected):
+            assert math.isinf(z[v, u]) and depth[v, u] == 0
+            continue
+        assert abs(z[v, u] - expected) < 1e-4 * expected + 1e-5
+        if 0.5 <= expected <= 4.0:
+            assert abs(int(depth[v, u]) - 1000 * expected) <= 0.5 + 1e-3
+    assert (labels == LABEL_WALL).sum() > 1000
