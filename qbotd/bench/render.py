@@ -15,21 +15,11 @@ def register(sub: Any) -> None:
     p: argparse.ArgumentParser = sub.add_parser(
         "render", help="time the synthetic Kinect renderer and the geometric sensor (one core)"
     )
-    p.add_argument("--frames", type=_positive_int, default=300, help="frames to render (default 300)")
+    p.add_argument("--frames", type=int, default=300, help="frames to render (default 300)")
     p.add_argument("--tilt-deg", type=float, default=0.0, help="camera tilt, degrees down (default 0, the config default)")
     p.add_argument("--noise", choices=("realistic", "ideal"), default="realistic", help="Kinect noise model (default realistic)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(handler=run)
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a number >= 1, got {value}")
-    return value
 
 
 def machine() -> dict[str, Any]:
@@ -69,12 +59,14 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from qbotd.camera_model import CameraIntrinsics, CameraMount
-    from qbotd.cli.common import print_json
+    from qbotd.cli.common import CliError, print_json
     from qbotd.geometry import Pose2D
     from qbotd.world.render import KinectNoise, Renderer
     from qbotd.world.scene import CameraPose
     from qbotd.world.sensor import GeometricSensor
 
+    if args.frames < 1:
+        raise CliError(f"--frames must be >= 1, got {args.frames}", exit_code=2)
     cv2.setNumThreads(1)
     intr = CameraIntrinsics()
     noise = KinectNoise.realistic() if args.noise == "realistic" else KinectNoise.ideal()
