@@ -115,6 +115,7 @@ class ControlServer:
         self.requests = 0
         self.errors = 0
         self.refused_clients = 0
+        self._bound = False
         self._log = get_logger("control_socket", path=str(path))
 
     async def start(self) -> None:
@@ -124,6 +125,7 @@ class ControlServer:
         self._server = await asyncio.start_unix_server(
             self._serve, path=str(self.path), limit=MAX_REQUEST_BYTES + 1
         )
+        self._bound = True
         os.chmod(self.path, 0o600)
 
     async def serve_forever(self) -> None:
@@ -139,9 +141,11 @@ class ControlServer:
             with contextlib.suppress(asyncio.TimeoutError):
                 await asyncio.wait_for(self._server.wait_closed(), 0.2)
             self._server = None
-        with contextlib.suppress(OSError):
-            if self.path.exists() and stat.S_ISSOCK(self.path.lstat().st_mode):
-                self.path.unlink()
+        if self._bound:  # never remove a socket another daemon owns
+            self._bound = False
+            with contextlib.suppress(OSError):
+                if stat.S_ISSOCK(self.path.lstat().st_mode):
+                    self.path.unlink()
 
     async def _write(self, writer: asyncio.StreamWriter, reply: Mapping[str, Any]) -> None:
         writer.write(encode(reply))

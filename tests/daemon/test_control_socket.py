@@ -121,6 +121,8 @@ async def test_stale_socket_is_replaced_and_a_live_one_is_not(tmp_path: Path) ->
     second = ControlServer(path, handlers())
     with pytest.raises(SocketInUseError, match="already serving"):
         await second.start()
+    await second.close()  # the refused one must not remove the live daemon's socket
+    assert path.exists()
     await first.close()
     assert not path.exists()
     regular = tmp_path / "file.sock"

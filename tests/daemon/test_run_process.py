@@ -1,0 +1,234 @@
+"""``qbotd run`` as a real subprocess: systemd notify datagrams, signals, the client commands."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import uuid
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from daemon_harness import REPO
+
+PYTHON = sys.executable
+
+
+class NotifyListener:
+    """A NOTIFY_SOCKET as systemd binds it: AF_UNIX datagrams, path or abstract name."""
+
+    def __init__(self, address: str) -> None:
+        self.address = address
+        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self.sock.bind("\0" + address[1:] if address.startswith("@") else address)
+        self.messages: list[dict[str, str]] = []
+
+    def wait_for(self, key: str, timeout_s: float, value: str | None = None) -> dict[str, str]:
+        deadline = time.monotonic() + timeout_s
+        for msg in self.messages:
+            if key in msg and (value is None or msg[key] == value):
+                return msg
+        while time.monotonic() < deadline:
+            self.sock.settimeout(max(0.01, deadline - time.monotonic()))
+            try:
+                data = self.sock.recv(4096)
+            except TimeoutError:
+                break
+            msg = dict(line.split("=", 1) for line in data.decode().splitlines() if "=" in line)
+            self.messages.append(msg)
+            if key in msg and (value is None or msg[key] == value):
+                return msg
+        raise AssertionError(f"no {key}={value or '*'} within {timeout_s} s; got {self.messages}")
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def qbotd(*args: str, timeout: float = 20.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([PYTHON, "-m", "qbotd", *args], capture_output=True, text=True, timeout=timeout, cwd=REPO)
+
+
+def start_run(sock: Path, *args: str, env: dict[str, str] | None = None, log: Path) -> subprocess.Popen[bytes]:
+    return subprocess.Popen(
+        [PYTHON, "-m", "qbotd", "run", "--socket", str(sock), *args],
+        cwd=REPO,
+        env={**os.environ, **(env or {})},
+        stdout=log.open("wb"),
+        stderr=subprocess.STDOUT,
+    )
+
+
+def status(sock: Path) -> dict[str, Any]:
+    out = qbotd("status", "--json", "--socket", str(sock))
+    assert out.returncode == 0, out.stderr
+    result: dict[str, Any] = json.loads(out.stdout)
+    return result
+
+
+def wait_status(sock: Path, pred: Any, timeout_s: float) -> dict[str, Any]:
+    deadline = time.monotonic() + timeout_s
+    last: dict[str, Any] = {}
+    while time.monotonic() < deadline:
+        if sock.exists():
+            last = status(sock)
+            if pred(last):
+                return last
+        time.sleep(0.3)
+    raise AssertionError(f"status never matched within {timeout_s} s; last: {last.get('mode')} {last.get('mode_cause')}")
+
+
+def stop_process(proc: subprocess.Popen[bytes]) -> None:
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait(5)
+
+
+@pytest.fixture
+def short_tmp() -> Iterator[Path]:
+    """A short directory for Unix sockets (sun_path is limited to 108 bytes)."""
+    path = Path("/tmp") / f"qbotd-test-{uuid.uuid4().hex[:8]}"
+    path.mkdir()
+    yield path
+    for child in path.iterdir():
+        child.unlink()
+    path.rmdir()
+
+
+@pytest.mark.slow
+def test_sigterm_stops_the_wheels_in_a_shared_world(short_tmp: Path) -> None:
+    """SIGTERM: exit 0, STOPPING=1, wheels zero.  Also the notify protocol (READY, WATCHDOG).
+
+    The world runs in its own process, so its state after the daemon exits is the truth.  The
+    daemon's watchdog timeout is raised to 2 s: wheels found stopped right after exit were
+    stopped by the daemon's shutdown, not by the base's watchdog.
+    """
+    listener = NotifyListener(str(short_tmp / "notify"))
+    world = subprocess.Popen(
+        [PYTHON, "-m", "qbotd", "world", "--scenario", "single", "--bind", "tcp://127.0.0.1:0", "--json"],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+    )
+    proc = None
+    try:
+        assert world.stdout is not None
+        serving = json.loads(world.stdout.readline())
+        endpoint = serving["endpoint"]
+        sock = short_tmp / "q.sock"
+        log = short_tmp / "run.log"
+        env = {"NOTIFY_SOCKET": listener.address, "WATCHDOG_USEC": "1000000"}
+        proc = start_run(
+            sock, "--world", endpoint, "--set", "limits.command_timeout_s=2.0", "--set", "modes.initial_mode=manual",
+            env=env, log=log,
+        )
+        ready = listener.wait_for("READY", 30, "1")
+        assert ready["STATUS"] == "qbot1: manual" and ready["MAINPID"] == str(proc.pid)
+        listener.wait_for("WATCHDOG", 5, "1")  # from the control loop, every WATCHDOG_USEC/2
+        assert status(sock)["ready"] is True
+        drive = subprocess.Popen(
+            [PYTHON, "-m", "qbotd", "drive", "--linear", "0", "--angular", "1.0", "--duration", "30", "--socket", str(sock)],
+            cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        )
+        try:
+            moving = wait_status(sock, lambda s: abs(s["command"]["angular_radps"]) > 0.5, 10)
+            assert moving["mode"] == "manual"
+            wheels = asyncio.run(world_state(endpoint))
+            assert abs(wheels[1][0]) > 0.05, wheels  # commanded left wheel is turning
+            proc.send_signal(signal.SIGTERM)
+            t0 = time.monotonic()
+            assert proc.wait(10) == 0
+            exit_s = time.monotonic() - t0
+            wheels = asyncio.run(world_state(endpoint))
+        finally:
+            drive.kill()
+            drive.wait(5)
+        assert exit_s < 2.0, f"took {exit_s:.2f} s to exit"
+        listener.wait_for("STOPPING", 2, "1")
+        lines = [json.loads(line) for line in log.read_text().splitlines() if line.startswith("{")]
+        final = [line for line in lines if line.get("event") == "daemon stopped"]
+        assert final and final[-1]["final_command"] == [0.0, 0.0]
+        assert not sock.exists()
+        assert wheels[0] == pytest.approx((0.0, 0.0), abs=1e-6)  # command
+        assert wheels[1] == pytest.approx((0.0, 0.0), abs=1e-6)  # achieved rim speeds (no ramp on stop)
+    finally:
+        if proc is not None:
+            stop_process(proc)
+        world.send_signal(signal.SIGTERM)
+        world.wait(10)
+        listener.close()
+
+
+async def world_state(endpoint: str) -> tuple[tuple[float, float], tuple[float, float]]:
+    from qbotd.world.remote import WorldClient
+
+    client = WorldClient(endpoint)
+    client.connect()
+    try:
+        state = await client.state("qbot1")
+    finally:
+        client.close()
+    return state.command_mps, state.wheels_mps
+
+
+@pytest.mark.slow
+def test_demo_scenario_reaches_follow_and_clients_work(short_tmp: Path) -> None:
+    """``qbotd run --driver fake`` on the default demo: ``qbotd status --json`` says follow in 30 s."""
+    sock = short_tmp / "q.sock"
+    proc = start_run(sock, "--driver", "fake", log=short_tmp / "run.log")
+    try:
+        t0 = time.monotonic()
+        st = wait_status(sock, lambda s: s["mode"] == "follow", 30)
+        assert time.monotonic() - t0 < 30
+        for key in ("robot_id", "mode", "mode_since_s", "pose", "target", "loop", "battery", "safety", "peers", "dropped_frames"):
+            assert key in st
+        assert st["robot_id"] == "qbot1" and st["peers"] == []
+        assert set(st["pose"]) == {"x_m", "y_m", "theta_rad"}
+        assert st["target"]["detected"] in (True, False)
+        assert st["loop"]["rate_hz"] == 50.0 and st["loop"]["ticks"] > 0
+        second = qbotd("run", "--socket", str(sock), timeout=30)
+        assert second.returncode == 2 and "already serving" in second.stderr
+        text = qbotd("status", "--socket", str(sock))
+        assert text.returncode == 0 and text.stdout.startswith("qbot1  mode follow")
+        # Operator commands through the real CLI.
+        bad = qbotd("drive", "--linear", "0.1", "--socket", str(sock))
+        assert bad.returncode == 1 and "not in manual mode" in bad.stderr
+        assert qbotd("mode", "manual", "--socket", str(sock)).returncode == 0
+        st = wait_status(sock, lambda s: s["mode"] == "manual", 5)
+        assert st["mode_cause"] == "operator"
+        drove = qbotd("drive", "--linear", "5", "--angular", "0", "--duration", "0.6", "--json", "--socket", str(sock))
+        assert drove.returncode == 0, drove.stderr
+        reply = json.loads(drove.stdout)
+        assert reply["limited"] is True and reply["linear_mps"] == pytest.approx(0.7) and reply["commands_sent"] >= 3
+        unknown = qbotd("mode", "dance", "--socket", str(sock))
+        assert unknown.returncode == 1 and "unknown mode 'dance'" in unknown.stderr
+        assert qbotd("mode", "stop", "--socket", str(sock)).returncode == 0
+        wait_status(sock, lambda s: s["mode"] == "stopped", 5)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(10) == 0
+    finally:
+        stop_process(proc)
+
+
+def test_client_without_daemon_is_one_line_exit_1(short_tmp: Path) -> None:
+    for args in (["status"], ["mode", "detect"], ["drive", "--linear", "0.1"]):
+        out = qbotd(*args, "--socket", str(short_tmp / "none.sock"))
+        assert out.returncode == 1
+        assert out.stderr.count("\n") == 1 and "no qbotd daemon is running" in out.stderr
+        assert "Traceback" not in out.stderr
+
+
+def test_run_rejects_bad_config_in_one_line(short_tmp: Path) -> None:
+    out = qbotd("run", "--socket", str(short_tmp / "x.sock"), "--set", "control.rate_hz=-5")
+    assert out.returncode == 2 and "control.rate_hz" in out.stderr and "Traceback" not in out.stderr
+    out = qbotd("run", "--socket", str(short_tmp / "x.sock"), "--driver", "warp")
+    assert out.returncode == 2 and "unknown driver 'warp'" in out.stderr
+    out = qbotd("drive", "--linear", "nan", "--socket", str(short_tmp / "x.sock"))
+    assert out.returncode == 2 and "finite" in out.stderr
