@@ -793,22 +793,24 @@ class Renderer:
         """Metres (inf = nothing) → Kinect mm with holes, noise, range limits, quantisation."""
         nz = self.noise
         if boxes and (nz.projector_shadow or nz.edge_holes):
-            holes = np.zeros(z.shape, dtype=np.uint8)
+            # Holes are found on the clean depth of every object's box, then punched all at once.
+            holes: list[tuple[tuple[slice, slice], BoolA]] = []
             fb = self.intrinsics.fx_px * nz.projector_baseline_m
+            edge_q = np.float32(_normal_quantile(nz.edge_hole_probability))
             for r0, r1, c0, c1 in boxes:
                 if nz.projector_shadow and fb > 0:
                     # shadows fall left of an object, up to f·b/z_near pixels wide
                     near = float(z[r0:r1, c0:c1].min())
                     s0 = max(0, c0 - int(math.ceil(fb / max(near, 0.05))) - 1)
-                    blk = z[r0:r1, s0:c1]
-                    holes[r0:r1, s0:c1] |= _projector_shadow(blk, fb).view(np.uint8)
+                    region = (slice(r0, r1), slice(s0, c1))
+                    holes.append((region, _projector_shadow(z[region], fb)))
                 if nz.edge_holes and nz.edge_hole_probability > 0:
-                    e0, e1, f0, f1 = max(0, r0 - 1), min(z.shape[0], r1 + 1), max(0, c0 - 1), min(z.shape[1], c1 + 1)
-                    blk = z[e0:e1, f0:f1]
+                    region = (slice(max(0, r0 - 1), min(z.shape[0], r1 + 1)), slice(max(0, c0 - 1), min(z.shape[1], c1 + 1)))
+                    blk = z[region]
                     u = self._pool_slice(blk.size).reshape(blk.shape)
-                    lose = _silhouette(blk, nz.edge_jump_fraction) & (u < np.float32(_normal_quantile(nz.edge_hole_probability)))
-                    holes[e0:e1, f0:f1] |= lose.view(np.uint8)
-            z[holes.view(bool)] = 0.0
+                    holes.append((region, _silhouette(blk, nz.edge_jump_fraction) & (u < edge_q)))
+            for region, mask in holes:
+                z[region][mask] = 0.0
         # Range limits apply to the measured value; cut the truth well beyond the far limit first
         # (this also turns inf = nothing into 0 = no reading).
         cv2.threshold(z, 1.25 * nz.max_range_m, 0.0, cv2.THRESH_TOZERO_INV, dst=z)
@@ -881,25 +883,29 @@ def _normal_quantile(p: float) -> float:
 def _projector_shadow(z: F32, f_times_b: float) -> BoolA:
     """Pixels the IR projector (baseline b to the camera's right) cannot light.
 
-    With disparity d = f·b/z (px), background pixel p is shadowed iff some pixel q to its right
-    has d(q) − d(p) > q − p, i.e. max_{q>p}(d(q) − q) > d(p) − p.
+    With disparity d = f·b/z (px; inf depth → 0), pixel p is shadowed iff some pixel q to its
+    right has d(q) − d(p) > q − p, i.e. max_{q>p}(d(q) − q) > d(p) − p (+ ½ px tolerance).
+    Computed on the row-reversed block, where "to the right" becomes a running maximum.
     """
     with np.errstate(divide="ignore"):
-        d = np.where(np.isfinite(z) & (z > 0), np.float32(f_times_b) / z, np.float32(0.0))
-    a = d - np.arange(z.shape[1], dtype=np.float32)[None, :]
-    right = np.maximum.accumulate(a[:, ::-1], axis=1)[:, ::-1]
-    shifted = np.full_like(a, -np.inf)
-    shifted[:, :-1] = right[:, 1:]
-    return shifted > a + np.float32(0.5)
+        g = np.float32(f_times_b) / z[:, ::-1]  # reversed columns
+    g += np.arange(z.shape[1], dtype=np.float32)[None, :]  # −q in original columns, up to a constant
+    running = np.maximum.accumulate(g, axis=1)
+    shadow = np.zeros(z.shape, dtype=bool)
+    rev = shadow[:, ::-1]
+    np.greater(running[:, :-1], g[:, 1:] + np.float32(0.5), out=rev[:, 1:])
+    return shadow
 
 
 def _silhouette(z: F32, jump: float) -> BoolA:
     """Pixels whose 4-neighbourhood spans a depth jump of more than ``jump`` of its nearest depth
-    (both sides of every silhouette)."""
-    zz = np.where(np.isfinite(z) & (z > 0), z, np.float32(1e3)).astype(np.float32)
-    near = cv2.erode(zz, _CROSS)
-    far = cv2.dilate(zz, _CROSS)
-    return (far - near) > np.float32(jump) * near
+    (both sides of every silhouette; inf = nothing counts as far)."""
+    near: F32 = np.asarray(cv2.erode(z, _CROSS), dtype=np.float32)
+    far: F32 = np.asarray(cv2.dilate(z, _CROSS), dtype=np.float32)
+    with np.errstate(invalid="ignore"):
+        far -= near
+        out: BoolA = far > np.float32(jump) * near
+    return out
 
 
 _CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
