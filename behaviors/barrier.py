@@ -24,6 +24,7 @@ optimum of a strictly convex 2-D QP has at most two active constraints.  Pure nu
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -127,6 +128,12 @@ def barrier_constraints(
     return np.array(rows), np.array(rhs)
 
 
+@functools.lru_cache(maxsize=256)
+def _pairs(m: int) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
+    i, j = np.triu_indices(m, 1)
+    return i, j
+
+
 def solve_qp_2d(u_nom: Vec2, a: Matrix, b: Matrix) -> tuple[Vec2, bool]:
     """argmin ‖u − u_nom‖² s.t. a u ≤ b; returns (u, feasible).  Infeasible → (0, 0), False."""
     u0 = np.asarray(u_nom, dtype=float)
@@ -139,7 +146,7 @@ def solve_qp_2d(u_nom: Vec2, a: Matrix, b: Matrix) -> tuple[Vec2, bool]:
     cands = [u0 - (excess / norms2)[:, None] * a]
     m = a.shape[0]
     if m >= 2:
-        i, j = np.triu_indices(m, 1)
+        i, j = _pairs(m)
         det = a[i, 0] * a[j, 1] - a[i, 1] * a[j, 0]
         good = np.abs(det) > 1e-12
         i, j, det = i[good], j[good], det[good]

@@ -19,10 +19,13 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Literal
 
+import numpy as np
+
 from qbotd.behaviors.barrier import Obstacle, SafetyParams, point_ahead, safe_unicycle_command
 from qbotd.behaviors.encircle import EncircleParams, encircle_velocity
 from qbotd.behaviors.formation import FormationParams, formation_velocity
 from qbotd.behaviors.commands import STOP, VelocityCommand
+from qbotd.behaviors.modes import ModeContext, ModeRequest, Step
 from qbotd.config.fleet import EncircleSection, FormationSection
 from qbotd.drivers.contracts import DriverLimits
 from qbotd.geometry import Pose2D, wrap_angle
@@ -59,6 +62,24 @@ class PeerView:
         """The peer's controlled point carried forward to ``t_s``."""
         x, y, th = self.at(t_s)
         return point_ahead(x, y, th, self.point_ahead_m)
+
+
+def extrapolate(
+    peers: Sequence[PeerView], t_s: float, max_extrapolation_s: float = 0.5
+) -> tuple[list[tuple[float, float]], list[tuple[float, float]]]:
+    """Every peer's centre and controlled point carried forward to ``t_s`` (vectorised
+    :meth:`PeerView.at` / :meth:`PeerView.point_at`)."""
+    if not peers:
+        return [], []
+    a = np.array([(p.stamp_s, p.x_m, p.y_m, p.theta_rad, p.linear_mps, p.angular_radps, p.point_ahead_m) for p in peers])
+    dt = np.clip(t_s - a[:, 0], 0.0, max_extrapolation_s)
+    mid = a[:, 3] + 0.5 * a[:, 5] * dt
+    x = a[:, 1] + a[:, 4] * np.cos(mid) * dt
+    y = a[:, 2] + a[:, 4] * np.sin(mid) * dt
+    th = a[:, 3] + a[:, 5] * dt
+    px = x + a[:, 6] * np.cos(th)
+    py = y + a[:, 6] * np.sin(th)
+    return list(zip(x.tolist(), y.tolist())), list(zip(px.tolist(), py.tolist()))
 
 
 @dataclass(frozen=True, slots=True)
@@ -178,14 +199,11 @@ class FleetController:
                 return FleetOutput(STOP, fallback="detection", cause="shared target estimate lost")
             return FleetOutput(STOP)
         pose = inputs.pose
-        peer_points = [p.point_at(inputs.now_s) for p in inputs.peers]
-        peer_centres = [p.at(inputs.now_s)[:2] for p in inputs.peers]
+        peer_centres, peer_points = extrapolate(inputs.peers, inputs.now_s)
         u = self._nominal(inputs, pose, est, peer_centres)
         self._choose_direction(inputs.now_s, pose, u, est, peer_points)
         d = self.point_ahead_m
         safety = replace(s.safety, point_ahead_m=d)
-        own = point_ahead(pose.x_m, pose.y_m, pose.theta_rad, d)
-        peer_centres = [p.at(inputs.now_s)[:2] for p in inputs.peers]
         if est is not None:
             u = self._add_gaze(pose, u, est)
         obstacles = [] if est is None else [Obstacle(est.x_m, est.y_m, est.vx_mps, est.vy_mps)]
@@ -258,3 +276,46 @@ def settings_from_config(
 
 PeersProvider = Callable[[float], Sequence[PeerView]]
 EstimateProvider = Callable[[float], EstimateView | None]
+
+
+FLEET_EXTRA = "fleet"
+"""The ``ModeContext.extras`` key under which the fleet component passes a :class:`FleetSnapshot`."""
+
+
+@dataclass(frozen=True, slots=True)
+class FleetSnapshot:
+    """What the mesh component knows at one control tick (times on the fleet clock)."""
+
+    now_s: float
+    pose: Pose2D | None
+    peers: tuple[PeerView, ...]
+    estimate: EstimateView | None
+
+
+class FleetBehavior:
+    """The daemon-side adapter: ``step(ModeContext) -> Step`` around a :class:`FleetController`.
+
+    Reads the fleet's view from ``ctx.extras["fleet"]`` (no snapshot → stop; the component is
+    missing).  Publishes the signed control-point distance it uses through
+    :attr:`point_ahead_m`, which the component puts into the robot's state messages.
+    """
+
+    def __init__(self, robot_id: str, kind: FleetKind, settings: FleetSettings) -> None:
+        self.robot_id = robot_id
+        self.controller = FleetController(kind, settings)
+
+    @property
+    def point_ahead_m(self) -> float:
+        return self.controller.point_ahead_m
+
+    def step(self, ctx: ModeContext) -> Step:
+        snap = ctx.extras.get(FLEET_EXTRA)
+        if not isinstance(snap, FleetSnapshot):
+            return Step(STOP, ModeRequest("detection", "fleet mesh is not running"))
+        pose = snap.pose if snap.pose is not None else ctx.pose
+        if pose is None:
+            return Step(STOP)
+        out = self.controller.step(FleetInputs(self.robot_id, snap.now_s, pose, snap.peers, snap.estimate))
+        if out.fallback is not None:
+            return Step(STOP, ModeRequest(out.fallback, out.cause))
+        return Step(out.command)

@@ -52,6 +52,7 @@ class FleetKnowledge:
         self.noise = noise
         self.filter = TargetFilter(filter_settings)
         self.peers: dict[str, tuple[State, float]] = {}
+        self._views: dict[str, tuple[PeerView, float]] = {}
         self.own_report: TargetReport | None = None
         self._fused: dict[str, float] = {}
         self.fused_own = 0
@@ -72,6 +73,12 @@ class FleetKnowledge:
         if state.robot_id == self.robot_id:
             return
         self.peers[state.robot_id] = (state, received_s)
+        if state.frame == "world":
+            self._views[state.robot_id] = (
+                PeerView(state.robot_id, state.stamp_s, state.x_m, state.y_m, state.theta_rad,
+                         state.linear_mps, state.angular_radps, state.point_ahead_m, state.mode),
+                received_s,
+            )
         t = state.target
         if t is None or state.frame != "world":
             return
@@ -85,18 +92,12 @@ class FleetKnowledge:
     def forget(self, robot_id: str) -> None:
         """A peer was lost: drop it (it is no longer on the ring)."""
         self.peers.pop(robot_id, None)
+        self._views.pop(robot_id, None)
 
     def peer_views(self, now_s: float) -> list[PeerView]:
-        """Peers heard within the timeout (``now_s`` on the receiving clock), sorted by id."""
-        out = []
-        for rid in sorted(self.peers):
-            state, heard = self.peers[rid]
-            if now_s - heard <= self.peer_timeout_s and state.frame == "world":
-                out.append(
-                    PeerView(rid, state.stamp_s, state.x_m, state.y_m, state.theta_rad,
-                             state.linear_mps, state.angular_radps, state.point_ahead_m, state.mode)
-                )
-        return out
+        """Peers (world frame) heard within the timeout (``now_s`` on the receiving clock)."""
+        limit = now_s - self.peer_timeout_s
+        return [view for view, heard in self._views.values() if heard >= limit]
 
     def estimate(self, t_s: float) -> TargetEstimate | None:
         return self.filter.estimate(t_s)

@@ -146,7 +146,8 @@ class MeshNode:
         self._on_command = on_command
         self._own_context = context is None
         self._context = context
-        self.inbox = Inbox(robot_id, fleet.mesh.max_message_bytes)
+        # A listener (``qbotd fleet status``) borrows a robot's key but wants that robot's state too.
+        self.inbox = Inbox("" if listen_only else robot_id, fleet.mesh.max_message_bytes)
         self.command_inbox = Inbox(robot_id, fleet.mesh.max_message_bytes)
         self.peers = PeerTable(fleet.mesh.peer_timeout_s)
         self.stats = MeshStats()
@@ -202,7 +203,7 @@ class MeshNode:
             self._sub = ctx.socket(zmq.SUB)
             self._sub.setsockopt(zmq.SUBSCRIBE, b"")
             for member in self.fleet.robots:
-                if member.id == self.robot_id:
+                if member.id == self.robot_id and not self.listen_only:
                     continue
                 self._secure(self._sub, server=False, server_key=self._public.get(member.id))
                 self._sub.connect(member.pub)

@@ -188,6 +188,10 @@ class Inbox:
         message = self.decode(payload)
         if message is None:
             return None
+        return self.accept_decoded(message, expect)
+
+    def accept_decoded(self, message: Message, expect: type[Message] | None = None) -> Message | None:
+        """The ordering rules of :meth:`accept` for a message already decoded by :meth:`decode`."""
         if expect is not None and not isinstance(message, expect):
             self.dropped["unexpected"] += 1
             return None

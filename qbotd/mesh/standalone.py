@@ -25,6 +25,19 @@ from qbotd.mesh.node import LocalState, MeshNode
 from qbotd.mesh.schema import State
 
 
+def free_ports(n: int) -> list[int]:
+    """``n`` currently free TCP ports on 127.0.0.1 (for test and benchmark fleets)."""
+    import socket
+
+    socks = [socket.socket() for _ in range(n)]
+    for s in socks:
+        s.bind(("127.0.0.1", 0))
+    ports = [s.getsockname()[1] for s in socks]
+    for s in socks:
+        s.close()
+    return ports
+
+
 def _emit(payload: dict[str, object]) -> None:
     sys.stdout.write(json.dumps(payload) + "\n")
     sys.stdout.flush()

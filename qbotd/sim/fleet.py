@@ -28,7 +28,7 @@ import msgspec
 import numpy as np
 
 from qbotd.behaviors.encircle import spacing_errors_rad
-from qbotd.behaviors.fleet_modes import FleetController, FleetKind, FleetSettings
+from qbotd.behaviors.fleet_modes import FleetController, FleetInputs, FleetKind, FleetSettings
 from qbotd.camera_model import CameraIntrinsics, CameraMount
 from qbotd.drivers.contracts import DriverLimits
 from qbotd.estimation.fleet import FleetKnowledge, report_of_estimate
@@ -70,6 +70,10 @@ class SimOptions:
     sample_hz: float = 10.0
     kills: tuple[Kill, ...] = ()
     vision_noise: bool = True
+    world_substep_s: float = 0.01
+    """The world's integration step (exact arcs; contacts checked per step)."""
+    render: bool = False
+    """Render every camera frame (synthetic Kinect) and run the real vision pipeline on it."""
 
 
 @dataclass(slots=True)
@@ -153,6 +157,26 @@ def build_scenario(opts: SimOptions, limits: DriverLimits) -> Scenario:
     return msgspec.structs.replace(base, robots=robots, room=room, noise=noise)
 
 
+def _rendered_vision(intrinsics: CameraIntrinsics, mount: CameraMount, seed: int, noisy: bool) -> ObserveFn:
+    """Render the frame the robot's Kinect would see and run the vision pipeline on it."""
+    from qbotd.drivers.contracts import RgbdFrame
+    from qbotd.perception.pipeline import VisionPipeline
+    from qbotd.perception.settings import VisionSettings
+    from qbotd.world.render import KinectNoise, Renderer
+
+    renderer = Renderer(intrinsics, None if noisy else KinectNoise.ideal(), seed)
+    pipeline = VisionPipeline(VisionSettings(), intrinsics, mount)
+    seq = 0
+
+    def observe(scene: Scene, camera: CameraPose, stamp_s: float) -> TargetObservation:
+        nonlocal seq
+        seq += 1
+        rgb, depth = renderer.render(scene, camera)
+        return pipeline.process(RgbdFrame(rgb, depth, stamp_s, seq, intrinsics)).target
+
+    return observe
+
+
 def _geometric_sensor(intrinsics: CameraIntrinsics, mount: CameraMount, seed: int, noisy: bool) -> ObserveFn:
     """The renderer's rendering-free sensor: same detection rules and noise as vision on frames."""
     sensor = GeometricSensor(intrinsics, mount, SensorNoise() if noisy else SensorNoise.ideal(), seed)
@@ -173,12 +197,11 @@ class FleetSim:
         self.settings = settings
         self.limits = limits
         self.scenario = build_scenario(opts, limits)
-        self.world = World(self.scenario, limits, seed=opts.seed)
+        self.world = World(self.scenario, limits, seed=opts.seed, substep_s=opts.world_substep_s)
         self.intrinsics = CameraIntrinsics()
         self.mount = CameraMount()
-        make = sensor_factory or (
-            lambda name, seed: _geometric_sensor(self.intrinsics, self.mount, seed, opts.vision_noise)
-        )
+        sensor = _rendered_vision if opts.render else _geometric_sensor
+        make = sensor_factory or (lambda name, seed: sensor(self.intrinsics, self.mount, seed, opts.vision_noise))
         kind: FleetKind = "formation" if opts.behavior == "formation" else "encircle"
         self.agents = {
             spec.name: _Agent(
@@ -190,6 +213,7 @@ class FleetSim:
             )
             for i, spec in enumerate(self.scenario.robots)
         }
+        self._wire = Inbox("")
         self._queue: list[tuple[float, int, str, str, bytes]] = []
         self._order = 0
         self._rng = np.random.default_rng([opts.seed, 0xF1EE7])
@@ -242,8 +266,6 @@ class FleetSim:
         agent = self.agents[name]
         if not agent.alive:
             return
-        from qbotd.behaviors.fleet_modes import FleetInputs
-
         odom = self.world.odometry(name)
         inputs = FleetInputs(name, t, odom.pose, agent.knowledge.peer_views(t), agent.knowledge.estimate_view(t))
         out = agent.controller.step(inputs)
@@ -270,19 +292,19 @@ class FleetSim:
         )
         agent.seq += 1
         state = make_state(local, name, agent.boot, agent.seq)
-        payload = encode(state)
         self.result.messages += 1
-        for other in self.agents:
-            if other != name:
-                self._push(t + self.opts.mesh_latency_s, "deliver", other, payload)
+        self._push(t + self.opts.mesh_latency_s, "deliver", name, encode(state))
 
-    def _on_deliver(self, t: float, name: str, payload: bytes) -> None:
-        agent = self.agents[name]
-        if not agent.alive:
-            return
-        message = agent.inbox.accept(payload, expect=State)
-        if isinstance(message, State):
-            agent.knowledge.on_state(message, t)
+    def _on_deliver(self, t: float, sender: str, payload: bytes) -> None:
+        """One publication reaches every other robot: decoded and validated once (the bytes are
+        the same for all), then each receiver's inbox applies its own ordering rules."""
+        message = self._wire.decode(payload)
+        for name, agent in self.agents.items():
+            if name == sender or not agent.alive:
+                continue
+            accepted = agent.inbox.accept_decoded(message, expect=State) if message is not None else None
+            if isinstance(accepted, State):
+                agent.knowledge.on_state(accepted, t)
 
     def _on_kill(self, t: float, name: str, _: bytes) -> None:
         agent = self.agents[name]
@@ -340,7 +362,7 @@ class FleetSim:
         kinds = dict(self.world.counters)
         r.collision_kinds = {k: v for k, v in kinds.items() if k.startswith("robot_")}
         r.collisions = sum(v for k, v in r.collision_kinds.items() if k in ("robot_robot", "robot_target"))
-        r.mesh_dropped = sum(a.inbox.dropped_total for a in self.agents.values())
+        r.mesh_dropped = self._wire.dropped_total + sum(a.inbox.dropped_total for a in self.agents.values())
         r.barrier_active_fraction = self._barrier_steps / max(1, self._control_steps)
         return r
 

@@ -7,7 +7,6 @@ import json
 import os
 import queue
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -16,16 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from qbotd.mesh import keys
-
-
-def free_ports(n: int) -> list[int]:
-    socks = [socket.socket() for _ in range(n)]
-    for s in socks:
-        s.bind(("127.0.0.1", 0))
-    ports = [s.getsockname()[1] for s in socks]
-    for s in socks:
-        s.close()
-    return ports
+from qbotd.mesh.standalone import free_ports
 
 
 def write_fleet(tmp: Path, ids: list[str], security: str = "curve", timeout_s: float = 1.0) -> Path:

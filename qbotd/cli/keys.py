@@ -1,0 +1,52 @@
+"""``qbotd keys generate``: one CURVE key pair per robot of the fleet, for the mesh's security.
+
+Writes ``<keys_dir>/<id>.key`` (public) and ``<id>.key_secret`` (mode 0600) with
+``zmq.auth.create_certificates``.  Copy every robot's ``.key`` to every robot, and each robot's
+own ``.key_secret`` only to that robot (or paste the public keys into ``fleet.toml``).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from qbotd.cli.common import CliError, print_json
+
+
+def register(sub: Any) -> None:
+    p: argparse.ArgumentParser = sub.add_parser("keys", help="manage the fleet's CURVE keys")
+    keys_sub = p.add_subparsers(dest="keys_command", metavar="ACTION", parser_class=type(p))
+    keys_sub.required = True
+    g = keys_sub.add_parser("generate", help="write one CURVE key pair per robot")
+    g.add_argument("--fleet", type=Path, default=None, help="fleet.toml (default: config/fleet.toml)")
+    g.add_argument("--out", type=Path, default=None, help="key directory (default: mesh.keys_dir next to fleet.toml)")
+    g.add_argument("--robot", action="append", default=[], metavar="ID", help="only these robots (repeatable)")
+    g.add_argument("--force", action="store_true", help="replace existing keys")
+    g.add_argument("--json", action="store_true", help="print what was written as JSON")
+    g.set_defaults(handler=generate_command)
+
+
+def generate_command(args: argparse.Namespace) -> int:
+    from qbotd.config.fleet import load_fleet_config
+    from qbotd.config.robot import DEFAULT_CONFIG_DIR
+    from qbotd.mesh import keys
+
+    fleet_path = args.fleet or DEFAULT_CONFIG_DIR / "fleet.toml"
+    fleet = load_fleet_config(fleet_path)
+    ids = [m.id for m in fleet.robots]
+    unknown = [r for r in args.robot if r not in ids]
+    if unknown:
+        raise CliError(f"--robot {unknown[0]}: not in {fleet_path} (robots: {', '.join(ids) or 'none'})")
+    chosen = args.robot or ids
+    if not chosen:
+        raise CliError(f"{fleet_path}: no [[robots]] to make keys for")
+    out = args.out or keys.resolve_keys_dir(Path(fleet_path), fleet)
+    written = keys.generate(out, chosen, force=args.force)
+    publics = {rid: keys.load_pair(out, rid).public.decode() for rid in chosen}
+    if args.json:
+        print_json({"dir": str(out), "files": [str(p) for p in written], "public_keys": publics})
+    else:
+        for rid, key in publics.items():
+            print(f"{rid}: {out / (rid + '.key_secret')} (public {key})")
+    return 0

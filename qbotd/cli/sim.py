@@ -1,0 +1,134 @@
+"""``qbotd sim encircle|formation|follow``: N robots in one simulated world, faster than real time.
+
+Every robot runs the fleet's own code (shared estimate, law, safety QP) on its own sensing and
+talks to the others only through encoded mesh messages; the world and time are simulated (see
+``qbotd.sim.fleet``).  ``--runs K`` repeats with seeds ``seed … seed+K−1`` and aggregates (the
+10-robot zero-collision check).  Metrics are taken on the true poses after ``--settle`` seconds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from typing import Any
+
+from qbotd.cli.common import CliError, finite_float, positive_float, print_json
+from qbotd.cli.world import positive_int
+
+
+def _kill(text: str) -> Any:
+    """``ROBOT@T`` or ``ROBOT@T:T2`` (back at T2)."""
+    from qbotd.sim.fleet import Kill
+
+    try:
+        robot, times = text.split("@", 1)
+        at, _, back = times.partition(":")
+        return Kill(robot, float(at), float(back) if back else math.inf)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected ROBOT@T or ROBOT@T:T2, got {text!r}") from None
+
+
+def register(sub: Any) -> None:
+    p: argparse.ArgumentParser = sub.add_parser(
+        "sim", help="simulate the fleet (encircle, formation, follow) faster than real time",
+        description="Run N robots in one simulated world and report the fleet metrics.",
+    )
+    p.add_argument("behavior", choices=["encircle", "formation", "follow"])
+    p.add_argument("--robots", type=positive_int, default=3)
+    p.add_argument("--duration", type=positive_float, default=40.0, metavar="S", help="simulated seconds (default 40)")
+    p.add_argument("--settle", type=finite_float, default=20.0, metavar="S", help="metrics after this time (default 20)")
+    p.add_argument("--scenario", default="", metavar="FILE", help="scenario TOML (default: the demo world)")
+    p.add_argument("--fleet", default=None, metavar="FILE", help="fleet.toml for [encircle]/[formation] (default: config/fleet.toml)")
+    p.add_argument("--seed", type=int, default=0, help="varies start poses and every noise stream")
+    p.add_argument("--runs", type=positive_int, default=1, help="repeat with seeds seed..seed+runs-1 and aggregate")
+    p.add_argument("--render", action=argparse.BooleanOptionalAction, default=False,
+                   help="render every camera frame and run the vision pipeline (default: geometric sensor)")
+    p.add_argument("--no-noise", action="store_true", help="ideal sensing (no vision noise)")
+    p.add_argument("--kill", type=_kill, action="append", default=[], metavar="ROBOT@T[:T2]",
+                   help="take a robot off at T (and back at T2), e.g. qbot3@30:50")
+    p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
+    p.set_defaults(handler=sim_command)
+
+
+def _settings(args: argparse.Namespace) -> Any:
+    from qbotd.behaviors.fleet_modes import settings_from_config
+    from qbotd.config.fleet import load_fleet_config
+    from qbotd.config.robot import load_robot_config
+
+    fleet = load_fleet_config(args.fleet)
+    robot = load_robot_config(None)
+    return settings_from_config(fleet.encircle, fleet.formation, robot.limits.to_limits(), robot.control.max_linear_mps)
+
+
+def sim_command(args: argparse.Namespace) -> int:
+    from qbotd.sim.fleet import FleetSim, SimOptions
+
+    if args.behavior == "follow":
+        raise CliError("qbotd sim follow: not implemented yet (use `qbotd sim encircle` or `formation`)", exit_code=2)
+    settings = _settings(args)
+    names = {f"qbot{i + 1}" for i in range(args.robots)}
+    for k in args.kill:
+        if k.robot not in names:
+            raise CliError(f"--kill {k.robot}: no such robot (qbot1..qbot{args.robots})", exit_code=2)
+    results = []
+    for run in range(args.runs):
+        opts = SimOptions(
+            behavior=args.behavior, robots=args.robots, duration_s=args.duration, settle_s=args.settle,
+            seed=args.seed + run, scenario=args.scenario, kills=tuple(args.kill), render=args.render,
+            vision_noise=not args.no_noise,
+        )
+        try:
+            results.append(FleetSim(opts, settings).run().as_dict())
+        except (KeyError, ValueError) as exc:
+            raise CliError(f"qbotd sim: {exc}") from None
+        if args.runs > 1 and not args.json:
+            r = results[-1]
+            print(f"seed {opts.seed}: collisions {r['collisions']}, min separation {r['min_separation_m']:.3f} m", file=sys.stderr)
+    out = results[0] if args.runs == 1 else _aggregate(results)
+    if args.json:
+        print_json(out)
+    else:
+        _print_table(out)
+    return 0
+
+
+def _aggregate(results: list[dict[str, Any]]) -> dict[str, Any]:
+    def worst(key: str, fn: Any) -> Any:
+        vals = [r[key] for r in results if isinstance(r[key], (int, float)) and not math.isnan(r[key])]
+        return fn(vals) if vals else math.nan
+
+    return {
+        "runs": len(results),
+        "seeds": [r["seed"] for r in results],
+        "behavior": results[0]["behavior"],
+        "robots": results[0]["robots"],
+        "duration_s": results[0]["duration_s"],
+        "settle_s": results[0]["settle_s"],
+        "collisions": sum(r["collisions"] for r in results),
+        "runs_with_collisions": sum(1 for r in results if r["collisions"]),
+        "min_separation_m": worst("min_separation_m", min),
+        "min_target_distance_m": worst("min_target_distance_m", min),
+        "radius_error_rms_m": worst("radius_error_rms_m", max),
+        "spacing_error_max_deg": worst("spacing_error_max_deg", max),
+        "target_estimate_error_rms_m": worst("target_estimate_error_rms_m", max),
+        "realtime_factor": worst("realtime_factor", min),
+    }
+
+
+def _print_table(out: dict[str, Any]) -> None:
+    settle = out.get("settle_s")
+    rows = [
+        ("radius error RMS", "radius_error_rms_m", "m", f"after {settle} s"),
+        ("spacing error max", "spacing_error_max_deg", "deg", f"after {settle} s"),
+        ("min separation", "min_separation_m", "m", "whole run"),
+        ("min distance to target", "min_target_distance_m", "m", "whole run"),
+        ("collisions", "collisions", "", "robot-robot + robot-target"),
+        ("target estimate error RMS", "target_estimate_error_rms_m", "m", f"after {settle} s"),
+        ("realtime factor", "realtime_factor", "x", ""),
+    ]
+    print(f"{out['behavior']}: {out['robots']} robots, {out['duration_s']} s simulated")
+    for label, key, unit, note in rows:
+        value = out.get(key)
+        text = f"{value:.3f}" if isinstance(value, float) else str(value)
+        print(f"  {label:<26} {text:>9} {unit:<4} {note}")

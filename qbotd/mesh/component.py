@@ -1,0 +1,255 @@
+"""The fleet as a daemon component: mesh node + shared estimate + the ``encircle``/``formation`` modes.
+
+:func:`fleet_extension` returns what ``Daemon(components=…, modes=…)`` needs.  The component:
+
+- runs a :class:`~qbotd.mesh.node.MeshNode` publishing this robot's state at ``mesh.rate_hz``
+  (odometry pose and velocity, mode, its latest own observation in the world frame, its fused
+  estimate, the signed distance of the point its safety layer controls);
+- feeds :class:`~qbotd.estimation.fleet.FleetKnowledge` with every new perception of this robot
+  (on the daemon's tick) and every peer state the node accepts;
+- gives the daemon ``estimate_source`` (so ``follow`` can pursue the fleet's estimate too) and
+  ``ctx.extras["fleet"]`` (:class:`~qbotd.behaviors.fleet_modes.FleetSnapshot`) for the fleet modes;
+- answers directed ``set_mode``/``stop`` commands from fleet members by requesting the mode;
+- after a fleet mode fell back to detection (shared estimate lost), requests it again as soon as a
+  fresh estimate exists; ``auto_mode`` enters a fleet mode once startup has passed.
+
+The fleet clock is the driver's clock when it has one (``FakeDriver.clock()``: world time, shared
+by every robot of one world), otherwise the event loop's; state stamps and message ages use it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from qbotd.behaviors.fleet_modes import (
+    FLEET_EXTRA,
+    FleetBehavior,
+    FleetKind,
+    FleetSnapshot,
+    settings_from_config,
+)
+from qbotd.behaviors.modes import TargetEstimate
+from qbotd.config.fleet import FleetConfig
+from qbotd.estimation.fleet import FleetKnowledge, report_of_estimate
+from qbotd.logsetup import get_logger
+from qbotd.mesh.node import LocalState, MeshNode
+from qbotd.mesh.schema import VERSION, Ack, Command
+
+if TYPE_CHECKING:
+    import zmq.asyncio
+
+    from qbotd.daemon.app import Daemon
+    from qbotd.daemon.machine import ModeSpec
+
+FLEET_MODES: tuple[FleetKind, ...] = ("encircle", "formation")
+
+
+class FleetComponent:
+    """``start(daemon)`` / ``run()`` / ``stop()`` — the daemon supervises it."""
+
+    name = "mesh"
+
+    def __init__(
+        self,
+        fleet: FleetConfig,
+        keys_dir: Path,
+        *,
+        auto_mode: str = "",
+        context: zmq.asyncio.Context | None = None,
+    ) -> None:
+        self.fleet = fleet
+        self.keys_dir = keys_dir
+        self.auto_mode = auto_mode
+        self._context = context
+        self.daemon: Daemon | None = None
+        self.node: MeshNode | None = None
+        self.knowledge: FleetKnowledge | None = None
+        self.behaviors: dict[str, FleetBehavior] = {}
+        self._last_perception: object = None
+        self._resume: str = ""
+        self._clock: Callable[[], float] = lambda: asyncio.get_running_loop().time()
+        self._log = get_logger("fleet")
+
+    # -- clock --------------------------------------------------------------------------------
+    def now(self) -> float:
+        return self._clock()
+
+    # -- lifecycle ----------------------------------------------------------------------------
+    async def start(self, daemon: Daemon) -> None:
+        self.daemon = daemon
+        clock = getattr(daemon.driver, "clock", None)
+        if callable(clock):
+            self._clock = clock
+        rid = daemon.robot_id
+        self.knowledge = FleetKnowledge(rid, self.fleet.mesh.peer_timeout_s)
+        self.node = MeshNode(
+            rid, self.fleet, keys_dir=self.keys_dir, clock=self.now, state=self._local_state,
+            on_command=self._on_command, context=self._context,
+        )
+        self.node.listeners.append(lambda state, _heard: self._on_peer(state))
+        await self.node.start()
+        daemon.estimate_source = self._estimate_for_daemon
+        daemon.context_sources[FLEET_EXTRA] = self.snapshot
+        daemon.status_sections["peers"] = self._peers_status
+        daemon.socket_commands["fleet"] = lambda req: self.status()
+        daemon.on_tick.append(self._on_tick)
+        daemon.on_mode.append(self._on_mode)
+        daemon.on_ready.append(self._on_ready)
+
+    async def run(self) -> None:
+        assert self.node is not None
+        node_task = asyncio.ensure_future(self.node.run())
+        try:
+            while True:
+                await asyncio.sleep(0.2)
+                if node_task.done():
+                    node_task.result()
+                self._maybe_resume()
+        finally:
+            node_task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await node_task
+
+    async def stop(self) -> None:
+        if self.node is not None:
+            await self.node.stop()
+
+    # -- inputs -------------------------------------------------------------------------------
+    def _on_peer(self, state: Any) -> None:
+        assert self.knowledge is not None
+        self.knowledge.on_state(state, self.now())
+
+    def _on_tick(self, _loop_s: float) -> None:
+        """Fuse this robot's newest perception (once) with the pose it was taken at."""
+        daemon = self.daemon
+        if daemon is None or daemon.latest is None or daemon.latest is self._last_perception:
+            return
+        self._last_perception = daemon.latest
+        if daemon.odometry is not None and self.knowledge is not None:
+            self.knowledge.observe(daemon.odometry.pose, daemon.latest.perception.target)
+
+    # -- outputs ------------------------------------------------------------------------------
+    def _local_state(self) -> LocalState | None:
+        daemon = self.daemon
+        if daemon is None or daemon.odometry is None or self.knowledge is None:
+            return None
+        odom = daemon.odometry
+        est = self.knowledge.estimate(self.now())
+        behavior = self.behaviors.get(daemon.mode)
+        return LocalState(
+            self.now(), odom.pose.x_m, odom.pose.y_m, odom.pose.theta_rad, odom.linear_mps,
+            odom.angular_radps, mode=daemon.mode, frame="world" if odom.frame_id == "world" else "odom",
+            point_ahead_m=behavior.point_ahead_m if behavior else 0.0,
+            target=self.knowledge.own_report, estimate=None if est is None else report_of_estimate(est),
+        )
+
+    def snapshot(self) -> FleetSnapshot | None:
+        daemon = self.daemon
+        if daemon is None or self.knowledge is None:
+            return None
+        now = self.now()
+        pose = daemon.odometry.pose if daemon.odometry is not None else None
+        return FleetSnapshot(now, pose, tuple(self.knowledge.peer_views(now)), self.knowledge.estimate_view(now))
+
+    def _estimate_for_daemon(self) -> TargetEstimate | None:
+        if self.knowledge is None:
+            return None
+        est = self.knowledge.estimate(self.now())
+        if est is None:
+            return None
+        loop_now = asyncio.get_running_loop().time()  # behaviors compare stamps with the loop clock
+        return TargetEstimate(est.x_m, est.y_m, loop_now, est.vx_mps, est.vy_mps, est.std_m, est.updates)
+
+    # -- modes --------------------------------------------------------------------------------
+    def _on_mode(self, mode: str, previous: str, cause: str) -> None:
+        if previous in FLEET_MODES and mode == "detection" and "estimate" in cause:
+            self._resume = previous
+        elif mode in FLEET_MODES or mode in ("stopped", "manual"):
+            self._resume = ""
+
+    def _on_ready(self, _mode: str) -> None:
+        if self.auto_mode:
+            self._resume = self.auto_mode
+
+    def _maybe_resume(self) -> None:
+        daemon = self.daemon
+        if not self._resume or daemon is None or self.knowledge is None or daemon.mode in FLEET_MODES:
+            return
+        if self.knowledge.estimate(self.now()) is None or daemon.check_mode(self._resume) is not None:
+            return
+        mode, self._resume = self._resume, ""
+        daemon.request_mode(mode, "event: shared target estimate available")
+
+    def _on_command(self, command: Command) -> Ack:
+        daemon = self.daemon
+        rid = daemon.robot_id if daemon else ""
+        if daemon is None:
+            return Ack(VERSION, rid, command.seq, False, "not started")
+        try:
+            mode = daemon.request_mode(command.mode if command.kind == "set_mode" else "stopped",
+                                       f"mesh: {command.sender}")
+        except Exception as exc:  # RequestError: the reason goes back to the sender
+            return Ack(VERSION, rid, command.seq, False, str(exc)[:256])
+        return Ack(VERSION, rid, command.seq, True, mode)
+
+    # -- status -------------------------------------------------------------------------------
+    def _peers_status(self) -> list[dict[str, object]]:
+        if self.node is None:
+            return []
+        return self.node.peers.snapshot(self.node.now())
+
+    def status(self) -> dict[str, Any]:
+        est = self.knowledge.estimate(self.now()) if self.knowledge else None
+        node = self.node
+        return {
+            "robot_id": self.daemon.robot_id if self.daemon else "",
+            "mode": self.daemon.mode if self.daemon else "",
+            "peers": self._peers_status(),
+            "estimate": None if est is None else {
+                "x_m": est.x_m, "y_m": est.y_m, "vx_mps": est.vx_mps, "vy_mps": est.vy_mps,
+                "std_m": est.std_m, "updates": est.updates,
+            },
+            "dropped": dict(node.inbox.dropped) if node else {},
+            "published": node.stats.published if node else 0,
+            "security": self.fleet.mesh.security,
+        }
+
+
+def fleet_mode_specs(component: FleetComponent) -> list[ModeSpec]:
+    """``encircle`` and ``formation`` as daemon modes, their behaviors built from ``fleet.toml``."""
+    from qbotd.daemon.machine import ModeEnv, ModeSpec
+
+    def factory(kind: FleetKind) -> Callable[[ModeEnv], FleetBehavior]:
+        def build(env: ModeEnv) -> FleetBehavior:
+            settings = settings_from_config(
+                component.fleet.encircle, component.fleet.formation, env.limits, env.config.control.max_linear_mps
+            )
+            behavior = FleetBehavior(env.config.robot.id, kind, settings)
+            component.behaviors[kind] = behavior
+            return behavior
+
+        return build
+
+    def needs_estimate(daemon: Any) -> str | None:
+        if component.knowledge is None or component.knowledge.estimate(component.now()) is None:
+            return "no shared target estimate yet (nobody sees the target)"
+        return None
+
+    return [
+        ModeSpec("encircle", factory("encircle"), aliases=("circle",), entry_check=needs_estimate),
+        ModeSpec("formation", factory("formation")),
+    ]
+
+
+def fleet_extension(
+    fleet: FleetConfig, keys_dir: Path, auto_mode: str = "", context: Any = None
+) -> tuple[FleetComponent, list[ModeSpec]]:
+    """The component and mode specs to pass to ``Daemon(components=[c], modes=specs)``."""
+    component = FleetComponent(fleet, keys_dir, auto_mode=auto_mode, context=context)
+    return component, fleet_mode_specs(component)
+
+
