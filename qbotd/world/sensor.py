@@ -1,9 +1,10 @@
 """A geometric sensor model: what vision would report, computed from scene geometry, no pixels.
 
 ``GeometricSensor.observe`` gives the ``TargetObservation`` the vision pipeline would produce on a
-rendered frame — detected only if the ball is in the field of view, its surface within the
-Kinect's depth range, not hidden by robots, boxes, walls or other balls, and big enough — with
-seeded noise of the size vision shows on rendered frames.  ``obstacles`` gives the
+rendered frame — detected if enough of the ball is in the field of view, not hidden by robots,
+boxes, walls or other balls, and big enough; with a range (and robot-frame position) only when its
+surface is within the Kinect's 0.5–4 m depth range, like vision, which still finds the ball by
+colour but reports range NaN — with seeded noise of the size vision shows on rendered frames.  ``obstacles`` gives the
 ``ObstacleReport`` the depth-based obstacle detector would give, from a planar ray cast.  This
 is how ``qbotd sim`` runs many robots faster than real time with rendering off.
 
@@ -37,7 +38,8 @@ class SensorNoise:
     from ``Renderer`` with ``KinectNoise.realistic()`` at 0.8–3.5 m (measured, see
     docs/render.md "geometric sensor"): centroid σ ≈ 0.05 px, apparent radius σ ≈ 0.5 px, range
     σ = ``range_sigma_m`` + ``range_sigma_per_m2``·range² (≈ 3–6 mm).  The position follows
-    from the noisy centre ray and range.  Real images are noisier: raise these to taste.
+    from the noisy centroid's ray and the noisy range, as in vision.  Real images are noisier:
+    raise these to taste.
     """
 
     centroid_sigma_px: float = 0.05
@@ -50,8 +52,11 @@ class SensorNoise:
     """Chance that a visible target is not detected (e.g. motion blur, glare)."""
     min_range_m: float = 0.5
     max_range_m: float = 4.0
+    """Depth range: outside it the ball is still detected by colour, without range (as vision)."""
+    no_depth_confidence_factor: float = 0.7
+    """Confidence multiplier when the ball has no depth reading (vision's NO_DEPTH_FACTOR)."""
     min_area_px: float = 20.0
-    min_visible_fraction: float = 0.5
+    min_visible_fraction: float = 0.25
     """Share of the ball's disc that must be in the image and unoccluded to be detected."""
 
     def __post_init__(self) -> None:
@@ -60,7 +65,7 @@ class SensorNoise:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not 0.0 <= self.min_range_m < self.max_range_m:
             raise ValueError(f"need 0 <= min_range_m < max_range_m, got {self.min_range_m}, {self.max_range_m}")
-        for name in ("miss_probability", "min_visible_fraction"):
+        for name in ("miss_probability", "min_visible_fraction", "no_depth_confidence_factor"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
 
@@ -136,10 +141,6 @@ class GeometricSensor:
             return TargetObservation.missing(stamp_s, "target outside the field of view")
         if vis.visible_fraction < nz.min_visible_fraction:
             return TargetObservation.missing(stamp_s, f"target occluded by a {vis.blocker or 'nearer object'}")
-        if proj.surface_z_m < nz.min_range_m:
-            return TargetObservation.missing(stamp_s, f"target closer than the {nz.min_range_m:g} m depth range")
-        if proj.surface_z_m > nz.max_range_m:
-            return TargetObservation.missing(stamp_s, f"target beyond the {nz.max_range_m:g} m depth range")
         area = proj.area_px * vis.visible_fraction
         if area < nz.min_area_px:
             return TargetObservation.missing(stamp_s, f"target too small ({area:.0f} px < {nz.min_area_px:g} px)")
@@ -147,18 +148,25 @@ class GeometricSensor:
         if nz.miss_probability > 0 and self._rng.random() < nz.miss_probability:
             return TargetObservation.missing(stamp_s, "target missed (simulated detection failure)")
         whole = vis.visible_fraction > 0.999
-        u = (proj.u_px if whole else vis.visible_u_px) + nz.centroid_sigma_px * e[0]
-        v = (proj.v_px if whole else vis.visible_v_px) + nz.centroid_sigma_px * e[1]
-        radius = max(0.5, math.sqrt(area / math.pi) + nz.radius_sigma_px * e[2])
-        rng = proj.range_m
-        rng_noisy = max(1e-3, rng + (nz.range_sigma_m + nz.range_sigma_per_m2 * rng * rng) * e[3])
-        # Position: the ray through the (noisy) projected centre, at the noisy range.
-        du, dv = u - (proj.u_px if whole else vis.visible_u_px), v - (proj.v_px if whole else vis.visible_v_px)
-        rx, ry, rz = pixel_ray(intr, proj.center_u_px + du, proj.center_v_px + dv)
-        scale = rng_noisy / math.sqrt(rx * rx + ry * ry + rz * rz)
-        mount = CameraMount(camera.height_m, camera.forward_m, camera.tilt_rad)
-        x_m, y_m, _ = optical_to_robot(mount, rx * scale, ry * scale, rz * scale)
+        u0 = proj.u_px if whole else vis.visible_u_px
+        v0 = proj.v_px if whole else vis.visible_v_px
+        du, dv = nz.centroid_sigma_px * e[0], nz.centroid_sigma_px * e[1]
+        u, v = u0 + du, v0 + dv
+        # Vision keeps a partly hidden ball's full width, so its radius is the whole ellipse's.
+        radius = max(0.5, proj.radius_px + nz.radius_sigma_px * e[2])
         confidence = min(1.0, vis.visible_fraction) * min(1.0, area / (5.0 * nz.min_area_px))
+        rng_noisy = x_m = y_m = math.nan
+        if nz.min_range_m <= proj.surface_z_m <= nz.max_range_m:
+            rng = proj.range_m
+            rng_noisy = max(1e-3, rng + (nz.range_sigma_m + nz.range_sigma_per_m2 * rng * rng) * e[3])
+            # Position as vision computes it: the ray through the reported blob centroid, at the
+            # range (off axis the centroid lies a little outside the centre's projection).
+            rx, ry, rz = pixel_ray(intr, u, v)
+            scale = rng_noisy / math.sqrt(rx * rx + ry * ry + rz * rz)
+            mount = CameraMount(camera.height_m, camera.forward_m, camera.tilt_rad)
+            x_m, y_m, _ = optical_to_robot(mount, rx * scale, ry * scale, rz * scale)
+        else:
+            confidence *= nz.no_depth_confidence_factor  # seen by colour, no depth reading
         return TargetObservation(
             detected=True,
             stamp_s=stamp_s,

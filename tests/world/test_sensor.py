@@ -9,9 +9,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from qbotd.camera_model import CameraIntrinsics, CameraMount
+from qbotd.camera_model import CameraIntrinsics, CameraMount, optical_to_robot
 from qbotd.geometry import Pose2D
-from qbotd.world.projection import project_world_sphere
+from qbotd.world.projection import pixel_ray, project_world_sphere
 from qbotd.world.render import LABEL_SPHERE, KinectNoise, Renderer
 from qbotd.world.scene import Box, CameraPose, CircularChamber, Cylinder, RectRoom, Scene, Sphere
 from qbotd.world.sensor import GeometricSensor, SensorNoise
@@ -43,9 +43,14 @@ def test_observation_agrees_with_projection_and_renderer(pose: Pose2D, ball: Sph
     assert obs.radius_px == pytest.approx(proj.radius_px, rel=1e-6)
     assert obs.range_m == pytest.approx(proj.range_m)
     assert obs.bearing_rad == pytest.approx(INTR.bearing_rad(obs.u_px))
-    # robot-frame position is the ball's centre
+    # robot-frame position: back-projected from the blob centroid at the true range, as vision
+    # does — the ball's centre up to the centroid's small off-axis shift
     bx, by = pose.to_body(ball.x_m, ball.y_m)
-    assert obs.x_m == pytest.approx(bx, abs=1e-9) and obs.y_m == pytest.approx(by, abs=1e-9)
+    assert math.hypot(obs.x_m - bx, obs.y_m - by) < 0.01
+    xo, yo, zo = pixel_ray(INTR, obs.u_px, obs.v_px)
+    k = proj.range_m / math.sqrt(xo * xo + yo * yo + zo * zo)
+    rx, ry, _ = optical_to_robot(MOUNT, xo * k, yo * k, zo * k)
+    assert obs.x_m == pytest.approx(rx, abs=1e-9) and obs.y_m == pytest.approx(ry, abs=1e-9)
     assert obs.confidence == pytest.approx(1.0)
     # and the renderer draws the ball where the sensor says it is
     _, _, labels = Renderer(INTR, KinectNoise.ideal()).render_labels(Scene(spheres=(ball,)), camera)
@@ -59,8 +64,6 @@ def test_observation_agrees_with_projection_and_renderer(pose: Pose2D, ball: Sph
     [
         (Scene(spheres=(_ball(-2.0, 0.0),)), "behind"),
         (Scene(spheres=(_ball(1.0, 1.5),)), "field of view"),
-        (Scene(spheres=(_ball(0.55, 0.0, 0.3),)), "closer than"),  # surface 0.33 m from the camera
-        (Scene(spheres=(_ball(4.6, 0.0),)), "beyond"),
         (Scene(spheres=(_ball(3.0, 0.0),), cylinders=(Cylinder(1.5, 0.0, 0.175, 0.45, (40, 40, 48)),)), "occluded by a cylinder"),
         (Scene(spheres=(_ball(3.0, 0.0),), boxes=(Box(1.5, 0.0, 0.5, 0.5, 0.5, (150, 90, 40)),)), "occluded by a box"),
         (Scene(spheres=(_ball(3.0, 0.0),), room=RectRoom(-1.0, -2.0, 2.0, 2.0)), "occluded by a wall"),
@@ -73,6 +76,16 @@ def test_not_detected_when_vision_could_not_see_it(scene: Scene, reason: str) ->
     assert not obs.detected
     assert reason in obs.reason
     assert math.isnan(obs.u_px) and obs.stamp_s == 1.0
+
+
+@pytest.mark.parametrize("ball", [_ball(0.55, 0.0, 0.3), _ball(4.6, 0.0)])  # surface 0.33 m / 4.38 m away
+def test_outside_depth_range_detected_without_range(ball: Sphere) -> None:
+    obs = _ideal().observe(Scene(spheres=(ball,)), CameraPose(Pose2D()), 0.0)
+    proj = project_world_sphere(INTR, CameraPose(Pose2D()), ball)
+    assert obs.detected and proj is not None
+    assert math.isnan(obs.range_m) and math.isnan(obs.x_m) and math.isnan(obs.y_m)
+    assert obs.u_px == pytest.approx(proj.u_px) and obs.radius_px == pytest.approx(proj.radius_px)
+    assert obs.confidence == pytest.approx(0.7)
 
 
 def test_tiny_target_not_detected() -> None:
