@@ -94,3 +94,33 @@ def test_sensor_noise_is_the_size_of_vision_errors() -> None:
     floors = np.array([0.05, 0.2, 0.002])  # below these, both are "exact"
     ratio = np.maximum(rms_mod, floors) / np.maximum(rms_vis, floors)
     assert np.all((ratio > 1 / 3) & (ratio < 3)), (rms_vis, rms_mod)
+
+
+OBSTACLE_ROOM = RectRoom(-2.0, -3.0, 3.0, 3.0)
+OBSTACLE_CASES = {
+    "empty room": Scene(room=OBSTACLE_ROOM),
+    "robot ahead": Scene(cylinders=(Cylinder(1.5, 0.1, 0.175, 0.45, (40, 40, 48)),), room=OBSTACLE_ROOM),
+    "robot near": Scene(cylinders=(Cylinder(0.9, -0.1, 0.175, 0.45, (40, 40, 48)),), room=OBSTACLE_ROOM),
+    "box to the left": Scene(boxes=(Box(0.9, 0.6, 0.3, 0.3, 0.5, (150, 90, 40)),), room=OBSTACLE_ROOM),
+    "box too close to see": Scene(boxes=(Box(0.5, 0.0, 0.2, 1.0, 0.6, (150, 90, 40)),), room=OBSTACLE_ROOM),
+    "target is no obstacle": Scene(spheres=(_ball(1.5, 0.0),), room=OBSTACLE_ROOM),
+}
+
+
+@pytest.mark.parametrize("tilt", [0.0, 0.2])
+@pytest.mark.parametrize("name", list(OBSTACLE_CASES))
+def test_obstacle_model_reports_like_the_depth_detector(name: str, tilt: float) -> None:
+    scene = OBSTACLE_CASES[name]
+    mount = CameraMount(tilt_rad=tilt)
+    camera = CameraPose(Pose2D(), tilt_rad=tilt)
+    rgb, depth = Renderer(INTR, KinectNoise.realistic(), seed=2).render(scene, camera)
+    seen = VisionPipeline(VisionSettings(), INTR, mount).process(RgbdFrame(rgb, depth, 0.0, 0, INTR)).obstacles
+    model = GeometricSensor(INTR, mount, seed=2).obstacles(scene, camera, 0.0)
+    assert model.sector_bearings_rad == pytest.approx(seen.sector_bearings_rad)
+    assert model.sectors_free == seen.sectors_free
+    if math.isinf(seen.nearest_m):
+        assert math.isinf(model.nearest_m)
+    else:
+        assert abs(model.nearest_m - seen.nearest_m) < 0.05
+    if name != "target is no obstacle":  # vision also cuts the target's box out of its count
+        assert abs(model.valid_fraction - seen.valid_fraction) < 0.15
