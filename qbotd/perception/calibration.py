@@ -15,8 +15,8 @@ It starts as the ``[vision]`` settings' HSV/RGB box and is replaced by a learned
   partly hidden ball, a robot's black frame) score low, so a loose box does not poison the model.
 * **Without labels** (the daemon's recalibration mode, :class:`Recalibrator`): the robot is
   stationary; for each recent frame the recalibrator searches with *relaxed* thresholds — the
-  configured hue range widened by ±8, saturation down to half the configured minimum, value down
-  to 25 — for a round blob whose apparent size agrees with its depth (a sphere of the configured
+  configured hue range widened by ±4, saturation down to 0.7 × the configured minimum, value down
+  to 20 (dimming lowers V, not hue or saturation) — for a round blob whose apparent size agrees with its depth (a sphere of the configured
   diameter).  Recent confirmed detections of the running pipeline count as found too.  Where the
   same place is found in at least half the frames, those finds become the labels for
   :func:`learn_from_labels`.  The learned model then tells the ball apart from the rest of the
@@ -56,6 +56,10 @@ RATIO_THRESHOLD = 30.0
 WEAK_OCTAVES = 1.0
 """Weak target colour: a likelihood ratio up to 2² = 4 times below the strong threshold."""
 SCORE_OFFSET = 128
+BACKGROUND_SIGMA = 1.0
+SEARCH_HUE_WIDEN = 4
+SEARCH_SAT_FACTOR = 0.7
+SEARCH_MIN_VALUE = 20
 SCORE_PER_OCTAVE = 16.0
 
 
@@ -154,11 +158,11 @@ class _FrameCounts:
     hsv: npt.NDArray[np.uint8] | None
 
 
-def _counts(rgb: npt.NDArray[np.uint8], box: Box | None) -> _FrameCounts:
+def _counts(rgb: npt.NDArray[np.uint8], box: Box | None, bits: int) -> _FrameCounts:
     import cv2
 
-    n = 1 << (3 * LUT_BITS)
-    index = _quantise(rgb, LUT_BITS)
+    n = 1 << (3 * bits)
+    index = _quantise(rgb, bits)
     if box is None:
         empty = np.zeros(n, np.float64)
         return _FrameCounts(rgb, None, empty, np.bincount(index.ravel(), minlength=n).astype(np.float64), None)
@@ -173,13 +177,15 @@ def _counts(rgb: npt.NDArray[np.uint8], box: Box | None) -> _FrameCounts:
     )
 
 
-def _scores(target: npt.NDArray[np.float64], background: npt.NDArray[np.float64]) -> npt.NDArray[np.uint8]:
+def _scores(
+    target: npt.NDArray[np.float64], background: npt.NDArray[np.float64], bits: int
+) -> npt.NDArray[np.uint8]:
     """The smoothed log-likelihood-ratio table (see module doc)."""
     from scipy import ndimage
 
-    levels = 1 << LUT_BITS
+    levels = 1 << bits
     p_target = ndimage.gaussian_filter(target.reshape(levels, levels, levels), 1.0)
-    p_background = ndimage.gaussian_filter(background.reshape(levels, levels, levels), 1.0)
+    p_background = ndimage.gaussian_filter(background.reshape(levels, levels, levels), BACKGROUND_SIGMA)
     p_target /= max(p_target.sum(), 1e-12)
     p_background /= max(p_background.sum(), 1e-12)
     ratio = p_target / (p_background + 1e-6)
@@ -194,8 +200,13 @@ def _threshold(ratio: float) -> int:
 
 
 def _calibration(
-    scores: npt.NDArray[np.uint8], ratio: float, weak_octaves: float, base: ColorCalibration | None, source: str, pixels: int
+    scores: npt.NDArray[np.uint8],
+    choice: tuple[int, float, float],
+    base: ColorCalibration | None,
+    source: str,
+    pixels: int,
 ) -> ColorCalibration:
+    bits, ratio, weak_octaves = choice
     threshold = _threshold(ratio)
     weak = max(1, threshold - int(SCORE_PER_OCTAVE * weak_octaves)) if weak_octaves > 0 else 0
     return ColorCalibration(
@@ -204,7 +215,7 @@ def _calibration(
         hsv_upper=base.hsv_upper if base else (35, 255, 255),
         rgb_lower=base.rgb_lower if base else (150, 120, 0),
         rgb_upper=base.rgb_upper if base else (255, 255, 90),
-        lut_bits=LUT_BITS,
+        lut_bits=bits,
         lut_threshold=threshold,
         lut_weak_threshold=weak,
         lut=encode_lut(scores),
@@ -237,10 +248,15 @@ def _fold_score(cal: ColorCalibration, frame: _FrameCounts, settings: VisionSett
     return (1, margin) if hit else (-2, margin)
 
 
-SELECTION_GRID: tuple[tuple[float, float], ...] = tuple(
-    (ratio, weak) for ratio in (15.0, 30.0, 60.0, 120.0) for weak in (0.0, WEAK_OCTAVES)
+SELECTION_GRID: tuple[tuple[int, float, float], ...] = tuple(
+    (bits, ratio, weak)
+    for bits in (4, 5)
+    for ratio in (15.0, 30.0, 60.0, 120.0)
+    for weak in (0.0, WEAK_OCTAVES)
 )
-"""(likelihood-ratio threshold, weak octaves) pairs the calibration chooses from."""
+"""(bits per channel, likelihood-ratio threshold, weak octaves) the calibration chooses from.
+16 levels generalise best from a few frames of a bright scene; 32 keep a dimly lit ball apart
+from the dark floor next to it (their colours share a 16-level bin)."""
 
 
 def learn_from_labels(
@@ -260,43 +276,46 @@ def learn_from_labels(
 
     Raises ``ValueError`` when no frame has a target box with pixels inside it.
     """
-    frames = [_counts(rgb, box) for rgb, box in samples]
-    target = np.sum([f.target for f in frames], axis=0)
-    background = np.sum([f.background for f in frames], axis=0)
-    if target.sum() == 0:
+    images = list(samples)
+    counts = {bits: [_counts(rgb, box, bits) for rgb, box in images] for bits in sorted({g[0] for g in SELECTION_GRID})}
+    totals = {bits: (np.sum([f.target for f in fs], axis=0), np.sum([f.background for f in fs], axis=0)) for bits, fs in counts.items()}
+    frames = counts[LUT_BITS]
+    if totals[LUT_BITS][0].sum() == 0:
         raise ValueError("no labelled target pixels to learn from (every box empty or missing)")
     settings = settings or VisionSettings()
-    choice = (RATIO_THRESHOLD, 0.0)
+    choice: tuple[int, float, float] = (LUT_BITS, RATIO_THRESHOLD, 0.0)
     if sum(f.box is not None for f in frames) >= 3:
         best: tuple[int, float] | None = None
-        for ratio, weak in SELECTION_GRID:
+        for grid in SELECTION_GRID:
+            target, background = totals[grid[0]]
             hits, margin = 0, 0.0
-            for f in frames:
+            for f in counts[grid[0]]:
                 rest_t, rest_b = target - f.target, background - f.background
                 if rest_t.sum() == 0:
                     continue
-                cal = _calibration(_scores(rest_t, rest_b), ratio, weak, base, source, 0)
+                cal = _calibration(_scores(rest_t, rest_b, grid[0]), grid, base, source, 0)
                 h, m = _fold_score(cal, f, settings)
                 hits += h
                 margin += m
             if best is None or (hits, margin) > best:
-                best, choice = (hits, margin), (ratio, weak)
-    scores = _scores(target, background)
-    cal = _calibration(scores, choice[0], choice[1], base, source, int(target.sum()))
+                best, choice = (hits, margin), grid
+    target, background = totals[choice[0]]
+    scores = _scores(target, background, choice[0])
+    cal = _calibration(scores, choice, base, source, int(target.sum()))
     hsv = [f.hsv for f in frames if f.hsv is not None]
-    lower, upper = _hsv_box(np.vstack(hsv), scores, cal.lut_threshold, base)
+    lower, upper = _hsv_box(np.vstack(hsv), scores, cal.lut_threshold, choice[0])
     return msgspec.structs.replace(cal, hsv_lower=lower, hsv_upper=upper)
 
 
 def _hsv_box(
-    hsv: npt.NDArray[np.uint8], scores: npt.NDArray[np.uint8], threshold: int, base: ColorCalibration | None
+    hsv: npt.NDArray[np.uint8], scores: npt.NDArray[np.uint8], threshold: int, bits: int
 ) -> tuple[tuple[int, int, int], tuple[int, int, int]]:
     """An HSV box (2nd–98th percentile) of the target samples the learned model accepts: a readable
     summary, and what ``color_space = "hsv"`` falls back to if an operator switches it."""
     import cv2
 
     rgb = np.asarray(cv2.cvtColor(hsv.reshape(-1, 1, 3), cv2.COLOR_HSV2RGB), dtype=np.uint8).reshape(-1, 3)
-    keep = scores.ravel()[_quantise(rgb, LUT_BITS)] >= threshold
+    keep = scores.ravel()[_quantise(rgb, bits)] >= threshold
     chosen = hsv[keep] if keep.sum() >= 10 else hsv
     lo = np.percentile(chosen, 2, axis=0)
     hi = np.percentile(chosen, 98, axis=0)
@@ -306,12 +325,12 @@ def _hsv_box(
 
 
 def relaxed_search_calibration(settings: VisionSettings) -> ColorCalibration:
-    """The recalibrator's search thresholds: configured hue ±8, S ≥ half the minimum, V ≥ 25."""
+    """The recalibrator's search thresholds: configured hue ±4, S ≥ 0.7 × the minimum, V ≥ 20."""
     lo, hi = settings.hsv_lower, settings.hsv_upper
-    h_lo, h_hi = (lo[0] - 8) % 180, (hi[0] + 8) % 180
+    h_lo, h_hi = (lo[0] - SEARCH_HUE_WIDEN) % 180, (hi[0] + SEARCH_HUE_WIDEN) % 180
     return ColorCalibration(
         color_space="hsv",
-        hsv_lower=(h_lo, lo[1] // 2, min(lo[2], 25)),
+        hsv_lower=(h_lo, int(lo[1] * SEARCH_SAT_FACTOR), min(lo[2], SEARCH_MIN_VALUE)),
         hsv_upper=(h_hi, 255, 255),
         source="relaxed search",
     )
@@ -338,7 +357,7 @@ class Recalibrator:
         mount: object,
         *,
         max_frames: int = 10,
-        min_confidence: float = 0.6,
+        min_confidence: float = 0.5,
     ) -> None:
         from qbotd.camera_model import CameraIntrinsics, CameraMount
         from qbotd.perception.pipeline import VisionPipeline

@@ -105,7 +105,8 @@ class VisionPipeline:
         s = self.settings
         ds = s.downscale if min(rgb.shape[0], rgb.shape[1]) >= 64 * s.downscale else 1
         proposals, checked, best = self._search(rgb, depth, intr, ds)
-        if ds > 1 and s.fine_fallback and (best is None or best.confidence < s.min_confidence):
+        coarse_only = s.method == "mog2"  # its background model is tied to one image size
+        if ds > 1 and s.fine_fallback and not coarse_only and (best is None or best.confidence < s.min_confidence):
             # Nothing convincing at the coarse scale: a small or far ball may have been lost in
             # the shrink.  Search again at full resolution (costs ~4× the proposal stage).
             fine = self._search(rgb, depth, intr, 1)
@@ -235,7 +236,10 @@ class VisionPipeline:
             near = _apparent_radius_px(intr, radius_m, s.depth_min_m + radius_m)
             too_big = c.radius_px > far * (1.0 + s.size_tolerance)
             too_small = c.radius_px < near * (1.0 - s.size_tolerance)
-            if not reason and too_big and too_small:
+            if reason and not too_small and self._cut_ball_possible(c):
+                # Too near for a reading and cut by the border: its size says "near ball".
+                reason = blobs.shape_reason(c, cut_by_border=True)
+            if not reason and too_big and too_small and s.method != "largest":
                 reason = (
                     f"no depth reading, yet a target beyond the {s.depth_max_m:g} m range would be smaller "
                     f"and one nearer than {s.depth_min_m:g} m bigger (radius {c.radius_px:.1f} px)"
@@ -247,11 +251,17 @@ class VisionPipeline:
         range_m = math.sqrt(xo * xo + yo * yo + z_centre * z_centre)
         expected = _apparent_radius_px(intr, radius_m, range_m)
         agreement, size_reason = blobs.depth_agreement(c.radius_px, expected, s.size_tolerance)
-        if reason and not size_reason and c.at_border and c.color_fraction >= 1.0 and s.method != "largest":
+        if s.method == "largest":  # the seed's rule: depth gives the range, never a veto
+            agreement, size_reason = 1.0, ""
+        if reason and not size_reason and self._cut_ball_possible(c):
             # Cut by the image border, a near ball's outline is no longer round; depth vouches.
             reason = blobs.shape_reason(c, cut_by_border=True)
         c = replace(c, depth_m=z_centre - SPHERE_MEDIAN_DEPTH * radius_m, range_m=range_m, expected_radius_px=expected)
         return blobs.with_score(c, shape_conf * (0.5 + 0.5 * agreement), reason or size_reason)
+
+    def _cut_ball_possible(self, c: Candidate) -> bool:
+        """A colour blob cut by the image border, which depth may vouch for as a near ball."""
+        return c.at_border and c.color_fraction >= 1.0 and self.settings.method != "largest"
 
     def _observation(
         self,

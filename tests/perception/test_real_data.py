@@ -1,0 +1,102 @@
+"""Real OpenCV on real images: the RoboCup MSL ball set and the TUM/Kinect office frame.
+
+The RoboCup thresholds are what the pipeline reaches (see docs/vision.md) minus a small margin;
+where the issue's target is met (the dark subset's detection and false-detection rates) the test
+asserts the target itself.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from tests.perception.helpers import KINECT, ROBOCUP, needs_data
+from qbotd.camera_model import CameraIntrinsics, CameraMount
+from qbotd.drivers.contracts import RgbdFrame
+from qbotd.perception.evaluation import evaluate, read_labels, split_calibration
+from qbotd.perception.frames import read_depth_mm, read_rgb
+from qbotd.perception.pipeline import VisionPipeline
+from qbotd.perception.settings import VisionSettings
+
+pytestmark = needs_data
+
+
+@pytest.fixture(scope="module")
+def robocup_result() -> dict[str, object]:
+    labels = read_labels(ROBOCUP / "ball_boxes_pixels.csv")
+    return evaluate(ROBOCUP, labels, VisionSettings(), calibrate_first=5)
+
+
+def test_calibration_protocol_is_first_five_with_a_ball() -> None:
+    labels = read_labels(ROBOCUP / "ball_boxes_pixels.csv")
+    calib, rest = split_calibration(labels, 5)
+    assert sorted(calib) == ["20190606/r2", "20230709/r5"]
+    for chosen in calib.values():
+        assert len(chosen) == 5 and all(lab.box is not None for lab in chosen)
+    assert len(rest) == len(labels) - 10
+    assert not {lab.image for lab in rest} & {lab.image for c in calib.values() for lab in c}
+
+
+@pytest.mark.slow
+def test_robocup_dark_subset_meets_targets(robocup_result: dict[str, object]) -> None:
+    dark = robocup_result["subsets"]["20230709/r5"]  # type: ignore[index]
+    assert dark["images"] == 70
+    assert dark["detection_rate"] >= 0.90
+    assert dark["false_detection_rate"] <= 0.05
+    assert dark["centroid_error_px_median"] <= 4.0
+
+
+@pytest.mark.slow
+def test_robocup_bright_subset_and_overall(robocup_result: dict[str, object]) -> None:
+    bright = robocup_result["subsets"]["20190606/r2"]  # type: ignore[index]
+    assert bright["images"] == 43 and bright["with_target"] == 37
+    assert bright["detection_rate"] >= 0.50
+    assert bright["false_detection_rate"] <= 0.10
+    assert robocup_result["detection_rate"] >= 0.78  # type: ignore[operator]
+    assert robocup_result["false_detection_rate"] <= 0.07  # type: ignore[operator]
+    assert robocup_result["centroid_error_px_median"] <= 4.0  # type: ignore[operator]
+
+
+@pytest.mark.slow
+def test_learned_calibration_beats_plain_hsv_threshold(robocup_result: dict[str, object]) -> None:
+    labels = read_labels(ROBOCUP / "ball_boxes_pixels.csv")
+    _, rest = split_calibration(labels, 5)
+    plain = evaluate(ROBOCUP, rest, VisionSettings())
+    assert robocup_result["detection_rate"] > plain["detection_rate"] + 0.2  # type: ignore[operator]
+
+
+def kinect_pipeline() -> VisionPipeline:
+    return VisionPipeline(VisionSettings(), CameraIntrinsics(), CameraMount())
+
+
+def test_kinect_depth_decoded_in_metres_with_holes() -> None:
+    depth = read_depth_mm(KINECT / "TUM_depth.png", 1 / 5000)
+    assert depth.dtype == np.uint16 and depth.shape == (480, 640)
+    holes = float((depth == 0).mean())
+    assert 0.15 < holes < 0.25
+    valid_m = depth[depth > 0] / 1000.0
+    assert 1.40 < valid_m.min() < 1.50 and 9.2 < valid_m.max() < 9.4
+
+
+def test_kinect_frame_has_no_false_target() -> None:
+    rgb = read_rgb(KINECT / "TUM_color.png")
+    depth = read_depth_mm(KINECT / "TUM_depth.png", 1 / 5000)
+    det = kinect_pipeline().process_detailed(RgbdFrame(rgb, depth, 1.0, 7, CameraIntrinsics()))
+    p = det.perception
+    assert p.target.detected is False and p.frame_seq == 7
+    assert "size does not match depth" in p.target.reason
+    # The yellow-ish candidates were measured against real depth, in metres.
+    ranges = [c.range_m for c in det.candidates if math.isfinite(c.range_m)]
+    assert ranges and all(1.4 < r < 9.5 for r in ranges)
+    assert 0.5 < p.obstacles.valid_fraction <= 1.0
+    assert len(p.obstacles.sectors_free) == 7
+
+
+def test_kinect_frame_without_depth_rejects_nothing_by_size_but_stays_unsure() -> None:
+    rgb = read_rgb(KINECT / "TUM_color.png")
+    target = kinect_pipeline().process(RgbdFrame(rgb, np.zeros((0, 0), np.uint16), 0.0, 0, CameraIntrinsics())).target
+    # No depth: the size check is skipped, so only shape can reject; confidence stays lower.
+    assert target.confidence <= 0.7
+    assert math.isnan(target.range_m)
