@@ -317,6 +317,8 @@ def sphere_visibility(intrinsics: CameraIntrinsics, camera: CameraPose, scene: S
     cam = camera_origin_world(camera)
     centre = (sphere.x_m, sphere.y_m, sphere.z_m)
     scene = _occluder_candidates(scene, cam, sphere)
+    if _clearly_whole(intrinsics, proj, scene, cam, sphere):
+        return SphereVisibility(proj, 1.0, 1.0, "", proj.u_px, proj.v_px)
     w = tuple(centre[i] - cam[i] for i in range(3))
     dist = math.sqrt(sum(v * v for v in w))
     wn = tuple(v / dist for v in w)
@@ -364,6 +366,28 @@ def _near_segment(ax: float, ay: float, bx: float, by: float, px: float, py: flo
     den = dx * dx + dy * dy
     s = 0.0 if den < 1e-18 else min(1.0, max(0.0, ((px - ax) * dx + (py - ay) * dy) / den))
     return math.hypot(ax + s * dx - px, ay + s * dy - py) < reach
+
+
+def _clearly_whole(intrinsics: CameraIntrinsics, proj: SphereProjection, scene: Scene, cam: Vec3, sphere: Sphere) -> bool:
+    """Fast path: the whole ellipse is inside the image, no object is near the line of sight and
+    camera and ball are both inside the (convex) room and chamber — nothing can hide any of it."""
+    reach = proj.semi_major_px + 1.0
+    if not (reach - 0.5 <= proj.u_px <= intrinsics.width_px - 0.5 - reach and reach - 0.5 <= proj.v_px <= intrinsics.height_px - 0.5 - reach):
+        return False
+    if scene.cylinders or scene.boxes or len(scene.spheres) > 1:
+        return False
+    r = sphere.radius_m
+    if scene.room is not None:
+        room = scene.room
+        for x, y, m in ((cam[0], cam[1], 0.0), (sphere.x_m, sphere.y_m, r)):
+            if not (room.min_x_m + m < x < room.max_x_m - m and room.min_y_m + m < y < room.max_y_m - m):
+                return False
+    if scene.chamber is not None:
+        ch = scene.chamber
+        for x, y, m in ((cam[0], cam[1], 0.0), (sphere.x_m, sphere.y_m, r)):
+            if math.hypot(x - ch.x_m, y - ch.y_m) >= ch.radius_m - m:
+                return False
+    return True
 
 
 def _occluder_candidates(scene: Scene, cam: Vec3, sphere: Sphere) -> Scene:

@@ -258,14 +258,6 @@ def _normal_pool(seed: int, size: int) -> F32:
 
 
 @lru_cache(maxsize=8)
-def _scaled_pool(seed: int, size: int, scale: float) -> F32:
-    """``_normal_pool`` times ``scale`` (the depth noise σ), cached so a frame saves a multiply."""
-    pool = _normal_pool(seed, size) * np.float32(scale)
-    pool.flags.writeable = False
-    return pool
-
-
-@lru_cache(maxsize=8)
 def _rgb_noise_pool(seed: int, size: int, sigma: float) -> tuple[U8, U8]:
     """Seeded Gaussian RGB noise, split in a positive and a negative uint8 part (cv2 saturates)."""
     noise = np.rint(np.random.default_rng([seed, 0x4B2]).normal(0.0, sigma, size))
@@ -296,6 +288,10 @@ class Renderer:
         self._floor_rgb: dict[tuple[float, float, Rgb, Lighting], U8] = {}
         n = intrinsics.width_px * intrinsics.height_px
         self._npool = _normal_pool(seed, n + _POOL_SLACK)
+        # depth noise pre-scaled by its σ (metres per m², or disparity units): one multiply less a frame
+        nz = self.noise
+        sigma = nz.depth_sigma_mm_per_m2 * 1e-3
+        self._zpool = self._npool * np.float32(sigma / -_RAW_A if nz.depth_model == "disparity" else sigma)
         self._rgb_pool: tuple[U8, U8] | None = None
         if self.noise.rgb_sigma > 0:
             self._rgb_pool = _rgb_noise_pool(seed, 3 * n + 3 * _POOL_SLACK, self.noise.rgb_sigma)
@@ -782,12 +778,11 @@ class Renderer:
 
     # ---------------------------------------------------------------------------------- sensor
 
-    def _pool_slice(self, n: int, scale: float = 1.0) -> F32:
-        """n seeded standard normals (times ``scale``) from the pool, at a random offset."""
-        off = int(self._rng.integers(0, self._npool.size - n + 1))
-        if scale == 1.0:
-            return self._npool[off : off + n]
-        return _scaled_pool(self.seed, self._npool.size, scale)[off : off + n]
+    def _pool_slice(self, n: int, pool: F32 | None = None) -> F32:
+        """n seeded standard normals (or values of ``pool``) at a random offset."""
+        src = self._npool if pool is None else pool
+        off = int(self._rng.integers(0, src.size - n + 1))
+        return src[off : off + n]
 
     def _kinect_depth(self, z: F32, boxes: list[tuple[int, int, int, int]]) -> U16:
         """Metres (inf = nothing) → Kinect mm with holes, noise, range limits, quantisation."""
@@ -815,11 +810,11 @@ class Renderer:
         # (this also turns inf = nothing into 0 = no reading).
         cv2.threshold(z, 1.25 * nz.max_range_m, 0.0, cv2.THRESH_TOZERO_INV, dst=z)
         if nz.depth_model == "quadratic" and nz.depth_sigma_mm_per_m2 > 0:
-            n = self._pool_slice(z.size, nz.depth_sigma_mm_per_m2 * 1e-3).reshape(z.shape)
+            n = self._pool_slice(z.size, self._zpool).reshape(z.shape)
             cv2.add(z, cv2.multiply(cv2.multiply(z, z), n), dst=z)  # z + σ·z²·N(0,1)
         elif nz.depth_model == "disparity" and nz.depth_sigma_mm_per_m2 > 0:
             # Gaussian noise on the 11-bit disparity, then whole disparity steps
-            n = self._pool_slice(z.size, nz.depth_sigma_mm_per_m2 * 1e-3 / -_RAW_A).reshape(z.shape)
+            n = self._pool_slice(z.size, self._zpool).reshape(z.shape)
             with np.errstate(divide="ignore"):
                 raw = np.float32(1.0) / z
             raw -= np.float32(_RAW_B)
