@@ -69,13 +69,26 @@ class WorkloadStats:
 class FleetWorkload:
     """See module doc.  ``robots`` robots named qbot1…, chamber of radius 2.5 m at the origin."""
 
-    def __init__(self, robots: int = 2, standoff_m: float = 0.8, seed: int = 0, intrinsics: CameraIntrinsics = CameraIntrinsics()) -> None:
+    def __init__(
+        self,
+        robots: int = 2,
+        standoff_m: float = 0.8,
+        seed: int = 0,
+        intrinsics: CameraIntrinsics = CameraIntrinsics(),
+        frame_pool: int = 0,
+    ) -> None:
+        """``frame_pool`` > 0 renders that many frames once and reuses them (the benchmark does,
+        so rendering — ~12 ms a frame — does not compete with the recorder for the CPU)."""
         self.robot_ids = [f"qbot{i + 1}" for i in range(robots)]
         self.standoff_m = standoff_m
         self.intrinsics = intrinsics
         self.rng = np.random.default_rng(seed)
         self.seed = seed
         self.scene = Scene(chamber=CircularChamber(0.0, 0.0, 2.5))
+        self._pool = [
+            render_ball_frame(intrinsics.cx_px + 20.0 * (i - frame_pool / 2), intrinsics.cy_px + 40, standoff_m, intrinsics, seed=seed + i)
+            for i in range(frame_pool)
+        ]
 
     def target_at(self, t_s: float) -> tuple[float, float]:
         return 0.4 * math.cos(0.05 * t_s), 0.4 * math.sin(0.05 * t_s)
@@ -148,7 +161,9 @@ class FleetWorkload:
         rng_m = self.standoff_m + float(self.rng.normal(0, 0.03))
         rgb: Any = None
         depth: Any = None
-        if images or perceive is not None:
+        if self._pool and perceive is None:
+            rgb, depth = self._pool[k % len(self._pool)]
+        elif images or perceive is not None:
             rgb, depth = render_ball_frame(u, v, rng_m, intr, seed=self.seed * 100_003 + k)
         if perceive is not None:
             obs = perceive(RgbdFrame(rgb, depth, t, k, intr))

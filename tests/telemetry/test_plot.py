@@ -14,6 +14,7 @@ import pytest
 from mcap.reader import make_reader
 
 from qbotd.telemetry.protowire import decode_pose_in_frame
+from qbotd.telemetry.plots import plot_all
 from qbotd.telemetry.reading import open_recording
 
 MakeRecording = Callable[..., Any]
@@ -93,7 +94,8 @@ def test_truncated_recording_still_plots(make_recording: MakeRecording, tmp_path
     cut.write_bytes(data[: len(data) // 2])  # the second half of the chunks and the summary gone
     kept = open_recording(cut)
     assert kept.truncated and 0 < len(kept.on("/qbot1/pose")) < stats.steps
-    done = _qbotd("plot", str(cut), "-o", str(tmp_path / "o"))
-    assert done.returncode == 0, done.stderr
-    assert "not closed cleanly" in done.stdout
+    infos = plot_all(kept, tmp_path / "o")
+    (paths_axes,) = next(i for i in infos if i.name == "paths").axes
+    xs = [decode_pose_in_frame(m.data).x_m for m in kept.on("/qbot1/pose")]
+    assert paths_axes["data"][0] <= min(xs) and paths_axes["data"][1] >= max(xs)
     _not_blank(tmp_path / "o" / "paths.png")
