@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import tempfile
 import time
 from collections.abc import Mapping, Sequence
@@ -69,15 +68,9 @@ def _pcts(ns: list[int]) -> dict[str, float]:
 
 
 def _machine() -> dict[str, Any]:
-    model = ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {"cpus": os.cpu_count(), "cpu": model, "python": platform.python_version(), "load_1min": round(os.getloadavg()[0], 2)}
+    from qbotd.bench.render import machine
+
+    return {**machine(), "load_1min": round(os.getloadavg()[0], 2)}
 
 
 def _paced(args: argparse.Namespace, out_dir: Path) -> dict[str, Any]:
@@ -95,7 +88,7 @@ def _paced(args: argparse.Namespace, out_dir: Path) -> dict[str, Any]:
         if delay > 0:
             time.sleep(delay)
 
-    load = workload.run(timed, args.duration, rate_hz=args.rate, frame_hz=30.0, images=True, on_step=pace)  # type: ignore[arg-type]
+    load = workload.run(timed, args.duration, rate_hz=args.rate, frame_hz=30.0, images=True, on_step=pace)
     close_t0 = time.perf_counter()
     rec.close()
     stats = rec.stats()
@@ -145,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
         print_json(result)
         return 0
     m = result["machine"]
-    print(f"machine: {m['cpus']} cpus, {m['cpu']}, python {m['python']}, load {m['load_1min']}")
+    print(f"machine: {m['nproc']} cpus, {m['cpu']}, python {m['python']}, load {m['load_1min']}")
     r, i = paced["record"], paced["record_image"]
     print(f"paced  {paced['robots']} robots x {paced['rate_hz']:g} Hz for {paced['duration_s']:g} s ({paced['records']} records, {paced['frames_offered']} frames, {paced['image_format']} at 2 Hz):")
     print(f"  record()       p50 {r['p50_us']} us  p99 {r['p99_us']} us  max {r['max_us']} us  ({r['calls']} calls)")
