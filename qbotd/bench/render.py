@@ -18,6 +18,10 @@ def register(sub: Any) -> None:
     p.add_argument("--frames", type=int, default=300, help="frames to render (default 300)")
     p.add_argument("--tilt-deg", type=float, default=0.0, help="camera tilt, degrees down (default 0, the config default)")
     p.add_argument("--noise", choices=("realistic", "ideal"), default="realistic", help="Kinect noise model (default realistic)")
+    p.add_argument(
+        "--vision-errors", action="store_true",
+        help="also run the vision pipeline on rendered frames at 0.8-3.5 m and report its errors next to the geometric sensor's noise",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(handler=run)
 
@@ -47,6 +51,53 @@ def bench_scene() -> Any:
         boxes=(Box(2.2, 1.4, 0.5, 0.5, 0.4, (150, 90, 40), 0.3), Box(-1.5, -1.0, 0.6, 0.4, 0.5, (90, 110, 150))),
         room=RectRoom(-3.0, -3.0, 4.0, 3.0),
     )
+
+
+def vision_errors(frames_per_distance: int = 12) -> list[dict[str, Any]]:
+    """RMS errors of the vision pipeline on rendered frames (realistic Kinect noise) and of the
+    geometric sensor's default noise, against exact geometry, at several distances."""
+    import numpy as np
+
+    from qbotd.camera_model import CameraIntrinsics, CameraMount
+    from qbotd.drivers.contracts import RgbdFrame
+    from qbotd.geometry import Pose2D
+    from qbotd.perception.pipeline import VisionPipeline
+    from qbotd.perception.settings import VisionSettings
+    from qbotd.world.render import KinectNoise, Renderer
+    from qbotd.world.scene import CameraPose, RectRoom, Scene, Sphere
+    from qbotd.world.sensor import GeometricSensor, SensorNoise
+
+    intr, mount = CameraIntrinsics(), CameraMount()
+    vision = VisionPipeline(VisionSettings(), intr, mount)
+    renderer = Renderer(intr, KinectNoise.realistic(), seed=1)
+    exact = GeometricSensor(intr, mount, SensorNoise.ideal())
+    model = GeometricSensor(intr, mount, seed=1)
+    camera = CameraPose(Pose2D())
+    rng = np.random.default_rng(0)
+    rows: list[dict[str, Any]] = []
+    for dist in (0.8, 1.5, 2.5, 3.5):
+        vis: list[tuple[float, float, float]] = []
+        mod: list[tuple[float, float, float]] = []
+        for i in range(frames_per_distance):
+            b = rng.uniform(-0.35, 0.35)
+            ball = Sphere(0.1 + dist * math.cos(b), dist * math.sin(b), 0.12, 0.12, (235, 205, 30), True)
+            scene = Scene(spheres=(ball,), room=RectRoom(-2.0, -4.0, 6.0, 4.0))
+            truth = exact.observe(scene, camera, 0.0)
+            rgb, depth = renderer.render(scene, camera)
+            seen = vision.process(RgbdFrame(rgb, depth, 0.0, i, intr)).target
+            if truth.detected and seen.detected:
+                vis.append((seen.u_px - truth.u_px, seen.radius_px - truth.radius_px, seen.range_m - truth.range_m))
+            o = model.observe(scene, camera, 0.0)
+            mod.append((o.u_px - truth.u_px, o.radius_px - truth.radius_px, o.range_m - truth.range_m))
+        rv = np.sqrt(np.nanmean(np.square(vis), axis=0)) if vis else np.full(3, math.nan)
+        rm = np.sqrt(np.nanmean(np.square(mod), axis=0))
+        rows.append({
+            "distance_m": dist, "frames": len(vis),
+            "vision_u_px": float(rv[0]), "model_u_px": float(rm[0]),
+            "vision_radius_px": float(rv[1]), "model_radius_px": float(rm[1]),
+            "vision_range_mm": 1e3 * float(rv[2]), "model_range_mm": 1e3 * float(rm[2]),
+        })
+    return rows
 
 
 def _percentile(sorted_ms: list[float], q: float) -> float:
@@ -96,6 +147,7 @@ def run(args: argparse.Namespace) -> int:
         obs_us.append((t1 - t0) * 1e6)
         obst_us.append((t2 - t1) * 1e6)
     times.sort()
+    errors = vision_errors() if args.vision_errors else None
     result = {
         "frames": len(times),
         "width_px": intr.width_px,
@@ -111,6 +163,8 @@ def run(args: argparse.Namespace) -> int:
         "sensor_obstacles_median_us": round(float(np.median(obst_us)), 1),
         "machine": machine(),
     }
+    if errors is not None:
+        result["vision_errors"] = errors
     if args.json:
         print_json(result)
     else:
@@ -119,4 +173,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"  median {result['median_ms']:.2f} ms   p99 {result['p99_ms']:.2f} ms   mean {result['mean_ms']:.2f} ms   (CPU time median {result['cpu_median_ms']:.2f} ms)")
         print(f"geometric sensor: observe {result['sensor_observe_median_us']:.0f} us, obstacles {result['sensor_obstacles_median_us']:.0f} us (median)")
         print(f"machine: {m['cpu']} ({m['nproc']} cpus), Python {m['python']}, load average {result['load_average']}")
+        if errors is not None:
+            print("vision on rendered frames vs the geometric sensor's default noise (RMS error):")
+            print("  distance_m  frames  vision_u_px  model_u_px  vision_radius_px  model_radius_px  vision_range_mm  model_range_mm")
+            for row in errors:
+                print(
+                    f"  {row['distance_m']:10.1f}  {row['frames']:6d}  {row['vision_u_px']:11.3f}  {row['model_u_px']:10.3f}"
+                    f"  {row['vision_radius_px']:16.3f}  {row['model_radius_px']:15.3f}  {row['vision_range_mm']:15.2f}  {row['model_range_mm']:14.2f}"
+                )
     return 0
