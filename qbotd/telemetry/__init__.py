@@ -6,6 +6,5 @@ Producers publish through :class:`~qbotd.telemetry.sink.TelemetrySink`; the CLI 
 """
 
 from qbotd.telemetry.build import add_telemetry_arguments, build_sink, describe, sink_from_args
-from qbotd.telemetry.sink import NullSink, TelemetrySink, topic
 
-__all__ = ["NullSink", "TelemetrySink", "add_telemetry_arguments", "build_sink", "describe", "sink_from_args", "topic"]
+__all__ = ["add_telemetry_arguments", "build_sink", "describe", "sink_from_args"]

@@ -17,9 +17,10 @@ import math
 import time
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from qbotd.telemetry.sink import NullSink, TelemetrySink
+if TYPE_CHECKING:  # numpy and friends load only when a sink is built (qbotd --help stays fast)
+    from qbotd.telemetry.sink import TelemetrySink
 
 DEFAULT_MAX_MB = 512.0
 DEFAULT_IMAGE_HZ = 2.0
@@ -56,6 +57,7 @@ def build_sink(
     from qbotd.telemetry.bridge import ImageSettings
     from qbotd.telemetry.foxglove_live import FoxgloveLive, LiveServerError, parse_host_port
     from qbotd.telemetry.mcap_recorder import McapRecorder, RecorderError
+    from qbotd.telemetry.sink import NullSink
     from qbotd.telemetry.tee import TeeSink
 
     if image_format not in ("jpeg", "png"):

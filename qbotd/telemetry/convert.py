@@ -4,6 +4,7 @@ Pure functions, run on a sink's writer thread (never on the producer's).  Annota
 producers pass them to ``TelemetrySink.record_image`` (pixels, image coordinates, u right, v down):
 
 - ``{"kind": "circle", "u_px", "v_px", "radius_px", "color"?: (r, g, b), "label"?: str}``
+  (``kind`` may be omitted for a circle)
 - ``{"kind": "points" | "polygon" | "line", "points_px": [(u, v), …], "color"?}``
 - ``{"kind": "text", "u_px", "v_px", "text", "color"?}``
 
@@ -132,7 +133,7 @@ def image_annotations(stamp_s: float, annotations: Sequence[Mapping[str, Any]]) 
         "line": PointsAnnotationType.LineStrip,
     }
     for item in annotations:
-        kind = item.get("kind")
+        kind = item.get("kind") or ("circle" if "radius_px" in item else None)
         color = _color(item.get("color"), (0, 255, 0))
         try:
             if kind == "circle":

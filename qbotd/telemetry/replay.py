@@ -3,8 +3,8 @@
 The way to tune thresholds offline: record with ``--record-image-format png`` (lossless RGB; depth
 is always a 16-bit PNG on ``<image topic>/depth``), then ``qbotd replay run.mcap --calibration
 new.toml``.  Each frame on ``/<robot>/image`` is decoded, paired with its depth image (same log
-time) and with the recorded ``/<robot>/target`` observation of the same frame (the observation's
-``stamp_s`` equals the frame's stamp; failing that, the nearest within ``tolerance_s``), run
+time) and with the recorded ``/<robot>/target`` observation of the same frame (recorded at the
+same log time, or whose ``stamp_s`` is the frame's stamp; the nearest within ``tolerance_s``), run
 through ``VisionPipeline.process`` and classified:
 
 - ``same``: both detected (centroid within ``shift_px``) or both not;
@@ -157,8 +157,10 @@ def _match(observations: list[tuple[float, dict[str, Any]]], stamp_s: float, tol
     best: dict[str, Any] | None = None
     best_dt = tolerance_s
     for log_s, payload in observations:
+        # the daemon records a frame's observation and image at the same instant (log time);
+        # a producer that stamps images with the frame's own time matches the payload's stamp_s
         frame_s = _finite(payload.get("stamp_s"))
-        dt = abs((frame_s if frame_s is not None else log_s) - stamp_s)
+        dt = min(abs(log_s - stamp_s), abs(frame_s - stamp_s) if frame_s is not None else math.inf)
         if dt <= best_dt:
             best, best_dt = payload, dt
     return best
