@@ -62,11 +62,11 @@ def test_overlay_conversion() -> None:
         {"kind": "points", "points_px": "junk"},  # skipped
     ]
     fields = decode_fields(image_annotations(1.0, marks).encode())
-    circles = [decode_fields(c) for c in fields[1]]  # ImageAnnotations.circles = 1
+    circles = [decode_fields(bytes(c)) for c in fields[1] if isinstance(c, bytes)]  # ImageAnnotations.circles = 1
     assert [as_double(decode_fields(as_bytes(c, 2)), 1) for c in circles] == [320.0, 10.0]
     assert [as_double(c, 3) for c in circles] == [50.0, 8.0]  # diameter
     assert len(fields[2]) == 1  # one polygon
-    texts = [as_str(decode_fields(t), 3) for t in fields[3]]
+    texts = [as_str(decode_fields(t), 3) for t in fields[3] if isinstance(t, bytes)]
     assert texts == ["1.23 m"]
     missing = target_annotations(TargetObservation.missing(2.0, "no blob of target colour"))
     assert missing[0]["text"] == "no blob of target colour"
