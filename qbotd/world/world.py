@@ -99,6 +99,8 @@ class _Robot:
     battery_v: float = 16.4
     contacts: dict[str, tuple[str, Contact]] = field(default_factory=dict)
     """Active contacts: other's key → (event kind, contact)."""
+    present: bool = True
+    """False while parked: not simulated, not collidable, not in any scene."""
 
 
 class World:
@@ -218,6 +220,27 @@ class World:
         robot.odom_pose = pose
         robot.contacts.clear()
 
+    def park(self, name: str) -> None:
+        """Take a robot out of the world (a killed robot in a sim): wheels stop, it is neither
+        simulated, collided with nor seen until :meth:`unpark`.  Its pose is kept."""
+        robot = self._robot(name)
+        self.stop(name)
+        robot.present = False
+        robot.contacts.clear()
+        for other in self._robots.values():
+            other.contacts.pop(f"robot:{name}", None)
+
+    def unpark(self, name: str, pose: Pose2D | None = None) -> None:
+        """Put a parked robot back (at ``pose``, default where it was parked)."""
+        robot = self._robot(name)
+        if pose is not None:
+            self.place(name, pose)
+        robot.present = True
+        robot.last_command_s = self.time_s
+
+    def present(self, name: str) -> bool:
+        return self._robot(name).present
+
     # -- reading -----------------------------------------------------------------------------
 
     def pose(self, name: str) -> Pose2D:
@@ -280,7 +303,7 @@ class World:
                 name,
             )
             for name, rob in self._robots.items()
-            if name != for_robot
+            if name != for_robot and rob.present
         )
         return Scene(
             (target, *self._distractors),
@@ -319,6 +342,8 @@ class World:
         t_next = self.time_s
         self._target = self.target_path.state(t_next)
         for name, robot in self._robots.items():
+            if not robot.present:
+                continue
             drive = robot.drive
             if not robot.watchdog_stopped and t_now - robot.last_command_s >= drive.limits.command_timeout_s - 1e-9:
                 drive.command_wheels(0.0, 0.0)
@@ -362,7 +387,7 @@ class World:
         return out
 
     def _pair_contacts(self) -> list[tuple[str, _Robot, str, _Robot, Contact]]:
-        items = list(self._robots.items())
+        items = [(name, robot) for name, robot in self._robots.items() if robot.present]
         out = []
         for i, (na, a) in enumerate(items):
             for nb, b in items[i + 1 :]:
@@ -372,7 +397,8 @@ class World:
         return out
 
     def _contacts(self) -> _Contacts:
-        return {name: self._static_contacts(robot) for name, robot in self._robots.items()}, self._pair_contacts()
+        static = {name: self._static_contacts(robot) for name, robot in self._robots.items() if robot.present}
+        return static, self._pair_contacts()
 
     @staticmethod
     def _push(robot: _Robot, dx: float, dy: float) -> None:

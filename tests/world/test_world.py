@@ -187,3 +187,24 @@ def test_unknown_robot_names_the_known_ones() -> None:
     world = World(scenario())
     with pytest.raises(KeyError, match="qbot1"):
         world.pose("qbot7")
+
+
+def test_parked_robot_is_out_of_the_world_until_unparked() -> None:
+    world = World(scenario(robots=[{"name": "qbot1"}, {"name": "qbot2", "x_m": 0.5}]))
+    world.command_velocity("qbot2", 0.3, 0.0)
+    world.advance_to(0.1)
+    world.park("qbot2")
+    parked = world.pose("qbot2")
+    assert not world.present("qbot2")
+    assert [c.name for c in world.scene("qbot1").cylinders] == []
+    world.command_velocity("qbot1", 0.4, 0.0)  # qbot1 drives through where qbot2 stood
+    for _ in range(30):
+        world.command_velocity("qbot1", 0.4, 0.0)
+        world.advance_by(0.1)
+    assert world.pose("qbot2") == parked and world.counters["robot_robot"] == 0
+    assert world.pose("qbot1").x_m > 0.9
+    world.unpark("qbot2", Pose2D(-2.0, 0.0, 0.0))
+    assert world.present("qbot2") and [c.name for c in world.scene("qbot1").cylinders] == ["qbot2"]
+    world.command_velocity("qbot2", 0.3, 0.0)
+    world.advance_by(1.0)
+    assert world.pose("qbot2").x_m > -2.0
