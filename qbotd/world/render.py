@@ -158,7 +158,7 @@ def _constant_rgb(color: Rgb, factor: float) -> tuple[int, int, int]:
 _NO_WALL = 5
 
 
-def hits_top(scene: Scene) -> F64:
+def _wall_tops(scene: Scene) -> F64:
     """Wall-top height by wall id (room faces 0–3, chamber 4, none 5 → +inf: never over)."""
     room_h = scene.room.height_m if scene.room is not None else 0.0
     ch_h = scene.chamber.height_m if scene.chamber is not None else 0.0
@@ -227,7 +227,7 @@ class _Rays:
         self.floor_rows = self.floor_t[:, 0] < np.inf
         self.neg_up = np.ascontiguousarray(-self.up[:, 0])
         """−up per row: increasing down the image (for searchsorted)."""
-        self.rows_full = np.ascontiguousarray(np.broadcast_to(np.arange(h, dtype=np.int32)[:, None], (h, w)))
+        self.rows_full = np.ascontiguousarray(np.broadcast_to(np.arange(h, dtype=np.uint16)[:, None], (h, w)))
 
     def fwd_rows(self, r0: int, r1: int) -> F64:
         return self.fwd if self.fwd.shape[0] == 1 else self.fwd[r0:r1]
@@ -404,7 +404,7 @@ class Renderer:
         if hits is None:
             return z
         t, wid, lam = hits
-        top_minus_h = hits_top(scene)[wid] - rays.height_m
+        top_minus_h = _wall_tops(scene)[wid] - rays.height_m
         colour = _wall_colours(scene, wid, lam)
         if t.shape[0] == 1:
             # Untilted camera: one hit per column.  The wall shows on rows [v_top, v_bot): below the
@@ -418,8 +418,8 @@ class Renderer:
                 v_bot = np.searchsorted(neg_up, rays.height_m / tt, side="left")
             v_top[~np.isfinite(tt)] = rays.h
             mask = cv2.bitwise_and(
-                cv2.compare(rays.rows_full, cv2.repeat(v_top.astype(np.int32)[None, :], rays.h, 1), cv2.CMP_GE),
-                cv2.compare(rays.rows_full, cv2.repeat(v_bot.astype(np.int32)[None, :], rays.h, 1), cv2.CMP_LT),
+                cv2.compare(rays.rows_full, cv2.repeat(v_top.astype(np.uint16)[None, :], rays.h, 1), cv2.CMP_GE),
+                cv2.compare(rays.rows_full, cv2.repeat(v_bot.astype(np.uint16)[None, :], rays.h, 1), cv2.CMP_LT),
             )
             t_img = cv2.repeat(tt.astype(np.float32)[None, :], rays.h, 1)
             if ztest:
