@@ -17,15 +17,18 @@ from daemon_harness import REPO, robot_config, start_daemon, write_scenario
 
 SINGLE = REPO / "config" / "scenarios" / "single.toml"
 
-HIDDEN = """
-    name = "hidden"
-    description = "the ball lies behind a wall of boxes: nothing to find"
+ROOM = """
     [room]
     min_x_m = -3.0
     min_y_m = -3.0
     max_x_m = 3.0
     max_y_m = 3.0
-    [[robots]]
+"""
+
+HIDDEN = """
+    name = "hidden"
+    description = "the ball lies behind a wall of boxes: nothing to find"
+    {ROOM}    [[robots]]
     name = "qbot1"
     [[boxes]]
     x_m = 1.8
@@ -35,7 +38,7 @@ HIDDEN = """
     height_m = 0.6
     [target]
     motion = { kind = "static", x_m = 2.4, y_m = 0.0 }
-"""
+""".replace("    {ROOM}", ROOM)
 
 WALL = """
     name = "wall"
@@ -269,3 +272,80 @@ async def test_low_battery_fails_startup_into_fault(tmp_path: Path) -> None:
     with pytest.raises(RequestError, match="startup failed"):
         h.daemon.request_mode("detect")
     await h.stop()
+
+
+DIMMING = """
+    name = "dimming"
+    description = "the ball ahead; at 8 s the light drops to 20 % (thresholds tuned for 100 % fail)"
+    {ROOM}    [[robots]]
+    name = "qbot1"
+    x_m = -1.0
+    [target]
+    motion = { kind = "static", x_m = 1.0, y_m = 0.0 }
+    [[lighting]]
+    t_s = 8.0
+    level = 0.2
+""".replace("    {ROOM}", ROOM)
+
+
+@pytest.mark.looptime
+async def test_light_drop_is_recovered_by_recalibration(tmp_path: Path) -> None:
+    """follow → (light drops) → detection → timeout → recalibration → detection → follow.
+
+    The search turns slowly (0.05 rad/s) and times out after 5 s, so the robot still faces the
+    ball when recalibration (stationary) starts — it can only learn what it sees.
+    """
+    from qbotd.daemon.app import DaemonOptions
+    from qbotd.perception.calibration import load_calibration
+
+    cal_out = tmp_path / "cal.toml"
+    config = robot_config(
+        write_scenario(tmp_path, DIMMING),
+        ("control.search_rate_radps", 0.05),
+        ("modes.detection_timeout_s", 5.0),
+    )
+    h = await start_daemon(config, options=DaemonOptions(vision_inline=True, serve_socket=False, calibration_out=cal_out))
+    await h.wait_mode("follow", 7)
+    modes: list[tuple[str, str]] = []
+    h.daemon.on_mode.append(lambda mode, previous, cause: modes.append((mode, cause)))
+    await h.wait_mode("detection", 14)  # the light dropped at 8 s: the thresholds no longer match
+    await h.wait_mode("recalibration", 8)
+    await h.wait_mode("follow", 10)
+    assert [m for m, _ in modes] == ["detection", "recalibration", "detection", "follow"]
+    assert modes[1][1] == "timeout: no target found"
+    assert modes[2][1].startswith("event: recalibrated from")
+    assert load_calibration(cal_out).source == "recalibration"
+    await asyncio.sleep(1.0)
+    assert h.daemon.latest is not None and h.daemon.latest.perception.target.detected
+    await h.stop()
+
+
+@pytest.mark.looptime
+async def test_startup_diagnostics_report_why_they_failed(tmp_path: Path) -> None:
+    slow = await start_daemon(robot_config(SINGLE, ("camera.rate_hz", 2.0)))
+    await slow.wait_mode("fault", 10)
+    assert slow.daemon.machine is not None
+    assert slow.daemon.machine.fault_reason.startswith("startup: camera frame rate 2.0 Hz < 5 Hz")
+    await slow.stop()
+    missing = tmp_path / "missing-calibration.toml"
+    broken = await start_daemon(robot_config(SINGLE, ("vision.calibration_file", str(missing))))
+    await broken.wait_mode("fault", 10)
+    assert broken.daemon.machine is not None
+    assert "calibration/vision setup failed" in broken.daemon.machine.fault_reason
+    assert str(missing) in broken.daemon.machine.fault_reason
+    assert broken.daemon.status()["fault"].startswith("startup:")
+    await broken.stop()
+
+
+@pytest.mark.looptime
+async def test_every_mode_change_is_logged_with_its_cause(capsys: pytest.CaptureFixture[str]) -> None:
+    h = await start_daemon(robot_config(SINGLE))
+    await h.wait_mode("follow", 20)
+    h.daemon.request_mode("stop")
+    await h.wait_mode("stopped", 2)
+    await h.stop()
+    lines = [line for line in capsys.readouterr().out.splitlines() if "mode change" in line]
+    assert len(lines) == 3
+    assert "cause='startup passed'" in lines[0] and "mode=detection" in lines[0]
+    assert "cause='event: target seen at bearing" in lines[1] and "mode=follow" in lines[1]
+    assert "cause=operator" in lines[2] and "mode=stopped" in lines[2] and "previous=follow" in lines[2]
