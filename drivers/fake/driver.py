@@ -19,6 +19,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
+import zlib
 from collections.abc import Callable
 from typing import Any, Protocol
 
@@ -152,7 +153,7 @@ class FakeCamera:
         self._mount = config.camera.mount()
         self._period_s = 1.0 / config.camera.rate_hz
         self._link = link
-        self._seed = config.fake.seed
+        self._seed = zlib.crc32(name.encode()) ^ config.fake.seed  # independent noise per robot
         self._renderer = renderer
         self._seq = 0
         self._last_tick = -1
