@@ -191,6 +191,22 @@ class SafetyEvent(_Table, frozen=True):
     duration_s: Positive = 1.0
 
 
+class CliffSpec(_Table, frozen=True):
+    """A drop in the floor (stairs, a hole): an axis-aligned rectangle the cliff sensors see.
+
+    Not an obstacle — a robot can drive over its edge; the front cliff sensors fire first, and a
+    wheel that is over it reports a wheel drop.
+    """
+
+    x_m: float
+    y_m: float
+    size_x_m: Positive
+    size_y_m: Positive
+
+    def contains(self, x_m: float, y_m: float) -> bool:
+        return abs(x_m - self.x_m) <= self.size_x_m / 2 and abs(y_m - self.y_m) <= self.size_y_m / 2
+
+
 class Scenario(_Table, frozen=True):
     """A whole fake world."""
 
@@ -206,6 +222,7 @@ class Scenario(_Table, frozen=True):
     noise: NoiseSpec = msgspec.field(default_factory=NoiseSpec)
     battery: BatterySpec = msgspec.field(default_factory=BatterySpec)
     events: tuple[SafetyEvent, ...] = ()
+    cliffs: tuple[CliffSpec, ...] = ()
     floor_color: Color = (120, 110, 100)
 
     def robot(self, name: str) -> RobotSpec:

@@ -44,6 +44,10 @@ CONTACT_OFF_M = 0.004
 """A contact ends only when the gap exceeds 4 mm (hysteresis against chatter)."""
 RESOLVE_PASSES = 4
 MAX_EVENTS = 1000
+CLIFF_SENSOR_RADIUS_M = 0.15
+"""Kobuki's three cliff sensors look down just inside the shell's front edge…"""
+CLIFF_SENSOR_BEARINGS = (("left", math.radians(45.0)), ("center", 0.0), ("right", math.radians(-45.0)))
+"""…at 45° left, straight ahead and 45° right."""
 
 _Contacts = tuple[
     dict[str, list[tuple[str, str, Contact]]],
@@ -100,6 +104,8 @@ class _Robot:
     contacts: dict[str, tuple[str, Contact]] = field(default_factory=dict)
     """Active contacts: other's key → (event kind, contact)."""
     present: bool = True
+    over_cliff: set[str] = field(default_factory=set)
+    """Cliff/wheel-drop sensors over a cliff region after the last substep."""
     """False while parked: not simulated, not collidable, not in any scene."""
 
 
@@ -262,6 +268,7 @@ class World:
             side = bumper_side(robot.drive.pose, contact)
             if side is not None:
                 flags[f"bumper_{side}"] = True
+        flags.update(self._cliff_flags(robot))
         for event in self.scenario.events:
             if event.robot == name and event.t_s <= t < event.t_s + event.duration_s:
                 if event.kind == "cliff":
@@ -270,6 +277,24 @@ class World:
                     for side in ("left", "right") if event.side == "center" else (event.side,):
                         flags[f"wheel_drop_{side}"] = True
         return SafetyState(stamp_s=t, **flags)
+
+    def _cliff_flags(self, robot: _Robot) -> dict[str, bool]:
+        """Cliff sensors and wheel drops from the scenario's cliff regions, at the true pose."""
+        if not self.scenario.cliffs:
+            return {}
+        pose = robot.drive.pose
+        points = [
+            (f"cliff_{side}", CLIFF_SENSOR_RADIUS_M * math.cos(a), CLIFF_SENSOR_RADIUS_M * math.sin(a))
+            for side, a in CLIFF_SENSOR_BEARINGS
+        ]
+        half = robot.drive.limits.wheel_base_m / 2
+        points += [("wheel_drop_left", 0.0, half), ("wheel_drop_right", 0.0, -half)]
+        flags = {}
+        for key, bx, by in points:
+            x, y = pose.to_world(bx, by)
+            if any(cliff.contains(x, y) for cliff in self.scenario.cliffs):
+                flags[key] = True
+        return flags
 
     def battery(self, name: str) -> BatteryState:
         voltage = self._robot(name).battery_v
@@ -358,6 +383,13 @@ class World:
         for event in self.scenario.events:
             if t_now <= event.t_s < t_next:
                 self._record(event.kind, event.robot, event.side)
+        if self.scenario.cliffs:
+            for name, robot in self._robots.items():
+                over = set(self._cliff_flags(robot)) if robot.present else set()
+                for key in sorted(over - robot.over_cliff):
+                    kind, side = key.rsplit("_", 1)
+                    self._record(kind, name, side)
+                robot.over_cliff = over
 
     def _integrate_odometry(self, robot: _Robot, dt: float) -> None:
         noise = self.scenario.noise

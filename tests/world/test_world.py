@@ -208,3 +208,24 @@ def test_parked_robot_is_out_of_the_world_until_unparked() -> None:
     world.command_velocity("qbot2", 0.3, 0.0)
     world.advance_by(1.0)
     assert world.pose("qbot2").x_m > -2.0
+
+
+def test_cliff_region_fires_front_sensors_then_wheel_drops() -> None:
+    world = World(scenario(cliffs=[{"x_m": 2.0, "y_m": 0.0, "size_x_m": 1.0, "size_y_m": 4.0}]), STIFF)
+    seen: list[list[str]] = []
+    while world.time_s < 6.0:
+        world.command_velocity("qbot1", 0.3, 0.0)
+        world.advance_by(0.05)
+        active = world.safety("qbot1").active()
+        if active and (not seen or seen[-1] != active):
+            seen.append(active)
+        if "wheel_drop_left" in active:
+            break
+    # Edge at x = 1.5: the centre sensor (0.15 m ahead) first, at x ≈ 1.35; the 45° ones at
+    # x ≈ 1.394; the wheels (on the axle) when the centre crosses 1.5.
+    assert seen[0] == ["cliff_center"]
+    assert seen[1] == ["cliff_left", "cliff_center", "cliff_right"]
+    assert seen[-1] == ["cliff_left", "cliff_center", "cliff_right", "wheel_drop_left", "wheel_drop_right"]
+    assert world.pose("qbot1").x_m == pytest.approx(1.5, abs=0.016)
+    kinds = [(e.kind, e.other) for e in world.events if e.kind in ("cliff", "wheel_drop")]
+    assert kinds[0] == ("cliff", "center") and ("wheel_drop", "left") in kinds and ("wheel_drop", "right") in kinds
