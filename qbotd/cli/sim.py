@@ -40,6 +40,8 @@ def register(sub: Any) -> None:
     p.add_argument("--settle", type=finite_float, default=20.0, metavar="S", help="metrics after this time (default 20)")
     p.add_argument("--scenario", default="", metavar="FILE", help="scenario TOML (default: the demo world)")
     p.add_argument("--fleet", default=None, metavar="FILE", help="fleet.toml for [encircle]/[formation] (default: config/fleet.toml)")
+    p.add_argument("--radius", type=positive_float, default=None, metavar="M",
+                   help="override encircle.radius_m (10 robots need about 1.5 m)")
     p.add_argument("--seed", type=int, default=0, help="varies start poses and every noise stream")
     p.add_argument("--runs", type=positive_int, default=1, help="repeat with seeds seed..seed+runs-1 and aggregate")
     p.add_argument("--render", action=argparse.BooleanOptionalAction, default=False,
@@ -47,27 +49,44 @@ def register(sub: Any) -> None:
     p.add_argument("--no-noise", action="store_true", help="ideal sensing (no vision noise)")
     p.add_argument("--kill", type=_kill, action="append", default=[], metavar="ROBOT@T[:T2]",
                    help="take a robot off at T (and back at T2), e.g. qbot3@30:50")
+    p.add_argument("--fast", action="store_true",
+                   help="the lightweight simulator (same fleet code, no daemon machinery): for many runs or robots")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     p.set_defaults(handler=sim_command)
 
 
-def _settings(args: argparse.Namespace) -> Any:
-    from qbotd.behaviors.fleet_modes import settings_from_config
+def _fleet(args: argparse.Namespace) -> Any:
+    import msgspec
+
     from qbotd.config.fleet import load_fleet_config
-    from qbotd.config.robot import load_robot_config
 
     fleet = load_fleet_config(args.fleet)
+    if args.radius is not None:
+        fleet = msgspec.structs.replace(fleet, encircle=msgspec.structs.replace(fleet.encircle, radius_m=args.radius))
+    return fleet
+
+
+def _settings(args: argparse.Namespace) -> Any:
+    from qbotd.behaviors.fleet_modes import settings_from_config
+    from qbotd.config.robot import load_robot_config
+
+    fleet = _fleet(args)
     robot = load_robot_config(None)
     return settings_from_config(fleet.encircle, fleet.formation, robot.limits.to_limits(), robot.control.max_linear_mps)
 
 
 def sim_command(args: argparse.Namespace) -> int:
+    from qbotd.logsetup import configure
     from qbotd.sim.fleet import FleetSim, SimOptions
+
+    configure("sim", "warning", stream=sys.stderr)  # stdout is for the metrics
 
     if args.behavior == "follow":
         raise CliError("qbotd sim follow: not implemented yet (use `qbotd sim encircle` or `formation`)", exit_code=2)
     settings = _settings(args)
     names = {f"qbot{i + 1}" for i in range(args.robots)}
+    if args.kill and not args.fast:
+        raise CliError("--kill needs --fast (the daemon engine cannot take robots off yet)", exit_code=2)
     for k in args.kill:
         if k.robot not in names:
             raise CliError(f"--kill {k.robot}: no such robot (qbot1..qbot{args.robots})", exit_code=2)
@@ -79,7 +98,13 @@ def sim_command(args: argparse.Namespace) -> int:
             vision_noise=not args.no_noise,
         )
         try:
-            results.append(FleetSim(opts, settings).run().as_dict())
+            if args.fast:
+                result = FleetSim(opts, settings).run()
+            else:
+                from qbotd.sim.daemons import run_daemons
+
+                result = run_daemons(opts, _fleet(args))
+            results.append(result.as_dict())
         except (KeyError, ValueError) as exc:
             raise CliError(f"qbotd sim: {exc}") from None
         if args.runs > 1 and not args.json:
@@ -124,6 +149,7 @@ def _print_table(out: dict[str, Any]) -> None:
         ("min separation", "min_separation_m", "m", "whole run"),
         ("min distance to target", "min_target_distance_m", "m", "whole run"),
         ("collisions", "collisions", "", "robot-robot + robot-target"),
+        ("formation error RMS", "formation_error_rms_m", "m", f"after {settle} s"),
         ("target estimate error RMS", "target_estimate_error_rms_m", "m", f"after {settle} s"),
         ("realtime factor", "realtime_factor", "x", ""),
     ]

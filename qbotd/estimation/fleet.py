@@ -58,9 +58,10 @@ class FleetKnowledge:
         self.fused_own = 0
         self.fused_peer = 0
 
-    def observe(self, pose: Pose2D, obs: TargetObservation) -> WorldObservation | None:
-        """Fuse this robot's own observation (taken at ``pose``); returns it in the world frame."""
-        world = observation_in_world(pose, obs, self.noise, self.robot_id)
+    def observe(self, pose: Pose2D, obs: TargetObservation, angular_radps: float = 0.0) -> WorldObservation | None:
+        """Fuse this robot's own observation (taken at ``pose`` while turning at
+        ``angular_radps``); returns it in the world frame."""
+        world = observation_in_world(pose, obs, self.noise, self.robot_id, angular_radps)
         if world is None:
             return None
         if self.filter.update(world):

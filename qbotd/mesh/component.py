@@ -130,7 +130,8 @@ class FleetComponent:
             return
         self._last_perception = daemon.latest
         if daemon.odometry is not None and self.knowledge is not None:
-            self.knowledge.observe(daemon.odometry.pose, daemon.latest.perception.target)
+            odom = daemon.odometry
+            self.knowledge.observe(odom.pose, daemon.latest.perception.target, odom.angular_radps)
 
     # -- outputs ------------------------------------------------------------------------------
     def _local_state(self) -> LocalState | None:

@@ -28,6 +28,7 @@ import msgspec
 import numpy as np
 
 from qbotd.behaviors.encircle import spacing_errors_rad
+from qbotd.behaviors.formation import offsets
 from qbotd.behaviors.fleet_modes import FleetController, FleetInputs, FleetKind, FleetSettings
 from qbotd.camera_model import CameraIntrinsics, CameraMount
 from qbotd.drivers.contracts import DriverLimits
@@ -111,12 +112,13 @@ class SimResult:
     barrier_active_fraction: float = 0.0
     infeasible_steps: int = 0
     formation_error_rms_m: float = math.nan
+    modes: dict[str, str] = field(default_factory=dict)
+    """Each robot's mode at the end (daemon-based runs)."""
     spacing_trace: list[tuple[float, int, float]] = field(default_factory=list)
     """(t_s, robots alive, max spacing error deg) at every sample: for the kill/rejoin checks."""
 
     def as_dict(self) -> dict[str, object]:
-        d = {f: getattr(self, f) for f in self.__dataclass_fields__ if f != "spacing_trace"}
-        return d
+        return {f: getattr(self, f) for f in self.__dataclass_fields__ if f != "spacing_trace"}
 
 
 def start_poses(n: int, seed: int, room_half_m: float = 2.5, target: tuple[float, float] = (0.0, 0.0)) -> list[Pose2D]:
@@ -259,7 +261,8 @@ class FleetSim:
         scene = self.world.scene(for_robot=name)
         obs = agent.observe(scene, self.world.camera_pose(name, self.mount), t)
         agent.last_obs = obs
-        agent.knowledge.observe(self.world.odometry(name).pose, obs)
+        odom = self.world.odometry(name)
+        agent.knowledge.observe(odom.pose, obs, odom.angular_radps)
 
     def _on_control(self, t: float, name: str, _: bytes) -> None:
         self._push(t + 1.0 / self.opts.control_hz, "control", name)
@@ -346,6 +349,14 @@ class FleetSim:
                 0.0 if math.isnan(r.spacing_error_max_deg) else r.spacing_error_max_deg,
                 math.degrees(max(spacing, default=0.0)),
             )
+        if self.opts.behavior == "formation" and alive:
+            fp = self.settings.formation
+            slots = offsets(fp.shape, len(alive), fp.spacing_m)
+            ids = sorted(alive)
+            self._formation_sq += [
+                (poses[rid].x_m - tgt.x_m - slots[k][0]) ** 2 + (poses[rid].y_m - tgt.y_m - slots[k][1]) ** 2
+                for k, rid in enumerate(ids)
+            ]
         for n in alive:
             est = self.agents[n].knowledge.estimate(t)
             if est is not None:
@@ -357,6 +368,8 @@ class FleetSim:
         r.realtime_factor = self.opts.duration_s / wall if wall > 0 else math.inf
         if self._radius_sq:
             r.radius_error_rms_m = math.sqrt(sum(self._radius_sq) / len(self._radius_sq))
+        if self._formation_sq:
+            r.formation_error_rms_m = math.sqrt(sum(self._formation_sq) / len(self._formation_sq))
         if self._est_sq:
             r.target_estimate_error_rms_m = math.sqrt(sum(self._est_sq) / len(self._est_sq))
         kinds = dict(self.world.counters)

@@ -1,0 +1,100 @@
+"""The fleet in simulation: encirclement, re-spacing when a robot is lost and returns, no
+collisions with 10 robots, the daemon engine and the CLI's JSON."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from qbotd.behaviors.encircle import EncircleParams
+from qbotd.behaviors.fleet_modes import FleetSettings
+from qbotd.config.fleet import load_fleet_config
+from qbotd.sim.fleet import FleetSim, Kill, SimOptions, SimResult
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture
+def static_scenario(tmp_path: Path) -> str:
+    text = (REPO / "config/scenarios/demo.toml").read_text()
+    lines = [("motion = { kind = \"static\", x_m = 0.0, y_m = 0.0 }" if ln.startswith("motion") else ln) for ln in text.splitlines()]
+    path = tmp_path / "static.toml"
+    path.write_text("\n".join(lines))
+    return str(path)
+
+
+def _spacing_at(result: SimResult, t_s: float) -> tuple[int, float]:
+    """(robots alive, worst spacing error in degrees) at the sample nearest ``t_s``."""
+    t, n, err = min(result.spacing_trace, key=lambda row: abs(row[0] - t_s))
+    return n, err
+
+
+@pytest.mark.slow
+def test_encircles_a_still_target(static_scenario: str) -> None:
+    r = FleetSim(SimOptions(robots=3, duration_s=30, settle_s=15, scenario=static_scenario)).run()
+    assert r.radius_error_rms_m < 0.03
+    assert r.spacing_error_max_deg < 5.0
+    assert r.collisions == 0 and r.min_separation_m >= 0.45
+    assert r.target_estimate_error_rms_m < 0.05
+
+
+@pytest.mark.slow
+def test_respacing_when_a_robot_is_lost_and_returns(static_scenario: str) -> None:
+    kill = Kill("qbot3", 25.0, 45.0)
+    r = FleetSim(SimOptions(robots=3, duration_s=60, settle_s=0, scenario=static_scenario, kills=(kill,))).run()
+    n, err = _spacing_at(r, 24.0)
+    assert n == 3 and err < 5.0  # 120° before
+    n, err = _spacing_at(r, 25.0 + 10.0)
+    assert n == 2 and err < 10.0  # the two left re-spaced to 180° within 10 s
+    n, err = _spacing_at(r, 45.0 + 10.0)
+    assert n == 3 and err < 10.0  # and made room again within 10 s of its return
+    assert r.collisions == 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1])
+def test_ten_robots_do_not_collide(seed: int) -> None:
+    settings = replace(FleetSettings(), encircle=EncircleParams(radius_m=1.5))
+    r = FleetSim(SimOptions(robots=10, duration_s=20, settle_s=0, seed=seed), settings).run()
+    assert r.collisions == 0, r.collision_kinds
+    assert r.min_separation_m >= 0.45
+
+
+def test_messages_go_through_the_wire_format() -> None:
+    r = FleetSim(SimOptions(robots=3, duration_s=2, settle_s=0)).run()
+    assert r.messages == pytest.approx(3 * 2 * 20, abs=6)
+    assert r.mesh_dropped == 0
+
+
+@pytest.mark.slow
+def test_real_daemons_in_one_process_enter_encircle() -> None:
+    from qbotd.sim.daemons import run_daemons
+
+    r = run_daemons(SimOptions(robots=3, duration_s=12, settle_s=0), load_fleet_config())
+    assert r.modes == {"qbot1": "encircle", "qbot2": "encircle", "qbot3": "encircle"}
+    assert r.collisions == 0
+    assert math.isfinite(r.realtime_factor) and r.realtime_factor > 1.0
+
+
+def test_cli_json_has_the_metrics() -> None:
+    out = subprocess.run(
+        [sys.executable, "-m", "qbotd", "sim", "encircle", "--fast", "--duration", "4", "--settle", "2", "--json"],
+        capture_output=True, text=True, timeout=120, check=True,
+    )
+    data = json.loads(out.stdout)
+    for key in ("radius_error_rms_m", "spacing_error_max_deg", "min_separation_m", "collisions",
+                "target_estimate_error_rms_m", "realtime_factor", "settle_s"):
+        assert key in data
+    assert data["settle_s"] == 2.0 and data["collisions"] == 0
+
+
+def test_cli_rejects_bad_arguments() -> None:
+    out = subprocess.run([sys.executable, "-m", "qbotd", "sim", "encircle", "--fast", "--kill", "qbot9@3"],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "qbot9" in out.stderr and "Traceback" not in out.stderr
