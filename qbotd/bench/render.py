@@ -18,6 +18,7 @@ def register(sub: Any) -> None:
     p.add_argument("--frames", type=int, default=300, help="frames to render (default 300)")
     p.add_argument("--tilt-deg", type=float, default=0.0, help="camera tilt, degrees down (default 0, the config default)")
     p.add_argument("--noise", choices=("realistic", "ideal"), default="realistic", help="Kinect noise model (default realistic)")
+    p.add_argument("--floor-tile-m", type=float, default=0.0, help="floor checkerboard tile size, m (default 0: plain floor)")
     p.add_argument(
         "--vision-errors", action="store_true",
         help="also run the vision pipeline on rendered frames at 0.8-3.5 m and report its errors next to the geometric sensor's noise",
@@ -121,7 +122,9 @@ def run(args: argparse.Namespace) -> int:
     cv2.setNumThreads(1)
     intr = CameraIntrinsics()
     noise = KinectNoise.realistic() if args.noise == "realistic" else KinectNoise.ideal()
-    renderer = Renderer(intr, noise, seed=0)
+    if not (args.floor_tile_m >= 0 and math.isfinite(args.floor_tile_m)):
+        raise CliError(f"--floor-tile-m must be a finite number >= 0, got {args.floor_tile_m}", exit_code=2)
+    renderer = Renderer(intr, noise, seed=0, floor_tile_m=args.floor_tile_m)
     scene = bench_scene()
     tilt = math.radians(args.tilt_deg)
     # The robot turns on the spot and creeps forward: every frame is a new pose (no pose cache).
@@ -154,6 +157,7 @@ def run(args: argparse.Namespace) -> int:
         "height_px": intr.height_px,
         "noise": args.noise,
         "tilt_deg": args.tilt_deg,
+        "floor_tile_m": args.floor_tile_m,
         "median_ms": round(float(np.median(times)), 3),
         "p99_ms": round(_percentile(times, 0.99), 3),
         "mean_ms": round(float(np.mean(times)), 3),
@@ -169,7 +173,8 @@ def run(args: argparse.Namespace) -> int:
         print_json(result)
     else:
         m = result["machine"]
-        print(f"render {intr.width_px}x{intr.height_px} RGB-D, {args.noise} noise, tilt {args.tilt_deg:g} deg, {len(times)} frames, 1 thread")
+        tiles = f", floor tiles {args.floor_tile_m:g} m" if args.floor_tile_m > 0 else ""
+        print(f"render {intr.width_px}x{intr.height_px} RGB-D, {args.noise} noise, tilt {args.tilt_deg:g} deg{tiles}, {len(times)} frames, 1 thread")
         print(f"  median {result['median_ms']:.2f} ms   p99 {result['p99_ms']:.2f} ms   mean {result['mean_ms']:.2f} ms   (CPU time median {result['cpu_median_ms']:.2f} ms)")
         print(f"geometric sensor: observe {result['sensor_observe_median_us']:.0f} us, obstacles {result['sensor_obstacles_median_us']:.0f} us (median)")
         print(f"machine: {m['cpu']} ({m['nproc']} cpus), Python {m['python']}, load average {result['load_average']}")

@@ -279,7 +279,15 @@ class Renderer:
     work is numpy/OpenCV, so call it from a worker thread to keep an event loop free.
     """
 
-    def __init__(self, intrinsics: CameraIntrinsics, noise: KinectNoise | None = None, seed: int = 0) -> None:
+    def __init__(
+        self, intrinsics: CameraIntrinsics, noise: KinectNoise | None = None, seed: int = 0, *, floor_tile_m: float = 0.0
+    ) -> None:
+        """``floor_tile_m`` > 0 gives the floor a subtle checkerboard of tiles that size (±4 %
+        brightness), fixed in the world — it costs about 1 ms a frame (the floor is then no
+        longer the same in every pose); 0 = a plain floor."""
+        if floor_tile_m < 0 or not math.isfinite(floor_tile_m):
+            raise ValueError(f"floor_tile_m must be a finite number >= 0, got {floor_tile_m}")
+        self.floor_tile_m = floor_tile_m
         self.intrinsics = intrinsics
         self.noise = KinectNoise.realistic() if noise is None else noise
         self.seed = seed
@@ -337,6 +345,8 @@ class Renderer:
         rays = self._rays_for(camera)
         frame = self._frame(scene, camera)
         rgb = self._floor_image(scene, rays).copy()
+        if self.floor_tile_m > 0:
+            self._floor_tiles(scene, rays, frame, rgb)
         z = self._background_depth(scene, rays, frame, rgb)
         boxes = self._draw_objects(scene, rays, frame, z, rgb)
         depth = self._kinect_depth(z, boxes)
@@ -382,6 +392,22 @@ class Renderer:
         if self._labels is not None:
             self._labels[rays.floor_rows] = LABEL_FLOOR
         return img
+
+    def _floor_tiles(self, scene: Scene, rays: _Rays, frame: _Frame, rgb: U8) -> None:
+        """Darken every other floor tile by 8 % (world-fixed checkerboard of ``floor_tile_m``)."""
+        rows = np.nonzero(rays.floor_rows)[0]
+        if rows.size == 0:
+            return
+        r0 = int(rows[0])
+        t = rays.floor_t[r0:].astype(np.float64)  # (rows, 1) horizontal hit distance along the ray
+        f = rays.fwd if rays.fwd.shape[0] == 1 else rays.fwd[r0:]
+        inv = 1.0 / self.floor_tile_m
+        # world point of each floor pixel = camera + t·(dx, dy), with (dx, dy) the ray's world direction
+        gx = (frame.x_m + t * frame.cos_t * f) * inv - (t * (frame.sin_t * inv)) * rays.left
+        gy = (frame.y_m + t * frame.sin_t * f) * inv + (t * (frame.cos_t * inv)) * rays.left
+        odd = ((np.floor(gx) + np.floor(gy)) % 2.0).astype(np.uint8)
+        floor = _constant_rgb(scene.floor_color, float(shade_factor(scene.lighting, max(0.0, _light_vector(scene.lighting)[2]))) * 0.92)
+        cv2.copyTo(_constant_image((rgb.shape[0] - r0, rgb.shape[1], 3), floor), odd, rgb[r0:])
 
     def _background_depth(self, scene: Scene, rays: _Rays, frame: _Frame, rgb: U8 | None) -> F32:
         """Depth (float32 m, inf = nothing) of floor and walls; paints the walls into ``rgb``."""

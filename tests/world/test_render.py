@@ -319,3 +319,33 @@ def test_floor_and_walls_match_an_independent_ray_cast(tilt: float, scene: Scene
         if 0.5 <= expected <= 4.0:
             assert abs(int(depth[v, u]) - 1000 * expected) <= 0.5 + 1e-3
     assert (labels == LABEL_WALL).sum() > 1000
+
+
+def test_floor_tiles_are_fixed_in_the_world() -> None:
+    from qbotd.world.projection import camera_origin_world, optical_to_world, pixel_ray
+
+    scene = Scene()
+    plain = Renderer(INTR, KinectNoise.ideal()).render(scene, CameraPose(Pose2D()))[0]
+    light, dark = plain[470, 320].astype(int), None
+    for pose in (Pose2D(0.0, 0.0, 0.0), Pose2D(1.3, -0.4, 2.0)):
+        camera = CameraPose(pose, tilt_rad=0.15)
+        rgb = Renderer(INTR, KinectNoise.ideal(), floor_tile_m=0.5).render(scene, camera)[0]
+        o = camera_origin_world(camera)
+        rng = np.random.default_rng(4)
+        for u, v in zip(rng.integers(0, 640, 40), rng.integers(300, 480, 40)):
+            p = optical_to_world(camera, *pixel_ray(INTR, float(u), float(v)))
+            t = o[2] / (o[2] - p[2])  # ray hits z = 0
+            x, y = o[0] + t * (p[0] - o[0]), o[1] + t * (p[1] - o[1])
+            fx, fy = x / 0.5 - math.floor(x / 0.5), y / 0.5 - math.floor(y / 0.5)
+            if min(fx, 1 - fx, fy, 1 - fy) < 0.02:
+                continue  # too close to a tile edge to call
+            odd = (math.floor(x / 0.5) + math.floor(y / 0.5)) % 2 == 1
+            pix = rgb[v, u].astype(int)
+            if odd:
+                dark = pix if dark is None else dark
+                assert np.array_equal(pix, dark) and np.all(pix < light)
+            else:
+                assert np.array_equal(pix, light)
+    assert dark is not None and np.all(np.abs(dark - 0.92 * light) <= 1)
+    with pytest.raises(ValueError, match="floor_tile_m"):
+        Renderer(INTR, floor_tile_m=-1.0)
