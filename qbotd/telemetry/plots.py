@@ -279,7 +279,7 @@ def plot_encirclement(run: RunData, out_dir: Path) -> FigureInfo:
     for ax in (axes[0][0], axes[1][0]):
         ax.axhline(0.0, color="black", linewidth=0.6, gid="reference")
         ax.grid(True, alpha=0.3)
-        if ax.get_lines():
+        if ax.get_legend_handles_labels()[0]:
             ax.legend(loc="upper right", fontsize="small")
     return _save(fig, out_dir, "encirclement")
 
@@ -306,7 +306,7 @@ def plot_detection(run: RunData, out_dir: Path) -> FigureInfo:
             ax.step(t, rate, where="mid", label=rid)
     ax.set(title="Detection rate (1 s windows)", xlabel="time (s)", ylabel="fraction of frames", ylim=(-0.05, 1.05))
     ax.grid(True, alpha=0.3)
-    if ax.get_lines():
+    if ax.get_legend_handles_labels()[0]:
         ax.legend(loc="lower right")
     return _save(fig, out_dir, "detection")
 

@@ -127,7 +127,7 @@ def replay(
                 depth = _decode(decode_compressed_image(depth_msg.data).data, cv2.IMREAD_UNCHANGED)
             if depth is None or depth.dtype != np.uint16 or depth.shape != rgb.shape[:2]:
                 report.missing_depth += 1
-                depth = np.zeros(rgb.shape[:2], np.uint16)
+                depth = np.zeros((0, 0), np.uint16)  # size 0 = "no depth image" to the pipeline
             stamp = image.stamp_s
             try:
                 replayed = pipeline.process(RgbdFrame(rgb, depth, stamp, seq, intrinsics)).target
