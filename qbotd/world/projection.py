@@ -66,6 +66,16 @@ def camera_origin_world(camera: CameraPose) -> Vec3:
     return robot_to_world(camera.robot, camera.forward_m, 0.0, camera.height_m)
 
 
+def check_camera(camera: CameraPose) -> None:
+    """Raise ``ValueError`` for a camera pose no real camera can have (NaN/inf, tilt ≥ 90°):
+    a caller's bug, reported instead of rendering or observing garbage."""
+    values = (camera.robot.x_m, camera.robot.y_m, camera.robot.theta_rad, camera.height_m, camera.forward_m, camera.tilt_rad)
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError(f"camera pose must be finite, got {camera}")
+    if abs(camera.tilt_rad) >= math.pi / 2:
+        raise ValueError(f"camera tilt must be within ±90°, got {math.degrees(camera.tilt_rad):.1f}°")
+
+
 def project_point(intrinsics: CameraIntrinsics, x_opt: float, y_opt: float, z_opt: float) -> tuple[float, float] | None:
     """Pixel (u, v) of an optical-frame point, or None when it is not in front of the camera."""
     if z_opt <= 1e-9:

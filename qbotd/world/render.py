@@ -35,6 +35,7 @@ import numpy as np
 import numpy.typing as npt
 
 from qbotd.camera_model import CameraIntrinsics
+from qbotd.world.projection import check_camera
 from qbotd.world.scene import Box, CameraPose, Cylinder, Lighting, Rgb, Scene, Sphere
 
 F32 = npt.NDArray[np.float32]
@@ -333,6 +334,7 @@ class Renderer:
     def depth_m(self, scene: Scene, camera: CameraPose) -> F32:
         """Noise-free, unlimited z-depth in metres (inf = nothing), for ground truth and tests."""
         self._labels = None
+        check_camera(camera)
         rays = self._rays_for(camera)
         frame = self._frame(scene, camera)
         z = self._background_depth(scene, rays, frame, None)
@@ -342,6 +344,7 @@ class Renderer:
     # ---------------------------------------------------------------------------------- stages
 
     def _render(self, scene: Scene, camera: CameraPose, yaw_rate_radps: float) -> tuple[U8, U16]:
+        check_camera(camera)
         rays = self._rays_for(camera)
         frame = self._frame(scene, camera)
         rgb = self._floor_image(scene, rays).copy()
@@ -604,6 +607,8 @@ class Renderer:
         us: list[float] = []
         vs: list[float] = []
         behind = 0
+        if not all(math.isfinite(v) for corner in corners for v in corner):
+            return None  # an object with a NaN/inf coordinate cannot be drawn
         for wx, wy, wz in corners:
             f, lft = frame.to_level(wx, wy)
             up = wz - rays.height_m

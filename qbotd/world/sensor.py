@@ -24,7 +24,7 @@ from qbotd.camera_model import CameraIntrinsics, CameraMount, optical_to_robot
 from qbotd.geometry import Pose2D
 from qbotd.perception.observation import ObstacleReport, Perception, TargetObservation
 from qbotd.perception.settings import VisionSettings
-from qbotd.world.projection import pixel_ray, sphere_visibility
+from qbotd.world.projection import check_camera, pixel_ray, sphere_visibility
 from qbotd.world.scene import CameraPose, Scene, Sphere
 
 F64 = npt.NDArray[np.float64]
@@ -124,7 +124,9 @@ class GeometricSensor:
     # ------------------------------------------------------------------------------- target
 
     def observe(self, scene: Scene, camera: CameraPose, stamp_s: float) -> TargetObservation:
-        """The target as the vision pipeline would report it in a frame taken from ``camera``."""
+        """The target as the vision pipeline would report it in a frame taken from ``camera``
+        (``ValueError`` for a non-finite camera pose)."""
+        check_camera(camera)
         target = next((s for s in scene.spheres if s.is_target), None)
         if target is None:
             return TargetObservation.missing(stamp_s, "no target in the scene")
@@ -190,6 +192,7 @@ class GeometricSensor:
         their depth is within the Kinect's range and part of them lies between the floor margin
         and the maximum obstacle height.  ``nearest_m`` is their x ahead of the robot's centre,
         sectors are blocked by points within ``obstacle_sector_range_m`` of the robot's centre."""
+        check_camera(camera)
         s = self.vision
         nz = self.noise
         h = camera.height_m

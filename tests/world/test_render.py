@@ -349,3 +349,16 @@ def test_floor_tiles_are_fixed_in_the_world() -> None:
     assert dark is not None and np.all(np.abs(dark - 0.92 * light) <= 1)
     with pytest.raises(ValueError, match="floor_tile_m"):
         Renderer(INTR, floor_tile_m=-1.0)
+
+
+def test_bad_camera_is_a_clear_error_and_bad_objects_are_skipped() -> None:
+    renderer = Renderer(INTR, KinectNoise.ideal())
+    with pytest.raises(ValueError, match="camera pose must be finite"):
+        renderer.render(Scene(), CameraPose(Pose2D(math.nan, 0.0, 0.0)))
+    with pytest.raises(ValueError, match="tilt"):
+        renderer.render(Scene(), CameraPose(Pose2D(), tilt_rad=2.0))
+    broken = Sphere(math.nan, 0.0, 0.12, 0.12, YELLOW, is_target=True)
+    good = _ball(2.0, 0.0)
+    _, depth, labels = renderer.render_labels(Scene(spheres=(broken, good)), CameraPose(Pose2D()))
+    assert (labels == LABEL_SPHERE).sum() == 0 and (labels == LABEL_SPHERE + 1).sum() > 500
+    assert depth.dtype == np.uint16

@@ -177,3 +177,15 @@ def test_noise_validation() -> None:
         SensorNoise(centroid_sigma_px=-1)
     with pytest.raises(ValueError, match="miss_probability"):
         SensorNoise(miss_probability=2)
+
+
+def test_bad_camera_is_an_error_not_a_free_corridor() -> None:
+    sensor = _ideal()
+    scene = Scene(spheres=(_ball(2.0, 0.0),), room=RectRoom(-3, -3, 3, 3))
+    with pytest.raises(ValueError, match="finite"):
+        sensor.observe(scene, CameraPose(Pose2D(math.nan, 0.0, 0.0)), 0.0)
+    with pytest.raises(ValueError, match="finite"):
+        sensor.obstacles(scene, CameraPose(Pose2D(0.0, math.inf, 0.0)), 0.0)
+    # a ball with a NaN coordinate is simply not seen
+    broken = Scene(spheres=(Sphere(math.nan, 0.0, 0.12, 0.12, YELLOW, True),))
+    assert not sensor.observe(broken, CameraPose(Pose2D()), 0.0).detected
