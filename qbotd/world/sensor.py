@@ -24,7 +24,7 @@ from qbotd.camera_model import CameraIntrinsics, CameraMount, optical_to_robot
 from qbotd.geometry import Pose2D
 from qbotd.perception.observation import ObstacleReport, Perception, TargetObservation
 from qbotd.perception.settings import VisionSettings
-from qbotd.world.projection import check_camera, pixel_ray, sphere_visibility
+from qbotd.world.projection import check_camera, pixel_ray, project_world_sphere, sphere_visibility
 from qbotd.world.scene import CameraPose, Scene, Sphere
 
 F64 = npt.NDArray[np.float64]
@@ -239,6 +239,7 @@ class GeometricSensor:
         blocked = np.bincount(self._sector_of_ray[near], minlength=s.obstacle_sectors) > 0
         corridor_rays = np.abs(self._ray_tan) <= half_width
         valid = self._valid_share(h, e_lo, e_hi, first, first_lo, first_hi, first_wall, readable, wall_rho, wall_top)
+        valid = self._minus_target_box(valid, scene, camera, e_lo, e_hi)
         return ObstacleReport(
             stamp_s,
             nearest_m=nearest_m,
@@ -283,6 +284,26 @@ class GeometricSensor:
             behind = np.where(behind_ok, _overlap(np.maximum(e_top, e_lo), np.minimum(e_wall_top, e_hi), -np.inf, np.inf), 0.0)
         share: F64 = np.clip((floor + body + behind) / span, 0.0, 1.0)
         return share
+
+    def _minus_target_box(self, valid: F64, scene: Scene, camera: CameraPose, e_lo: float, e_hi: float) -> F64:
+        """Vision cuts the target's box (grown by 25 % a side) out of the depth before counting
+        readings; remove the same rows from the rays through it."""
+        target = next((sp for sp in scene.spheres if sp.is_target), None)
+        proj = None if target is None else project_world_sphere(self.intrinsics, camera, target)
+        if proj is None or not math.isfinite(proj.u_px):
+            return valid
+        intr = self.intrinsics
+        half = 1.5 * proj.radius_px
+        cols = intr.cx_px - self._ray_tan * intr.fx_px
+        inside = np.abs(cols - proj.u_px) <= half
+        if not inside.any():
+            return valid
+        # elevation (up positive) of the box's top and bottom rows
+        e_top = -math.atan((proj.v_px - half - intr.cy_px) / intr.fy_px) - camera.tilt_rad
+        e_bot = -math.atan((proj.v_px + half - intr.cy_px) / intr.fy_px) - camera.tilt_rad
+        cut = max(0.0, min(e_top, e_hi) - max(e_bot, e_lo)) / (e_hi - e_lo)
+        out: F64 = np.where(inside, np.maximum(0.0, valid - cut), valid)
+        return out
 
     def _planar_hits(self, scene: Scene, camera: CameraPose) -> tuple[F64, F64, F64, npt.NDArray[np.bool_]]:
         """Horizontal distance from the camera along every ray to every obstacle (M × R, inf =

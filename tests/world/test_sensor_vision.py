@@ -122,5 +122,4 @@ def test_obstacle_model_reports_like_the_depth_detector(name: str, tilt: float) 
         assert math.isinf(model.nearest_m)
     else:
         assert abs(model.nearest_m - seen.nearest_m) < 0.05
-    if name != "target is no obstacle":  # vision also cuts the target's box out of its count
-        assert abs(model.valid_fraction - seen.valid_fraction) < 0.15
+    assert abs(model.valid_fraction - seen.valid_fraction) < 0.15
