@@ -10,13 +10,19 @@ signal, 1 a task crashed (systemd restarts it), 2 bad config or arguments.
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from qbotd.cli.common import CliError, add_config_options, robot_config_from_args
 
 if TYPE_CHECKING:
     from qbotd.config.robot import RobotConfig
+    from qbotd.daemon.app import Component
+    from qbotd.daemon.machine import ModeSpec
     from qbotd.telemetry.sink import TelemetrySink
+
+
+SWITCH_INTERVAL_S = 0.0005
 
 
 def register(sub: Any) -> None:
@@ -35,21 +41,44 @@ def register(sub: Any) -> None:
     p.add_argument("--world", metavar="ENDPOINT", help="override fake.world_endpoint, e.g. tcp://127.0.0.1:5600")
     p.add_argument("--log-level", choices=["debug", "info", "warning", "error"], help="override robot.log_level")
     add_sink_options(p)
+    add_extension_options(p)
     p.set_defaults(handler=run_command)
 
 
 def add_sink_options(parser: argparse.ArgumentParser) -> None:
-    """Telemetry flags (``--record``, ``--foxglove``); the telemetry area adds them here."""
+    """Telemetry flags: ``--record``, ``--foxglove`` (see ``qbotd.telemetry.build``)."""
+    from qbotd.telemetry.build import add_telemetry_arguments
+
+    add_telemetry_arguments(parser)
 
 
 def build_sink(args: argparse.Namespace, config: RobotConfig) -> TelemetrySink:
-    """The telemetry sink for this run, from the flags :func:`add_sink_options` added.
+    """The telemetry sink for this run (NullSink without ``--record``/``--foxglove``)."""
+    from qbotd.telemetry.build import sink_from_args
 
-    The telemetry area extends this (MCAP ``--record DIR``, live ``--foxglove HOST:PORT``).
-    """
-    from qbotd.telemetry.sink import NullSink
+    return sink_from_args(args, robot_id=config.robot.id, metadata={"driver": config.robot.driver})
 
-    return NullSink()
+
+def add_extension_options(parser: argparse.ArgumentParser) -> None:
+    """Fleet flags: ``--fleet FILE`` joins the mesh (``--fleet-mode`` enters a fleet mode)."""
+    group = parser.add_argument_group("fleet")
+    group.add_argument("--fleet", type=Path, default=None, metavar="FILE", help="fleet.toml: join the fleet mesh (keys from mesh.keys_dir)")
+    group.add_argument("--fleet-mode", choices=["encircle", "formation"], default="", help="enter this fleet mode once startup passed and a shared estimate exists")
+
+
+def build_extensions(args: argparse.Namespace, config: RobotConfig) -> tuple[list[Component], list[ModeSpec]]:
+    """Components and extra modes for the Daemon (the fleet mesh when ``--fleet`` is given)."""
+    if args.fleet is None:
+        if args.fleet_mode:
+            raise CliError("--fleet-mode needs --fleet FILE", exit_code=2)
+        return [], []
+    from qbotd.config.fleet import load_fleet_config
+    from qbotd.mesh.component import fleet_extension
+    from qbotd.mesh.keys import resolve_keys_dir
+
+    fleet = load_fleet_config(args.fleet)
+    component, specs = fleet_extension(fleet, resolve_keys_dir(args.fleet, fleet), auto_mode=args.fleet_mode)
+    return [component], specs
 
 
 def overrides_from_args(args: argparse.Namespace) -> list[tuple[str, Any]]:
@@ -72,16 +101,25 @@ def run_command(args: argparse.Namespace) -> int:
     from qbotd.logsetup import configure
 
     configure(config.robot.id, config.robot.log_level)
+    components, modes = build_extensions(args, config)
     sink = build_sink(args, config)
     import asyncio
+    import sys
+
+    # A worker thread running Python bytecode holds the GIL for up to the switch interval
+    # (5 ms by default) before the event loop may run; 0.5 ms keeps that out of the control
+    # loop's jitter and the frame-to-command latency.
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
 
     try:
-        return asyncio.run(_main(config, sink))
+        return asyncio.run(_main(config, sink, components, modes))
     finally:
         sink.close()
 
 
-async def _main(config: RobotConfig, sink: TelemetrySink) -> int:
+async def _main(
+    config: RobotConfig, sink: TelemetrySink, components: list[Component], modes: list[ModeSpec]
+) -> int:
     import asyncio
     import signal
 
@@ -98,7 +136,7 @@ async def _main(config: RobotConfig, sink: TelemetrySink) -> int:
         driver = create_driver(config)
     except DriverRegistryError as exc:
         raise CliError(str(exc), exit_code=2) from None
-    daemon = Daemon(config, driver, sink=sink)
+    daemon = Daemon(config, driver, sink=sink, components=components, modes=modes)
     daemon.on_ready.append(lambda mode: notifier.ready(f"{config.robot.id}: {mode}"))
     daemon.on_mode.append(
         lambda mode, previous, cause: notifier.status(f"{config.robot.id}: {mode} ({cause})")

@@ -476,7 +476,8 @@ class Daemon:
         camera = self.driver.camera
         assert camera is not None and self.machine is not None
         loop = asyncio.get_running_loop()
-        frame_timeout = self.config.camera.frame_timeout_s
+        # Never shorter than two frame periods: a slow camera is not a stalled one.
+        frame_timeout = max(self.config.camera.frame_timeout_s, 2.0 / self.config.camera.rate_hz)
         # The first frame may take longer (device start-up, renderer warm-up): startup's own limit.
         timeout = max(frame_timeout, self.config.modes.startup_frame_timeout_s)
         while True:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import json
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -97,9 +98,7 @@ def short_tmp() -> Iterator[Path]:
     path = Path("/tmp") / f"qbotd-test-{uuid.uuid4().hex[:8]}"
     path.mkdir()
     yield path
-    for child in path.iterdir():
-        child.unlink()
-    path.rmdir()
+    shutil.rmtree(path, ignore_errors=True)
 
 
 @pytest.mark.slow
@@ -232,3 +231,60 @@ def test_run_rejects_bad_config_in_one_line(short_tmp: Path) -> None:
     assert out.returncode == 2 and "unknown driver 'warp'" in out.stderr
     out = qbotd("drive", "--linear", "nan", "--socket", str(short_tmp / "x.sock"))
     assert out.returncode == 2 and "finite" in out.stderr
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+@pytest.mark.slow
+def test_fleet_extension_and_recording_through_qbotd_run(short_tmp: Path) -> None:
+    """Two ``qbotd run --fleet`` daemons in one world see each other (the component API end to
+    end), and ``--record`` writes the daemon's telemetry to MCAP."""
+    from mcap.reader import make_reader
+
+    fleet = short_tmp / "fleet.toml"
+    robots = "".join(
+        f'[[robots]]\nid = "{rid}"\npub = "tcp://127.0.0.1:{free_port()}"\nrouter = "tcp://127.0.0.1:{free_port()}"\n'
+        for rid in ("qbot1", "qbot2")
+    )
+    fleet.write_text(f'[mesh]\nsecurity = "plain"\n\n{robots}')
+    world = subprocess.Popen(
+        [PYTHON, "-m", "qbotd", "world", "--scenario", "demo", "--bind", "tcp://127.0.0.1:0", "--json"],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+    )
+    procs: list[subprocess.Popen[bytes]] = []
+    try:
+        assert world.stdout is not None
+        endpoint = json.loads(world.stdout.readline())["endpoint"]
+        record = short_tmp / "rec"
+        record.mkdir()
+        for rid in ("qbot1", "qbot2"):
+            extra = ["--record", str(record)] if rid == "qbot1" else []
+            procs.append(start_run(
+                short_tmp / f"{rid}.sock", "--robot-id", rid, "--world", endpoint, "--fleet", str(fleet), *extra,
+                log=short_tmp / f"{rid}.log",
+            ))
+        st = wait_status(short_tmp / "qbot1.sock", lambda s: any(p.get("id") == "qbot2" for p in s["peers"]), 30)
+        assert "encircle" in st["modes"] and "formation" in st["modes"]
+        fleet_reply = subprocess.run(
+            [PYTHON, "-c", f"import json; from qbotd.daemon.control_socket import request; print(json.dumps(request(__import__('pathlib').Path('{short_tmp / 'qbot1.sock'}'), {{'cmd': 'fleet'}})))"],
+            capture_output=True, text=True, cwd=REPO, timeout=20,
+        )
+        assert json.loads(fleet_reply.stdout)["ok"] is True
+        for proc in procs:
+            proc.send_signal(signal.SIGTERM)
+        assert [proc.wait(10) for proc in procs] == [0, 0]
+    finally:
+        for proc in procs:
+            stop_process(proc)
+        world.send_signal(signal.SIGTERM)
+        world.wait(10)
+    files = list(record.glob("qbot1-*.mcap"))
+    assert len(files) == 1
+    with files[0].open("rb") as fh:
+        topics = {channel.topic for _, channel, _ in make_reader(fh).iter_messages()}
+    assert {"/qbot1/mode", "/qbot1/wheel_cmd", "/qbot1/pose", "/qbot1/target"} <= topics
