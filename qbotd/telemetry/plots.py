@@ -149,7 +149,10 @@ def _figure(rows: int, cols: int = 1, height: float = 3.0) -> tuple[Any, Any]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(rows, cols, figsize=(9, max(3.0, height * rows)), squeeze=False, constrained_layout=True)
+    fig, axes = plt.subplots(rows, cols, figsize=(9, max(3.0, height * rows)), squeeze=False)
+    # fixed margins: constrained layout costs more than the drawing itself
+    fig.subplots_adjust(left=0.09, right=0.86 if cols == 1 else 0.97, top=1 - 0.35 / max(3.0, height * rows),
+                        bottom=0.6 / max(3.0, height * rows), hspace=0.55, wspace=0.25)
     return fig, axes
 
 
