@@ -11,6 +11,7 @@ WebSocket server).  Everything dropped is counted in :meth:`ThreadedFoxgloveSink
 
 from __future__ import annotations
 
+import atexit
 import collections
 import threading
 import time
@@ -180,6 +181,7 @@ class ThreadedFoxgloveSink:
         if self._closed:
             return
         self._closed = True
+        atexit.unregister(self.close)
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=30.0)
@@ -201,6 +203,7 @@ class ThreadedFoxgloveSink:
     def _start(self) -> None:
         self._thread = threading.Thread(target=self._run, name=f"telemetry-{self._name}", daemon=True)
         self._thread.start()
+        atexit.register(self.close)  # a producer that forgets close() still gets a summary
 
     def _run(self) -> None:
         try:

@@ -44,3 +44,15 @@ def test_sigkill_leaves_a_readable_prefix(tmp_path: Path) -> None:
     assert [m.log_time_ns for m in poses] == [round(k * 0.01 * 1e9) for k in range(len(poses))]
     assert len(recording.json_on("/qbot1/mode")) >= 50
     assert recording.on("/qbot1/image")
+
+
+def test_forgotten_close_still_finishes_the_file_at_exit(tmp_path: Path) -> None:
+    path = tmp_path / "forgot.mcap"
+    code = (
+        "import sys; from pathlib import Path; from qbotd.telemetry.mcap_recorder import McapRecorder\n"
+        "rec = McapRecorder(Path(sys.argv[1]))\n"
+        "for i in range(100): rec.record('/qbot1/mode', i * 0.1, {'mode': str(i)})\n"
+    )
+    subprocess.run([sys.executable, "-c", code, str(path)], check=True, timeout=60)
+    recording = open_recording(path)
+    assert not recording.truncated and recording.message_counts["/qbot1/mode"] == 100
