@@ -50,8 +50,11 @@ _EXTRA_ALL = p.RequestExtra.HARDWARE_VERSION | p.RequestExtra.FIRMWARE_VERSION |
 _EXTRA_RETRY_S = 1.0
 
 
-class KobukiUnavailable(RuntimeError):
-    """The base did not answer at start-up (no device, wrong port, powered off)."""
+class KobukiUnavailable(ConnectionError):
+    """The base did not answer at start-up (no device, wrong port, powered off).
+
+    An ``OSError`` (``ConnectionError``), so callers that report device errors report this one.
+    """
 
 
 def battery_percent(voltage_v: float) -> float:
@@ -99,7 +102,7 @@ class KobukiBase:
         *,
         start_pose: Pose2D = Pose2D(),
         link_timeout_s: float = 0.1,
-        startup_timeout_s: float = 3.0,
+        startup_timeout_s: float = 2.0,
     ) -> None:
         self._limits = limits
         self._startup_timeout_s = startup_timeout_s
@@ -121,6 +124,7 @@ class KobukiBase:
         self._safety_stops = 0
         self._closed = False
         self.last_feedback: p.Feedback | None = None
+        self._first_sample = asyncio.Event()
         self._log = get_logger("qbot2.base")
 
     # ------------------------------------------------------------------ contract
@@ -130,13 +134,18 @@ class KobukiBase:
         return self._limits
 
     async def start(self) -> None:
-        """Open the port and wait for the first feedback; raises :class:`KobukiUnavailable`."""
+        """Open the port and wait for the first sensor packet; raises :class:`KobukiUnavailable`.
+
+        After it returns, odometry, battery and safety hold real readings.
+        """
         self._loop = asyncio.get_running_loop()
         await self._link.start()
-        if not await self._link.wait_up(self._startup_timeout_s):
+        try:
+            await asyncio.wait_for(self._first_sample.wait(), self._startup_timeout_s)
+        except TimeoutError:
             info = self._link.info
             await self._link.close()
-            detail = info.last_error or "no feedback bytes"
+            detail = info.last_error or ("bytes but no valid packet" if info.status is LinkStatus.UP else "no feedback bytes")
             raise KobukiUnavailable(
                 f"no Kobuki answered on {info.device or 'the serial port'} within "
                 f"{self._startup_timeout_s:g} s ({detail}); check the cable, the power switch and serial.device"
@@ -270,6 +279,7 @@ class KobukiBase:
             odom = self._odometry.update(fb.basic, fb.inertial, arrival_s)
             self._battery = battery_state(fb.basic)
             self._update_safety(safety_state(fb.basic, odom.stamp_s))
+            self._first_sample.set()
         self._send(arrival_s)
         self._request_extras(arrival_s)
 

@@ -45,8 +45,11 @@ INSTALL_HINT = (
 KINECT_WIDTH_PX, KINECT_HEIGHT_PX = 640, 480
 
 
-class KinectUnavailable(RuntimeError):
-    """The freenect module is not installed (the message says what to install)."""
+class KinectUnavailable(OSError):
+    """The freenect module (or libfreenect) is not installed; the message says what to install.
+
+    An ``OSError`` like a missing shared library, so ``qbotd run`` reports it in one line.
+    """
 
 
 class CameraFault(RuntimeError):
@@ -169,7 +172,7 @@ class KinectCamera:
         if thread is None:
             return
         self._stop.set()
-        await asyncio.to_thread(thread.join, 1.0)
+        await asyncio.to_thread(thread.join, 0.2)
         if not thread.is_alive() and self._freenect is not None:
             await asyncio.to_thread(self._freenect.sync_stop)
         self._status = "stopped"

@@ -20,15 +20,19 @@ Depth is therefore stored as raw 11-bit values converted from the given millimet
 first-order model of :mod:`qbotd.drivers.qbot2.depth`; Debian's fakenect (0.5.x) serves only
 11-bit depth (DEPTH_REGISTERED aborts it), and the Kinect driver converts back under fakenect.
 The synthetic frames are already registered, so what comes back is registered depth in mm
-(quantised: ≈ 3 mm at 1 m, 12 mm at 2 m, 49 mm at 4 m).  Debian's fakenect stops at the end of
-the recording (newer ones loop unless ``FAKENECT_LOOP=0``): a consumer then sees frames stop.
+(quantised: ≈ 3 mm at 1 m, 12 mm at 2 m, 49 mm at 4 m).
+
+End of a recording: Debian's fakenect (0.5.3) does not loop (newer ones do unless
+``FAKENECT_LOOP=0``); the sync API then blocks and a consumer sees frames stop — but a process
+that keeps running afterwards was seen to die of SIGSEGV inside libfreenect under heavy load.
+Make recordings longer than the run, and use a gap in ``times_s`` to make frames stop.
 """
 
 from __future__ import annotations
 
 import os
 import struct
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
@@ -87,18 +91,23 @@ def write_recording(
     frames: Iterable[FrameInput],
     *,
     rate_hz: float = 30.0,
+    times_s: Sequence[float] | None = None,
     start_time_s: float = 1_000_000.0,
     overwrite: bool = False,
 ) -> RecordingInfo:
     """Write ``frames`` (640×480 RGB uint8 + depth uint16 mm, 0 = none) as a fakenect recording.
 
     ``directory`` is created; an existing recording there (``INDEX.txt``) is an error unless
-    ``overwrite``.  Frames are spaced ``1/rate_hz`` s apart from ``start_time_s`` (playback speed).
-    Returns where and how much was written; raises ``ValueError`` on a frame of the wrong shape
-    (nothing is left half-written: INDEX.txt is written last).
+    ``overwrite``.  Frame i is stamped ``start_time_s + times_s[i]`` (seconds, increasing), by
+    default ``i / rate_hz``; playback reproduces the spacing, so a gap in ``times_s`` is a camera
+    that stops delivering for that long and then resumes.  Returns where and how much was
+    written; raises ``ValueError`` on a frame of the wrong shape or bad times (nothing is left
+    half-written: INDEX.txt is written last).
     """
     if not rate_hz > 0:
         raise ValueError(f"rate_hz must be > 0, got {rate_hz}")
+    if times_s is not None and any(b <= a for a, b in zip(times_s, times_s[1:])):
+        raise ValueError("times_s must be strictly increasing")
     path = Path(directory)
     path.mkdir(parents=True, exist_ok=True)
     index_path = path / "INDEX.txt"
@@ -114,7 +123,9 @@ def write_recording(
     for i, frame in enumerate(frames):
         rgb, depth = _split(frame)
         _check(i, rgb, depth)
-        t = start_time_s + i / rate_hz
+        if times_s is not None and i >= len(times_s):
+            raise ValueError(f"times_s has {len(times_s)} entries, but there are more frames")
+        t = start_time_s + (times_s[i] if times_s is not None else i / rate_hz)
         stamp = int(i * KINECT_TICKS_PER_S / rate_hz) & 0xFFFFFFFF
         raw = mm_to_raw(depth).astype("<u2")
         entries = (

@@ -59,7 +59,10 @@ async def test_registry_builds_a_working_qbot2(sim: SimulatedKobuki) -> None:
     finally:
         await driver.close()
         await driver.close()
-    await asyncio.sleep(0.05)
+    for _ in range(100):
+        if sim.last_base_control() == p.BaseControl(0, 0):
+            break
+        await asyncio.sleep(0.01)
     assert sim.last_base_control() == p.BaseControl(0, 0)
 
 

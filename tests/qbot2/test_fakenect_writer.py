@@ -93,3 +93,14 @@ def test_depth_model_matches_the_reference_formula() -> None:
     mm = np.array([0, 100, 800, 1500, 3000, 20000], dtype=np.uint16)
     assert raw_to_mm(mm_to_raw(mm)).tolist()[:1] == [0]
     assert mm_to_raw(mm).tolist()[1] == 2047 and mm_to_raw(mm).tolist()[-1] == 2047
+
+
+def test_explicit_times_make_gaps(tmp_path: Path) -> None:
+    write_recording(tmp_path, frames(3), times_s=[0.0, 0.1, 1.6], start_time_s=100.0)
+    depth_lines = [line for line in (tmp_path / "INDEX.txt").read_text().splitlines() if line[0] == "d"]
+    seconds = [float(NAME.match(line).group(2)) for line in depth_lines]  # type: ignore[union-attr]
+    assert seconds == pytest.approx([100.0, 100.1, 101.6])
+    with pytest.raises(ValueError, match="increasing"):
+        write_recording(tmp_path / "x", frames(2), times_s=[0.0, 0.0])
+    with pytest.raises(ValueError, match="more frames"):
+        write_recording(tmp_path / "y", frames(2), times_s=[0.0])
