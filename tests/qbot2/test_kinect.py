@@ -141,12 +141,14 @@ def test_kinect_driver_on_a_recording_detects_the_ball(tmp_path: Path, freenect_
 
 @needs_fakenect
 def test_frames_stopping_raise_camera_fault(tmp_path: Path, freenect_ok: None) -> None:
-    # Debian's fakenect stops at the end of the recording: the driver must notice within 0.5 s
-    write_recording(tmp_path / "rec", ball_frames(6))
+    # a 1.5 s gap in the recording: frames stop, the driver must notice within 0.5 s
+    times = [i / 30 for i in range(6)] + [1.7 + i / 30 for i in range(30)]
+    write_recording(tmp_path / "rec", ball_frames(len(times)), times_s=times)
     result = run_camera(tmp_path / "rec", "3", "until_fault")
     assert "no frame from the Kinect" in result["fault"]
     assert 0.45 <= result["fault_after_s"] < 2.0
     assert result["status"] == "streaming"  # the thread is still waiting, not crashed
+    assert result["seqs"] == [0, 1, 2]
 
 
 @needs_fakenect
