@@ -45,8 +45,10 @@ class TelemetrySink(Protocol):
         stamp_s: float,
         rgb: npt.NDArray[np.uint8],
         annotations: Sequence[Mapping[str, Any]] = (),
+        depth_mm: npt.NDArray[np.uint16] | None = None,
     ) -> None:
-        """A camera frame (H×W×3 RGB) with overlay annotations (points/circles in pixels)."""
+        """A camera frame (H×W×3 RGB) with overlay annotations (points/circles in pixels) and,
+        when given, its registered depth (H×W uint16 mm) so replay can re-run depth checks."""
 
     def close(self) -> None: ...
 
@@ -63,6 +65,7 @@ class NullSink:
         stamp_s: float,
         rgb: npt.NDArray[np.uint8],
         annotations: Sequence[Mapping[str, Any]] = (),
+        depth_mm: npt.NDArray[np.uint16] | None = None,
     ) -> None:
         return None
 

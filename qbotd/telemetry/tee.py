@@ -34,10 +34,7 @@ class TeeSink:
     ) -> None:
         for s in self.sinks:
             try:
-                if depth_mm is None:
-                    s.record_image(topic, stamp_s, rgb, annotations)
-                else:
-                    s.record_image(topic, stamp_s, rgb, annotations, depth_mm=depth_mm)  # type: ignore[call-arg]
+                s.record_image(topic, stamp_s, rgb, annotations, depth_mm=depth_mm)
             except Exception:  # noqa: BLE001,S112
                 continue
 

@@ -173,5 +173,5 @@ class FleetWorkload:
         out.record(sink.topic(rid, sink.TARGET), t, asdict(obs))
         out.record(sink.topic(rid, sink.OBSTACLES), t, {"stamp_s": t, "nearest_m": math.inf, "nearest_bearing_rad": 0.0, "sector_bearings_rad": [0.4, 0.0, -0.4], "sectors_free": [True, True, True], "sector_range_m": 1.0, "valid_fraction": 0.97})
         if images:
-            out.record_image(sink.topic(rid, sink.IMAGE), t, rgb, target_annotations(obs), depth_mm=depth)  # type: ignore[call-arg]
+            out.record_image(sink.topic(rid, sink.IMAGE), t, rgb, target_annotations(obs), depth_mm=depth)
         return obs
