@@ -203,3 +203,14 @@ async def test_missing_device_is_a_clear_error() -> None:
     b = KobukiBase("/dev/does-not-exist-kobuki", LIMITS, startup_timeout_s=0.3)
     with pytest.raises(KobukiUnavailable, match="does-not-exist-kobuki"):
         await b.start()
+
+
+async def test_wheel_speeds_and_raw_commands_reach_the_base(base: KobukiBase, sim: SimulatedKobuki) -> None:
+    for _ in range(60):
+        await base.set_wheel_speeds(0.1, 0.2)  # v = 0.15, ω = 0.1/0.23
+        await asyncio.sleep(0.02)
+    assert sim.last_base_control() == p.BaseControl(*p.velocity_to_speed_radius(0.15, 0.1 / 0.23, 0.23))
+    assert base.send(p.sound_sequence(p.SoundSequence.BUTTON), p.gp_output(p.GpOutput.LED1_GREEN))
+    await wait_until(lambda: any(isinstance(c.command, p.GpOutputCommand) for c in sim.commands))
+    kinds = {type(c.command) for c in sim.commands}
+    assert p.SoundSequenceCommand in kinds and p.RequestExtraCommand in kinds
