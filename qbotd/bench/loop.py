@@ -37,6 +37,10 @@ def register(sub: Any) -> None:
     p.add_argument("--duration", type=float, default=15.0, help="seconds to measure the running daemon (default 15)")
     p.add_argument("--starts", type=int, default=3, help="how many start-to-READY measurements (default 3)")
     p.add_argument("--scenario", default="single", help="fake world scenario (default single)")
+    p.add_argument(
+        "--rt-priority", type=int, default=0, metavar="N",
+        help="run the daemons SCHED_FIFO at priority N like the systemd unit (needs CAP_SYS_NICE; 0 = normal)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(handler=bench_loop)
 
@@ -51,7 +55,7 @@ def _vm_kib(pid: int, key: str) -> float:
 class _Run:
     """One ``qbotd run`` subprocess with its notify socket and control socket."""
 
-    def __init__(self, workdir: Path, index: int, scenario: str) -> None:
+    def __init__(self, workdir: Path, index: int, scenario: str, rt_priority: int = 0) -> None:
         self.notify_path = workdir / f"notify{index}"
         self.sock_path = workdir / f"q{index}.sock"
         self.notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
@@ -64,6 +68,7 @@ class _Run:
             env=env,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
+            preexec_fn=(lambda: os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))) if rt_priority else None,
         )
 
     def wait_ready(self, timeout_s: float = 30.0) -> float:
@@ -102,19 +107,19 @@ class _Run:
         self.notify.close()
 
 
-def measure(duration_s: float, starts: int, scenario: str) -> dict[str, Any]:
+def measure(duration_s: float, starts: int, scenario: str, rt_priority: int = 0) -> dict[str, Any]:
     ready: list[float] = []
     stops: list[float] = []
     with tempfile.TemporaryDirectory(prefix="qbotd-bench-", dir="/tmp") as tmp:
         workdir = Path(tmp)
         for i in range(max(1, starts) - 1):
-            run = _Run(workdir, i, scenario)
+            run = _Run(workdir, i, scenario, rt_priority)
             try:
                 ready.append(run.wait_ready())
                 stops.append(run.stop())
             finally:
                 run.kill()
-        run = _Run(workdir, starts, scenario)
+        run = _Run(workdir, starts, scenario, rt_priority)
         try:
             ready.append(run.wait_ready())
             time.sleep(duration_s)
@@ -145,6 +150,9 @@ def measure(duration_s: float, starts: int, scenario: str) -> dict[str, Any]:
         "sigterm_exit_s_max": max(stops),
         "mode_at_end": status["mode"],
         "duration_s": duration_s,
+        "scheduling": f"SCHED_FIFO {rt_priority}" if rt_priority else "SCHED_OTHER",
+        "vision_ms_p99": camera["vision_ms_p99"],
+        "frame_to_perception_ms_p99": camera["vision_latency_ms_p99"],
         "targets": TARGETS,
         "machine": {"nproc": os.cpu_count(), "cpu": _cpu_model(), "loadavg_1m": os.getloadavg()[0]},
     }
@@ -166,8 +174,10 @@ def bench_loop(args: argparse.Namespace) -> int:
     if args.duration <= 0 or args.starts < 1:
         raise CliError("bench loop: --duration must be > 0 and --starts >= 1", exit_code=2)
     try:
-        result = measure(args.duration, args.starts, args.scenario)
-    except (RuntimeError, OSError, subprocess.TimeoutExpired) as exc:
+        result = measure(args.duration, args.starts, args.scenario, args.rt_priority)
+    except subprocess.SubprocessError as exc:
+        raise CliError(f"bench loop: cannot start the daemon (--rt-priority needs CAP_SYS_NICE): {exc}") from None
+    except (RuntimeError, OSError) as exc:
         raise CliError(f"bench loop: {exc}") from None
     if args.json:
         print_json(result)
@@ -184,6 +194,10 @@ def bench_loop(args: argparse.Namespace) -> int:
     print(
         f"loop {result['loop_rate_hz']:.1f} Hz, {result['deadline_misses']} deadline misses in {result['periodic_ticks']} ticks; "
         f"vision {result['vision_rate_hz']:.1f} Hz, {result['dropped_frames']} dropped frames"
+    )
+    print(
+        f"frame → perception p99 {result['frame_to_perception_ms_p99']:.2f} ms (pipeline p99 {result['vision_ms_p99']:.2f} ms); "
+        f"scheduling {result['scheduling']}"
     )
     print(json.dumps(result["machine"]))
     return 0

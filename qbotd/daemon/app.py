@@ -129,6 +129,9 @@ class _Counters:
     safety_events: int = 0
     recalibrations: int = 0
     vision_ms: deque[float] = field(default_factory=lambda: deque(maxlen=500))
+    """Pipeline processing time per frame (its own measure), ms."""
+    vision_latency_s: deque[float] = field(default_factory=lambda: deque(maxlen=3000))
+    """Frame received → perception ready on the loop (queueing + processing + GIL waits), s."""
 
 
 class Daemon:
@@ -541,6 +544,7 @@ class Daemon:
             done = loop.time()
             self.counters.processed += 1
             self.counters.vision_ms.append(perception.target.processing_ms)
+            self.counters.vision_latency_s.append(done - captured.arrival_s)
             self.perceptions.put(_Processed(perception, captured.arrival_s, done))
             self.loop.wake()
             self._record_perception(perception, captured.frame, done)
@@ -712,6 +716,8 @@ class Daemon:
             "stalled": self.camera_stalled,
             "processed": self.counters.processed,
             "vision_ms_p50": percentile(self.counters.vision_ms, 50),
+            "vision_ms_p99": percentile(self.counters.vision_ms, 99),
+            "vision_latency_ms_p99": percentile(self.counters.vision_latency_s, 99) * 1000.0,
             "perceptions_dropped": self.perceptions.dropped,
         }
         result: dict[str, Any] = {
