@@ -18,7 +18,7 @@ class ControlSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, k
     """Turn-in-place gain (seed eq. 3–4): wheel speed per unit of normalised bearing, m/s."""
     k_omega: NonNegative = 2.0
     """Pursuit heading gain K_ω, 1/s (ω = −K_ω atan(ξx/f))."""
-    k_v: NonNegative = 0.8
+    k_v: NonNegative = 1.2
     """Pursuit speed gain K_v, 1/s (v = K_v (d − d_goal))."""
     standoff_m: Annotated[float, msgspec.Meta(ge=0.3, le=4.0)] = 0.8
     max_linear_mps: Annotated[float, msgspec.Meta(gt=0.0, le=0.7)] = 0.5
@@ -40,3 +40,5 @@ class ControlSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, k
     pursuit_max_reverse_mps: Annotated[float, msgspec.Meta(ge=0.0, le=0.7)] = 0.0
     """Pursuit may back away from a target closer than the stand-off at up to this speed, m/s
     (0 = never reverse: v = K_v (d − d_goal) clamped at zero)."""
+    pursuit_rate_filter: Annotated[float, msgspec.Meta(gt=0.0, le=1.0)] = 0.3
+    """Weight of each new range-rate sample in the pursuit feed-forward's low-pass filter."""

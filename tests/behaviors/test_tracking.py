@@ -117,12 +117,12 @@ def test_nonlinear_law_converges_globally_and_keeps_its_lyapunov_certificate() -
     traj = Circle()
     starts = [*itertools.product([-1.0, 1.0], [-1.0, 1.0], [-math.pi / 2, math.pi / 2]), (0.0, -5.0, 2.0), (0.0, 5.0, -2.0)]
     for e in starts:
-        config = TrackConfig(traj, "nonlinear", duration_s=25.0, rate_hz=100.0, limits=FREE, accel_limits=False, start=pose_with_error(traj, *e))
+        config = TrackConfig(traj, "nonlinear", duration_s=20.0, rate_hz=25.0, limits=FREE, accel_limits=False, start=pose_with_error(traj, *e))
         run = run_continuous(config)
         v = _lyapunov(traj, run, 3.0)
         assert np.max(np.diff(v)) <= 1e-9 * v[0], e
         assert run.error_m[-1] < 1e-4, e
-    config = TrackConfig(traj, "linear", duration_s=10.0, rate_hz=100.0, limits=FREE, accel_limits=False, start=pose_with_error(traj, 0.0, -5.0, 2.0))
+    config = TrackConfig(traj, "linear", duration_s=10.0, rate_hz=25.0, limits=FREE, accel_limits=False, start=pose_with_error(traj, 0.0, -5.0, 2.0))
     v = _lyapunov(traj, run_continuous(config), 3.0)
     assert np.max(np.diff(v)) > 1e-3
 

@@ -1,0 +1,338 @@
+"""Vision-based pursuit to a stand-off distance (Freda & Oriolo, seed eq. 1–2), obstacle-aware.
+
+Per camera observation of the target (bearing β = −atan(ξx/f), range d):
+
+* heading:  ω = K_ω·β  (= −K_ω atan(ξx/f), seed eq. 1).  (A bearing-rate feed-forward was tried
+  and dropped: with 40 ms of vision latency it destabilised the loop);
+* speed:    v = v_ff + K_v (d − d_goal), clamped to [−v_rev, v_max]; never forward because of the
+  error term once d < d_goal, so the robot does not drive into the target.  v_ff is the target's
+  own speed along the line of sight, estimated per frame as ḋ + v̄ cos β (ḋ the range rate
+  between frames, v̄ the robot's mean forward speed over the same interval — odometry when the
+  caller passes it, else the commands) and low-pass filtered.  Without it a target that runs away at speed s would be
+  followed at d_goal + s/K_v, outside any useful tolerance.  With ``max_reverse_mps`` = 0 (the
+  default, the seed's law) v_ff ≥ 0 and v ≥ 0: the robot never backs up, so it cannot hold the
+  stand-off against a target that comes at it; with v_rev > 0 it backs away at up to v_rev;
+* turning has priority at the wheels: v ≤ v_max_wheel − |ω| b/2, so the target stays in view;
+* obstacles (``ObstacleReport``): forward speed scales linearly from 1 at ``obstacle_slow_m`` to
+  0 at ``obstacle_stop_m``; when the sector toward the target is blocked inside the slow-down range,
+  the robot steers toward the free sector nearest the target's bearing instead; with no free sector
+  it only turns.  A sector counts only if the robot's whole width fits through it.  Depth that is
+  mostly missing (``valid_fraction`` < ``min_valid_fraction``) stops
+  forward motion: unsure means do not drive.  An obstacle at the target's own range and bearing is
+  the target itself and is ignored.  The nearest corridor obstacle point is remembered
+  (:class:`ObstacleMemory`, moved with the robot's motion, so it survives the Kinect's < 0.5 m blind
+  zone) and passed on one side, chosen once and kept until the point is behind: the heading keeps
+  it at least the robot's half-width + ``side_margin_m`` off the path, and forward speed is scaled
+  by cos(heading) so the robot turns before it drives.
+* target not seen: the last command is held for ``coast_s`` (single dropped frames), then the robot
+  turns in place toward the side it was last seen at ``search_rate_radps``.  Range missing (no
+  depth): the range is predicted from the last reading for ``range_hold_s``, then v = 0.
+
+All state is time-stamped by the observations (``stamp_s``), so calling :meth:`PursuitLaw.step` at
+the control rate with a latest-value observation does not double-count a frame.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+from qbotd.behaviors.commands import STOP, VelocityCommand
+from qbotd.behaviors.diffdrive import limit_command, max_linear_for_turn
+from qbotd.behaviors.settings import ControlSettings
+from qbotd.drivers.contracts import DriverLimits
+from qbotd.perception.observation import ObstacleReport, TargetObservation
+
+
+@dataclass(frozen=True, slots=True)
+class PursuitGains:
+    """Gains and set-points of the pursuit law (SI units)."""
+
+    k_omega: float = 2.0
+    k_v: float = 1.2
+    standoff_m: float = 0.8
+    max_linear_mps: float = 0.5
+    obstacle_stop_m: float = 0.35
+    obstacle_slow_m: float = 0.9
+    search_rate_radps: float = 0.6
+    feedforward: bool = True
+    rate_filter: float = 0.3
+    """Weight of a new range-rate sample in its low-pass filter (0–1]."""
+    coast_s: float = 0.25
+    range_hold_s: float = 1.0
+    min_valid_fraction: float = 0.0
+    """Stop forward motion when fewer depth pixels than this share read (a blinded camera).  Off
+    by default: open space above the floor already reads ≈ 0.5, and a close ball reads < 0.1 in
+    the geometric sensor, so any fixed threshold would stop the follower at the stand-off."""
+    side_margin_m: float = 0.08
+    """Clearance kept beside the robot's radius when passing an obstacle, m."""
+    max_reverse_mps: float = 0.0
+    """Largest backing-away speed when the target comes closer than the stand-off (0 = never
+    reverse: v is clamped at zero, the seed-faithful law)."""
+
+    def __post_init__(self) -> None:
+        for name in ("k_omega", "k_v", "standoff_m", "max_linear_mps", "search_rate_radps", "coast_s", "range_hold_s", "max_reverse_mps"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value}")
+        if not (0.0 < self.rate_filter <= 1.0):
+            raise ValueError(f"rate_filter must be in (0, 1], got {self.rate_filter}")
+        if not (0.0 <= self.obstacle_stop_m <= self.obstacle_slow_m):
+            raise ValueError(
+                f"obstacle_stop_m must be in [0, obstacle_slow_m = {self.obstacle_slow_m}], got {self.obstacle_stop_m}"
+            )
+
+    @classmethod
+    def from_settings(cls, settings: ControlSettings) -> PursuitGains:
+        return cls(
+            k_omega=settings.k_omega,
+            k_v=settings.k_v,
+            standoff_m=settings.standoff_m,
+            max_linear_mps=settings.max_linear_mps,
+            obstacle_stop_m=settings.obstacle_stop_m,
+            obstacle_slow_m=settings.obstacle_slow_m,
+            search_rate_radps=settings.search_rate_radps,
+            feedforward=settings.pursuit_feedforward,
+            max_reverse_mps=settings.pursuit_max_reverse_mps,
+            rate_filter=settings.pursuit_rate_filter,
+        )
+
+
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+def obstacle_speed_scale(nearest_m: float, stop_m: float, slow_m: float) -> float:
+    """1 beyond ``slow_m``, 0 inside ``stop_m``, linear between (NaN → 0)."""
+    if math.isnan(nearest_m) or nearest_m <= stop_m:
+        return 0.0
+    if nearest_m >= slow_m:
+        return 1.0
+    return (nearest_m - stop_m) / (slow_m - stop_m)
+
+
+def free_heading(obstacles: ObstacleReport, target_bearing_rad: float, half_width_m: float = 0.0) -> float | None:
+    """The bearing to steer at: the target's own when the way there is clear, else the clear sector
+    centre nearest to it; None when no heading is clear.
+
+    A heading is clear when every sector within ±(atan(half_width / sector_range) + half a sector)
+    of it is free, i.e. the robot's whole width fits, not just its centre line.  Without a sector
+    list the target's bearing is kept.
+    """
+    bearings, free = obstacles.sector_bearings_rad, obstacles.sectors_free
+    if not bearings or len(bearings) != len(free):
+        return target_bearing_rad
+    step = abs(bearings[0] - bearings[-1]) / max(len(bearings) - 1, 1)
+    reach = obstacles.sector_range_m if obstacles.sector_range_m > 0 else 1.0
+    span = math.atan2(half_width_m, reach) + 0.5 * step
+
+    def clear(heading: float) -> bool:
+        return all(ok for b, ok in zip(bearings, free) if abs(b - heading) <= span)
+
+    if clear(target_bearing_rad):
+        return target_bearing_rad
+    candidates = [b for b in bearings if clear(b)]
+    if not candidates:
+        return None
+    return min(candidates, key=lambda b: abs(b - target_bearing_rad))
+
+
+class ObstacleMemory:
+    """Carries a close obstacle through the depth camera's blind zone.
+
+    The Kinect reads nothing nearer than ~0.5 m, so an obstacle the robot approaches vanishes from
+    the report just before it matters.  The nearest obstacle point of the last report that had one
+    is kept in the robot frame and moved with the robot's own motion; while it is within
+    ``keep_m`` and not yet behind the robot, an empty report is replaced by one built from it
+    (corridor distance if it is still in the corridor, the sector it lies in blocked).
+    """
+
+    def __init__(self, keep_m: float = 0.9) -> None:
+        self.keep_m = keep_m
+        self.point: tuple[float, float] | None = None
+
+    def advance(self, linear_mps: float, angular_radps: float, dt_s: float) -> None:
+        """Move the remembered point by the robot's motion over one control period."""
+        if self.point is None or not (_finite(linear_mps, angular_radps, dt_s) and dt_s > 0):
+            return
+        x, y = self.point[0] - linear_mps * dt_s, self.point[1]
+        c, s = math.cos(angular_radps * dt_s), math.sin(angular_radps * dt_s)
+        self.point = (c * x + s * y, -s * x + c * y)
+
+    def update(self, report: ObstacleReport, half_width_m: float) -> ObstacleReport:
+        """The report to act on: ``report``, or one built from the remembered point when blind."""
+        if math.isfinite(report.nearest_m):
+            b = report.nearest_bearing_rad
+            self.point = (report.nearest_m, report.nearest_m * math.tan(b))
+            return report
+        if self.point is None:
+            return report
+        x, y = self.point
+        if x < -half_width_m or math.hypot(x, y) > self.keep_m:
+            self.point = None
+            return report
+        bearing = math.atan2(y, x)
+        bearings = report.sector_bearings_rad
+        step = abs(bearings[0] - bearings[-1]) / max(len(bearings) - 1, 1) if bearings else 0.0
+        free = tuple(ok and abs(sb - bearing) > 0.5 * step for sb, ok in zip(bearings, report.sectors_free))
+        in_corridor = x > 0.0 and abs(y) <= half_width_m
+        return replace(
+            report,
+            nearest_m=x if in_corridor else math.inf,
+            nearest_bearing_rad=bearing if in_corridor else 0.0,
+            sectors_free=free,
+        )
+
+
+class PursuitLaw:
+    """The follow mode's law: observation (+ obstacles) in, velocity command out.  No I/O."""
+
+    def __init__(self, gains: PursuitGains = PursuitGains()) -> None:
+        self.gains = gains
+        self.reset()
+
+    def reset(self, last_bearing_rad: float = 0.0) -> None:
+        """Forget the target (start of a follow episode).  ``last_bearing_rad``: where detection saw it."""
+        self.last_bearing_rad = last_bearing_rad if math.isfinite(last_bearing_rad) else 0.0
+        self.last_seen_s = math.nan
+        self.last_range_m = math.nan
+        self.last_range_s = math.nan
+        self.range_rate_mps = 0.0
+        self.target_speed_mps = 0.0
+        self.last_command = STOP
+        self._own_speed_sum = 0.0
+        self._own_speed_n = 0
+        self.memory = ObstacleMemory()
+        self.pass_side = 0
+        """−1: passing the remembered obstacle on its right, +1 on its left, 0: none."""
+
+    def step(
+        self,
+        observation: TargetObservation,
+        obstacles: ObstacleReport | None,
+        limits: DriverLimits,
+        dt_s: float,
+        measured_linear_mps: float | None = None,
+    ) -> VelocityCommand:
+        """The command to hold until the next control tick (saturated to ``limits``, always finite).
+
+        ``measured_linear_mps``: the base's own forward speed from odometry, if known (better than
+        the last command, which the base follows only within its acceleration limit).
+        """
+        own = self.last_command.linear_mps if measured_linear_mps is None else measured_linear_mps
+        if math.isfinite(own):
+            self._own_speed_sum += own
+            self._own_speed_n += 1
+            self.memory.advance(own, self.last_command.angular_radps, dt_s)
+        if obstacles is not None:
+            obstacles = self.memory.update(obstacles, limits.robot_radius_m + self.gains.side_margin_m)
+        command = self._command(observation, obstacles, limits)
+        command = limit_command(command, limits).command
+        self.last_command = command
+        return command
+
+    def _command(self, obs: TargetObservation, obstacles: ObstacleReport | None, limits: DriverLimits) -> VelocityCommand:
+        g = self.gains
+        if not (obs.detected and _finite(obs.bearing_rad, obs.stamp_s)):
+            return self._lost(obs.stamp_s)
+        bearing = obs.bearing_rad
+        fresh = not (obs.stamp_s == self.last_seen_s)
+        self.last_seen_s, self.last_bearing_rad = obs.stamp_s, bearing
+        range_m = self._range(obs, fresh)
+        cap = limits.max_angular_speed_radps
+        omega = max(-cap, min(cap, g.k_omega * bearing))
+        if math.isnan(range_m):
+            linear = 0.0
+        else:
+            ff = self.target_speed_mps if g.feedforward else 0.0
+            if g.max_reverse_mps == 0.0:
+                ff = max(0.0, ff)
+            linear = ff + g.k_v * (range_m - g.standoff_m)
+            if range_m <= g.standoff_m:
+                linear = min(linear, max(0.0, ff))
+        if obstacles is not None:
+            linear, omega = self._avoid(obstacles, range_m, bearing, linear, omega, limits)
+            if obstacles.valid_fraction < g.min_valid_fraction:
+                linear = 0.0  # blinded depth: turning in place is still safe, driving is not
+        omega = max(-cap, min(cap, omega))
+        wheel_room = max_linear_for_turn(omega, limits)
+        linear = max(-min(g.max_reverse_mps, wheel_room), min(linear, g.max_linear_mps, wheel_room))
+        return VelocityCommand(linear, omega)
+
+    def _range(self, obs: TargetObservation, fresh: bool) -> float:
+        """Measured range, or the prediction from the last one while it is recent; updates ḋ."""
+        g = self.gains
+        if math.isfinite(obs.range_m) and obs.range_m > 0.0:
+            if fresh and math.isfinite(self.last_range_m):
+                dt = obs.stamp_s - self.last_range_s
+                if 0.0 < dt < 0.5:
+                    rate = (obs.range_m - self.last_range_m) / dt
+                    self.range_rate_mps += g.rate_filter * (rate - self.range_rate_mps)
+                    # The target's own speed along the line of sight (> 0 receding): the range
+                    # rate plus our mean forward speed over the same frame interval.
+                    own = self._own_speed_sum / self._own_speed_n if self._own_speed_n else 0.0
+                    sample = rate + own * math.cos(obs.bearing_rad)
+                    self.target_speed_mps += g.rate_filter * (sample - self.target_speed_mps)
+                elif dt >= 0.5:
+                    self.range_rate_mps = self.target_speed_mps = 0.0
+            if fresh:
+                self.last_range_m, self.last_range_s = obs.range_m, obs.stamp_s
+                self._own_speed_sum, self._own_speed_n = 0.0, 0
+            return obs.range_m
+        age = obs.stamp_s - self.last_range_s
+        if math.isfinite(age) and 0.0 <= age <= g.range_hold_s:
+            return self.last_range_m + self.range_rate_mps * age
+        return math.nan
+
+    def _lost(self, stamp_s: float) -> VelocityCommand:
+        g = self.gains
+        age = stamp_s - self.last_seen_s
+        if math.isfinite(age) and 0.0 <= age <= g.coast_s:
+            return self.last_command
+        return VelocityCommand(0.0, math.copysign(g.search_rate_radps, self.last_bearing_rad or 1.0))
+
+    def _avoid(
+        self,
+        obstacles: ObstacleReport,
+        range_m: float,
+        bearing: float,
+        linear: float,
+        omega: float,
+        limits: DriverLimits,
+    ) -> tuple[float, float]:
+        g = self.gains
+        nearest = obstacles.nearest_m
+        is_target = (
+            math.isfinite(range_m)
+            and abs(nearest - range_m) < 0.25
+            and abs(obstacles.nearest_bearing_rad - bearing) < 0.2
+        )
+        if is_target:
+            self.memory.point = None
+            return linear, omega
+        heading = bearing
+        if nearest < g.obstacle_slow_m:
+            free = free_heading(obstacles, bearing, limits.robot_radius_m)
+            if free is None:
+                return 0.0, omega
+            heading = free
+        half_width = limits.robot_radius_m + g.side_margin_m
+        point = self.memory.point
+        if point is None or point[0] < -half_width or math.hypot(*point) > self.memory.keep_m:
+            self.pass_side = 0
+            point = None
+        else:
+            # Pass the remembered point on one side (chosen once, kept until it is behind), with
+            # the heading keeping it the robot's half-width (+ margin) off the path.
+            side_bearing = math.atan2(point[1], point[0])
+            distance = max(math.hypot(*point), 1e-3)
+            clearance = math.asin(min(1.0, (half_width + 0.02) / distance))
+            if self.pass_side == 0:
+                self.pass_side = -1 if side_bearing >= heading else 1
+            heading = min(heading, side_bearing - clearance) if self.pass_side < 0 else max(heading, side_bearing + clearance)
+            if abs(distance * math.sin(side_bearing)) >= half_width:
+                nearest = math.inf  # already turned far enough: the point is off our current path
+        scale = obstacle_speed_scale(nearest, g.obstacle_stop_m, g.obstacle_slow_m)
+        if scale < 1.0 or point is not None:
+            linear = min(linear, g.max_linear_mps) * scale * max(0.0, math.cos(heading))
+        return linear, g.k_omega * heading
