@@ -108,6 +108,9 @@ class FleetSettings:
     allow_reverse: bool = True
     look_when_older_s: float = 0.0
     """Turn around to look only when nobody has seen the target for this long."""
+    reverse_above_deg: float = 110.0
+    """Reverse when the target lies more than this off the direction of travel (forward again
+    below 180° minus this)."""
     min_dwell_s: float = 3.0
     """Keep a driving direction at least this long (each switch costs a half turn)."""
     """Drive backward when the target is behind the direction of travel (camera faces it)."""
@@ -162,8 +165,9 @@ class FleetController:
             return
         heading_of_travel = math.atan2(u[1], u[0])
         to_target = math.atan2(est.y_m - pose.y_m, est.x_m - pose.x_m)
-        behind = abs(wrap_angle(to_target - heading_of_travel)) > math.radians(100 if self.reverse else 110)
-        ahead = abs(wrap_angle(to_target - heading_of_travel)) < math.radians(80 if not self.reverse else 70)
+        off = abs(wrap_angle(to_target - heading_of_travel))
+        behind = off > math.radians(self.settings.reverse_above_deg)
+        ahead = off < math.radians(180.0 - self.settings.reverse_above_deg)
         want = True if behind else False if ahead else self.reverse
         if want == self.reverse or now_s - self._switched_s < self.settings.min_dwell_s:
             return

@@ -111,7 +111,8 @@ class FleetProcesses:
             argv += ["--scenario", self.scenario]
         self._spawn("world", argv)
 
-    def start_robot(self, rid: str) -> None:
+    def start_robot(self, rid: str, extra: Sequence[str] = ()) -> None:
+        """Start (or restart) robot ``rid``'s daemon; ``extra`` are more ``qbotd run`` flags."""
         argv = ["run", "--driver", "fake", "--world", self.world_endpoint, "--robot-id", rid,
                 "--fleet", str(self.fleet_path), "--socket", str(self.run_dir / f"{rid}.sock"),
                 "--log-level", "info"]
@@ -119,7 +120,7 @@ class FleetProcesses:
             argv += ["--fleet-mode", self.fleet_mode]
         for item in self.extra_sets:
             argv += ["--set", item]
-        self._spawn(rid, argv)
+        self._spawn(rid, [*argv, *extra])
 
     def start(self) -> None:
         self.start_world()
