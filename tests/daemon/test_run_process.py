@@ -195,7 +195,9 @@ def test_demo_scenario_reaches_follow_and_clients_work(short_tmp: Path) -> None:
         second = qbotd("run", "--socket", str(sock), timeout=30)
         assert second.returncode == 2 and "already serving" in second.stderr
         text = qbotd("status", "--socket", str(sock))
-        assert text.returncode == 0 and text.stdout.startswith("qbot1  mode follow")
+        # (The circling ball may have run into the robot by now: then it is "stopped (safety: …)".)
+        assert text.returncode == 0 and text.stdout.startswith("qbot1  mode ")
+        assert "  loop:    " in text.stdout and "  safety:  " in text.stdout and "  peers:   0" in text.stdout
         # Operator commands through the real CLI.
         bad = qbotd("drive", "--linear", "0.1", "--socket", str(sock))
         assert bad.returncode == 1 and "not in manual mode" in bad.stderr
@@ -288,3 +290,16 @@ def test_fleet_extension_and_recording_through_qbotd_run(short_tmp: Path) -> Non
     with files[0].open("rb") as fh:
         topics = {channel.topic for _, channel, _ in make_reader(fh).iter_messages()}
     assert {"/qbot1/mode", "/qbot1/wheel_cmd", "/qbot1/pose", "/qbot1/target"} <= topics
+
+
+@pytest.mark.slow
+def test_bench_loop_reports_every_target_metric() -> None:
+    out = qbotd("bench", "loop", "--duration", "1.5", "--starts", "1", "--json", timeout=60)
+    assert out.returncode == 0, out.stderr
+    result = json.loads(out.stdout)
+    for key in ("latency_ms_p99", "jitter_ms_p99", "rss_mb", "ready_s_median", "sigterm_exit_s_max"):
+        assert isinstance(result[key], float) and result[key] > 0, key
+    assert result["latency_samples"] > 10 and result["periodic_ticks"] > 40
+    assert 20 < result["rss_mb"] < 1000
+    bad = qbotd("bench", "loop", "--duration", "0")
+    assert bad.returncode == 2 and "--duration must be > 0" in bad.stderr
