@@ -837,12 +837,11 @@ class Renderer:
                     holes.append((region, _silhouette(blk, nz.edge_jump_fraction) & (u < edge_q)))
             for region, mask in holes:
                 z[region][mask] = 0.0
-        # Range limits apply to the measured value; cut the truth well beyond the far limit first
-        # (this also turns inf = nothing into 0 = no reading).
+        # Nothing (inf) and truth far beyond the range → 0 before noise (inf·noise would be NaN).
         cv2.threshold(z, 1.25 * nz.max_range_m, 0.0, cv2.THRESH_TOZERO_INV, dst=z)
         if nz.depth_model == "quadratic" and nz.depth_sigma_mm_per_m2 > 0:
             n = self._pool_slice(z.size, self._zpool).reshape(z.shape)
-            cv2.add(z, cv2.multiply(cv2.multiply(z, z), n), dst=z)  # z + σ·z²·N(0,1)
+            cv2.accumulateProduct(cv2.multiply(z, n), z, z)  # z += (σ·N(0,1)·z)·z
         elif nz.depth_model == "disparity" and nz.depth_sigma_mm_per_m2 > 0:
             # Gaussian noise on the 11-bit disparity, then whole disparity steps
             n = self._pool_slice(z.size, self._zpool).reshape(z.shape)
@@ -860,6 +859,7 @@ class Renderer:
         if nz.dropout_probability > 0:
             u = self._pool_slice(z.size).reshape(z.shape)
             z[u < np.float32(_normal_quantile(nz.dropout_probability))] = 0.0
+        # Range limits on the measured value.
         lo = np.nextafter(np.float32(nz.min_range_m), np.float32(0.0))
         cv2.threshold(z, float(lo), 0.0, cv2.THRESH_TOZERO, dst=z)
         cv2.threshold(z, nz.max_range_m, 0.0, cv2.THRESH_TOZERO_INV, dst=z)

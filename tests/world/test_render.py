@@ -362,3 +362,13 @@ def test_bad_camera_is_a_clear_error_and_bad_objects_are_skipped() -> None:
     _, depth, labels = renderer.render_labels(Scene(spheres=(broken, good)), CameraPose(Pose2D()))
     assert (labels == LABEL_SPHERE).sum() == 0 and (labels == LABEL_SPHERE + 1).sum() > 500
     assert depth.dtype == np.uint16
+
+
+@pytest.mark.parametrize("model", ["quadratic", "disparity", "none"])
+def test_no_surface_is_no_reading_under_every_noise_model(model: str) -> None:
+    # looking over a low wall into the void: sky pixels must read 0, never 65535 or garbage
+    scene = Scene(room=RectRoom(-3.0, -3.0, 3.0, 3.0, height_m=0.4))
+    for seed in range(3):
+        depth = Renderer(INTR, KinectNoise(depth_model=model), seed=seed).render(scene, CameraPose(Pose2D()))[1]
+        assert np.all(depth[:100] == 0)
+        assert depth.max() <= 4000 and depth[depth > 0].min() >= 500
