@@ -35,7 +35,7 @@ import numpy as np
 import numpy.typing as npt
 
 from qbotd.camera_model import CameraIntrinsics
-from qbotd.world.projection import check_camera
+from qbotd.world.projection import check_camera, project_sphere
 from qbotd.world.scene import Box, CameraPose, Cylinder, Lighting, Rgb, Scene, Sphere
 
 F32 = npt.NDArray[np.float32]
@@ -631,6 +631,27 @@ class Renderer:
             return None
         return r0, r1, c0, c1
 
+    def _sphere_bbox(self, rays: _Rays, frame: _Frame, sph: Sphere) -> tuple[int, int, int, int] | None:
+        """Pixel rectangle around the sphere's exact image ellipse (its bounding cube's if the
+        sphere reaches behind the camera plane)."""
+        f, lft = frame.to_level(sph.x_m, sph.y_m)
+        up = sph.z_m - rays.height_m
+        c, s = math.cos(rays.tilt_rad), math.sin(rays.tilt_rad)
+        proj = project_sphere(self.intrinsics, (-lft, -s * f - c * up, c * f - s * up), sph.radius_m)
+        if proj is None or not math.isfinite(proj.u_px):
+            r = sph.radius_m
+            corners = [(sph.x_m + a * r, sph.y_m + b * r, sph.z_m + k * r) for a in (-1, 1) for b in (-1, 1) for k in (-1, 1)]
+            return self._bbox(rays, frame, corners)
+        ca, sa = math.cos(proj.angle_rad), math.sin(proj.angle_rad)
+        a, b = proj.semi_major_px, proj.semi_minor_px
+        hw = math.sqrt((a * ca) ** 2 + (b * sa) ** 2) + 1.0
+        hh = math.sqrt((a * sa) ** 2 + (b * ca) ** 2) + 1.0
+        r0, r1 = max(0, int(math.floor(proj.v_px - hh))), min(rays.h, int(math.ceil(proj.v_px + hh)) + 1)
+        c0, c1 = max(0, int(math.floor(proj.u_px - hw))), min(rays.w, int(math.ceil(proj.u_px + hw)) + 1)
+        if r0 >= r1 or c0 >= c1:
+            return None
+        return r0, r1, c0, c1
+
     def _draw_objects(
         self, scene: Scene, rays: _Rays, frame: _Frame, z: F32, rgb: U8 | None
     ) -> list[tuple[int, int, int, int]]:
@@ -640,9 +661,7 @@ class Renderer:
         grow = drawn.append
 
         for i, sph in enumerate(scene.spheres):
-            r = sph.radius_m
-            corners = [(sph.x_m + a * r, sph.y_m + b * r, sph.z_m + c * r) for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)]
-            box = self._bbox(rays, frame, corners)
+            box = self._sphere_bbox(rays, frame, sph)
             if box is not None and self._sphere(scene, rays, frame, sph, box, z, rgb, LABEL_SPHERE + i):
                 grow(box)
         for i, cyl in enumerate(scene.cylinders):
