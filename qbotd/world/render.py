@@ -131,6 +131,11 @@ def shade_factor(lighting: Lighting, lambert: float | F64) -> float | F64:
     return lighting.level * (lighting.ambient + (1.0 - lighting.ambient) * lambert)
 
 
+def _floor_shade(lighting: Lighting) -> float:
+    """Brightness factor of the (horizontal, upward-facing) floor."""
+    return float(shade_factor(lighting, max(0.0, _light_vector(lighting)[2])))
+
+
 def _light_vector(lighting: Lighting) -> tuple[float, float, float]:
     """Unit vector pointing *towards* the light (world frame)."""
     dx, dy, dz = lighting.direction
@@ -385,7 +390,7 @@ class Renderer:
             if len(self._floor_rgb) > 16:
                 self._floor_rgb.clear()
             lighting = scene.lighting
-            floor = _constant_rgb(scene.floor_color, float(shade_factor(lighting, max(0.0, _light_vector(lighting)[2]))))
+            floor = _constant_rgb(scene.floor_color, _floor_shade(lighting))
             sky = _constant_rgb(SKY_RGB, lighting.level)
             img = np.empty((rays.h, rays.w, 3), dtype=np.uint8)
             img[:] = sky
@@ -409,7 +414,7 @@ class Renderer:
         gx = (frame.x_m + t * frame.cos_t * f) * inv - (t * (frame.sin_t * inv)) * rays.left
         gy = (frame.y_m + t * frame.sin_t * f) * inv + (t * (frame.cos_t * inv)) * rays.left
         odd = ((np.floor(gx) + np.floor(gy)) % 2.0).astype(np.uint8)
-        floor = _constant_rgb(scene.floor_color, float(shade_factor(scene.lighting, max(0.0, _light_vector(scene.lighting)[2]))) * 0.92)
+        floor = _constant_rgb(scene.floor_color, 0.92 * _floor_shade(scene.lighting))
         cv2.copyTo(_constant_image((rgb.shape[0] - r0, rgb.shape[1], 3), floor), odd, rgb[r0:])
 
     def _background_depth(self, scene: Scene, rays: _Rays, frame: _Frame, rgb: U8 | None) -> F32:
