@@ -12,10 +12,12 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -101,14 +103,31 @@ def sim() -> Iterator[SimulatedKobuki]:
     s.stop()
 
 
-@pytest.fixture
-def daemon(tmp_path: Path, sim: SimulatedKobuki) -> Iterator[DaemonProcess]:
-    d = DaemonProcess(tmp_path, sim.device, "none")
+@pytest.fixture(scope="module")
+def shared() -> Iterator[tuple[DaemonProcess, SimulatedKobuki]]:
+    """One daemon on one pty Kobuki for the bring-up, safety and link tests (in file order: each
+    test leaves the daemon healthy; bring-up runs first and sees the fresh daemon)."""
+    sim = SimulatedKobuki()
+    sim.start()
+    tmp = Path(tempfile.mkdtemp(prefix="qbot7-"))
+    d = DaemonProcess(tmp, sim.device, "none")
     try:
         d.wait(lambda s: s["ready"], 15.0)
-        yield d
+        yield d, sim
     finally:
         d.stop()
+        sim.stop()
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+@pytest.fixture
+def daemon(shared: tuple[DaemonProcess, SimulatedKobuki]) -> DaemonProcess:
+    return shared[0]
+
+
+@pytest.fixture
+def shared_sim(shared: tuple[DaemonProcess, SimulatedKobuki]) -> SimulatedKobuki:
+    return shared[1]
 
 
 def wait_still(sim: SimulatedKobuki, timeout_s: float) -> None:
@@ -128,7 +147,8 @@ def drive(d: DaemonProcess, linear: float, angular: float, seconds: float) -> No
 
 
 @pytest.mark.slow
-def test_bring_up_without_camera_then_manual_driving(daemon: DaemonProcess, sim: SimulatedKobuki) -> None:
+def test_bring_up_without_camera_then_manual_driving(daemon: DaemonProcess, shared_sim: SimulatedKobuki) -> None:
+    sim = shared_sim
     status = daemon.status()
     assert status["driver"] == "qbot2" and status["mode"] == "stopped"
     assert status["modes"] == ["manual", "stopped"]  # no camera: nothing that drives by itself
@@ -162,7 +182,8 @@ def test_bring_up_without_camera_then_manual_driving(daemon: DaemonProcess, sim:
 
 
 @pytest.mark.slow
-def test_bumper_stops_the_daemon_driving(daemon: DaemonProcess, sim: SimulatedKobuki) -> None:
+def test_bumper_stops_the_daemon_driving(daemon: DaemonProcess, shared_sim: SimulatedKobuki) -> None:
+    sim = shared_sim
     assert daemon.request("mode", mode="manual")["ok"]
     drive(daemon, 0.3, 0.0, 1.0)
     assert sim.last_base_control() is not None and sim.last_base_control() != p.BaseControl(0, 0)
@@ -178,7 +199,8 @@ def test_bumper_stops_the_daemon_driving(daemon: DaemonProcess, sim: SimulatedKo
 
 
 @pytest.mark.slow
-def test_link_loss_stops_and_the_daemon_recovers(daemon: DaemonProcess, sim: SimulatedKobuki) -> None:
+def test_link_loss_stops_and_the_daemon_recovers(daemon: DaemonProcess, shared_sim: SimulatedKobuki) -> None:
+    sim = shared_sim
     assert daemon.request("mode", mode="manual")["ok"]
     drive(daemon, 0.3, 0.0, 0.6)
     sim.set_silent(True)

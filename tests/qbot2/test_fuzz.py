@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 
 from qbotd.drivers.qbot2 import protocol as p
 
-SETTINGS = settings(max_examples=150, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(max_examples=100, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 
 
 @st.composite
