@@ -93,6 +93,8 @@ class GeometricSensor:
         robot_radius_m: float = 0.175,
         obstacle_rays: int = 64,
     ) -> None:
+        if obstacle_rays < 2:
+            raise ValueError(f"obstacle_rays must be >= 2, got {obstacle_rays}")
         self.intrinsics = intrinsics
         self.mount = mount
         self.noise = SensorNoise() if noise is None else noise
@@ -101,7 +103,6 @@ class GeometricSensor:
         self._rng = np.random.default_rng([seed, 0x5E5])
         self._seq = 0
         half_fov = math.atan(max(intrinsics.cx_px, intrinsics.width_px - 1 - intrinsics.cx_px) / intrinsics.fx_px)
-        self._half_fov = half_fov
         # One planar ray per sampled image column, left to right.
         cols = np.linspace(0.0, intrinsics.width_px - 1.0, obstacle_rays)
         self._ray_tan = -(cols - intrinsics.cx_px) / intrinsics.fx_px  # tan(bearing), positive left
@@ -338,11 +339,6 @@ class GeometricSensor:
         sp = np.asarray(spans, dtype=np.float64).reshape(-1, 3)
         return np.vstack(rows), sp[:, 0], sp[:, 1], sp[:, 2] > 0
 
-    def with_noise(self, noise: SensorNoise) -> GeometricSensor:
-        """A sensor like this one with other noise (and a fresh noise stream, seed 0)."""
-        return GeometricSensor(self.intrinsics, self.mount, noise, 0, self.vision, self.robot_radius_m, self._ray_tan.size)
-
-
 def _overlap(lo: float | F64, hi: float | F64, a: float, b: float) -> F64:
     """Length of [lo, hi] ∩ [a, b] (0 when empty)."""
     out: F64 = np.maximum(0.0, np.minimum(hi, b) - np.maximum(lo, a))
@@ -399,9 +395,4 @@ def _ray_room(ox: float, oy: float, dx: F64, dy: F64, x0: float, y0: float, x1: 
     return np.where(t > 0, t, np.inf)
 
 
-def ideal_sensor(intrinsics: CameraIntrinsics, mount: CameraMount) -> GeometricSensor:
-    """A noise-free sensor (exact geometry, Kinect limits) — handy for tests and ground truth."""
-    return GeometricSensor(intrinsics, mount, SensorNoise.ideal())
-
-
-__all__ = ["GeometricSensor", "SensorNoise", "ideal_sensor"]
+__all__ = ["GeometricSensor", "SensorNoise"]
