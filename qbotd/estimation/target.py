@@ -123,6 +123,10 @@ class FilterSettings:
     reset_after: int = 8
     stale_after_s: float = 3.0
     """No accepted update for this long: the estimate is withdrawn."""
+    turn_rate_tau_s: float = 1.0
+    """Time constant of the turn-rate estimate (0 = pure constant velocity)."""
+    turn_min_speed_mps: float = 0.08
+    max_turn_rate_radps: float = 1.5
 
 
 class TargetFilter:
@@ -139,6 +143,10 @@ class TargetFilter:
         self.ignored_late = 0
         self.last_update_s = -math.inf
         self._consecutive_rejects = 0
+        self.turn_rate_radps = 0.0
+        """Estimated turn rate of the target's velocity, used for prediction (coordinated turn)."""
+        self._heading_s = -math.inf
+        self._heading = math.nan
 
     def reset(self) -> None:
         self.initialised = False
@@ -152,11 +160,30 @@ class TargetFilter:
             [[dt3, 0, dt2, 0], [0, dt3, 0, dt2], [dt2, 0, dt, 0], [0, dt2, 0, dt]], dtype=float
         )
 
-    @staticmethod
-    def _f(dt: float) -> Matrix:
+    def _f(self, dt: float) -> Matrix:
+        """Transition over ``dt``: constant velocity, or a coordinated turn at the estimated ω."""
         f = np.eye(4)
-        f[0, 2] = f[1, 3] = dt
+        w = self.turn_rate_radps
+        if abs(w * dt) < 1e-6:
+            f[0, 2] = f[1, 3] = dt
+            return f
+        s, c = math.sin(w * dt), math.cos(w * dt)
+        f[0, 2], f[0, 3] = s / w, -(1.0 - c) / w
+        f[1, 2], f[1, 3] = (1.0 - c) / w, s / w
+        f[2, 2], f[2, 3], f[3, 2], f[3, 3] = c, -s, s, c
         return f
+
+    def _learn_turn_rate(self, dt: float, heading_before: float) -> None:
+        """Low-pass the turn rate from the heading change of the velocity estimate."""
+        st = self.settings
+        speed = math.hypot(self.x[2], self.x[3])
+        if st.turn_rate_tau_s <= 0.0 or dt <= 0.0 or speed < st.turn_min_speed_mps or not math.isfinite(heading_before):
+            return
+        rate = math.atan2(math.sin(math.atan2(self.x[3], self.x[2]) - heading_before),
+                          math.cos(math.atan2(self.x[3], self.x[2]) - heading_before)) / dt
+        alpha = min(1.0, dt / st.turn_rate_tau_s)
+        w = self.turn_rate_radps + alpha * (rate - self.turn_rate_radps)
+        self.turn_rate_radps = max(-st.max_turn_rate_radps, min(st.max_turn_rate_radps, w))
 
     def _predict(self, t_s: float) -> None:
         dt = t_s - self.t_s
@@ -167,6 +194,9 @@ class TargetFilter:
             self.t_s = t_s
 
     def _initialise(self, obs: WorldObservation) -> None:
+        self.turn_rate_radps = 0.0
+        self._heading_s = -math.inf
+        self._heading = math.nan
         self.x = np.array([obs.x_m, obs.y_m, 0.0, 0.0])
         v = self.settings.initial_speed_std_mps**2
         self.P = np.zeros((4, 4))
@@ -214,6 +244,10 @@ class TargetFilter:
         self.x = self.x + k @ innovation
         joseph = np.eye(4) - k @ h
         self.P = joseph @ self.P @ joseph.T + k @ r @ k.T
+        if self.t_s - self._heading_s >= 0.1:
+            self._learn_turn_rate(self.t_s - self._heading_s, self._heading)
+            self._heading_s = self.t_s
+            self._heading = math.atan2(self.x[3], self.x[2])
         self.updates += 1
         self.last_update_s = max(self.last_update_s, obs.stamp_s)
         self._consecutive_rejects = 0

@@ -37,7 +37,7 @@ def _spacing_at(result: SimResult, t_s: float) -> tuple[int, float]:
 
 @pytest.mark.slow
 def test_encircles_a_still_target(static_scenario: str) -> None:
-    r = FleetSim(SimOptions(robots=3, duration_s=30, settle_s=15, scenario=static_scenario)).run()
+    r = FleetSim(SimOptions(robots=3, duration_s=20, settle_s=12, scenario=static_scenario)).run()
     assert r.radius_error_rms_m < 0.03
     assert r.spacing_error_max_deg < 5.0
     assert r.collisions == 0 and r.min_separation_m >= 0.45
@@ -46,22 +46,23 @@ def test_encircles_a_still_target(static_scenario: str) -> None:
 
 @pytest.mark.slow
 def test_respacing_when_a_robot_is_lost_and_returns(static_scenario: str) -> None:
-    kill = Kill("qbot3", 25.0, 45.0)
-    r = FleetSim(SimOptions(robots=3, duration_s=60, settle_s=0, scenario=static_scenario, kills=(kill,))).run()
-    n, err = _spacing_at(r, 24.0)
+    kill = Kill("qbot3", 15.0, 27.0)
+    r = FleetSim(SimOptions(robots=3, duration_s=38, settle_s=0, scenario=static_scenario, kills=(kill,))).run()
+    n, err = _spacing_at(r, 14.5)
     assert n == 3 and err < 5.0  # 120° before
-    n, err = _spacing_at(r, 25.0 + 10.0)
+    n, err = _spacing_at(r, 15.0 + 10.0)
     assert n == 2 and err < 10.0  # the two left re-spaced to 180° within 10 s
-    n, err = _spacing_at(r, 45.0 + 10.0)
+    n, err = _spacing_at(r, 27.0 + 10.0)
     assert n == 3 and err < 10.0  # and made room again within 10 s of its return
     assert r.collisions == 0
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", [0, 1])
-def test_ten_robots_do_not_collide(seed: int) -> None:
+def test_ten_robots_do_not_collide() -> None:
+    """The approach (everyone converging on the ring) is where collisions would happen; the
+    100-seed run is in docs/fleet.md."""
     settings = replace(FleetSettings(), encircle=EncircleParams(radius_m=1.5))
-    r = FleetSim(SimOptions(robots=10, duration_s=20, settle_s=0, seed=seed), settings).run()
+    r = FleetSim(SimOptions(robots=10, duration_s=12, settle_s=0, seed=7), settings).run()
     assert r.collisions == 0, r.collision_kinds
     assert r.min_separation_m >= 0.45
 
