@@ -22,13 +22,10 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import dataclasses
 import math
 import traceback
-from collections import deque
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -37,26 +34,19 @@ from qbotd.behaviors.diffdrive import limit_command
 from qbotd.behaviors.modes import ManualCommand, ModeContext, TargetEstimate, TargetMemory
 from qbotd.config.loader import ConfigError
 from qbotd.config.robot import RobotConfig
-from qbotd.daemon.control_loop import ControlLoop, percentile
+from qbotd.daemon.capture import CameraCapture
+from qbotd.daemon.control_loop import ControlLoop
 from qbotd.daemon.control_socket import ControlServer, Handler, RequestError
 from qbotd.daemon.machine import FAULT, PREVIOUS, STARTUP, ModeEnv, ModeMachine, ModeSpec, default_modes
-from qbotd.daemon.slots import LatestSlot
+from qbotd.daemon.status import build_status, obstacles_dict, target_dict
+from qbotd.daemon.vision_task import PerceptionPipeline, Processed, VisionWorker
 from qbotd.drivers.contracts import BatteryState, Driver, Odometry, RgbdFrame, SafetyState
 from qbotd.logsetup import get_logger
-from qbotd.perception.observation import Perception
 from qbotd.telemetry import sink as tm
 from qbotd.telemetry.sink import NullSink, TelemetrySink
 
 SAFE_MODES = frozenset({"stopped", "manual", "recalibration"})
 """Modes that may be entered while a safety sensor is active (they never drive forward on their own)."""
-
-
-class PerceptionPipeline(Protocol):
-    """What the vision task runs on each frame (``qbotd.perception.pipeline.VisionPipeline``)."""
-
-    def process(self, frame: RgbdFrame) -> Perception: ...
-
-    def apply_calibration(self, cal: Any) -> None: ...
 
 
 class Component(Protocol):
@@ -105,33 +95,10 @@ class DaemonOptions:
 
 
 @dataclass(slots=True)
-class _Captured:
-    frame: RgbdFrame
-    arrival_s: float
-
-
-@dataclass(slots=True)
-class _Processed:
-    perception: Perception
-    arrival_s: float
-    done_s: float
-
-
-@dataclass(slots=True)
 class _Counters:
-    frames: int = 0
-    frame_errors: int = 0
-    camera_errors: int = 0
-    camera_stalls: int = 0
-    vision_errors: int = 0
-    processed: int = 0
-    nonfinite_commands: int = 0
     safety_events: int = 0
     recalibrations: int = 0
-    vision_ms: deque[float] = field(default_factory=lambda: deque(maxlen=500))
-    """Pipeline processing time per frame (its own measure), ms."""
-    vision_latency_s: deque[float] = field(default_factory=lambda: deque(maxlen=3000))
-    """Frame received → perception ready on the loop (queueing + processing + GIL waits), s."""
+    nonfinite_commands: int = 0
 
 
 class Daemon:
@@ -159,11 +126,29 @@ class Daemon:
         self.limits = driver.base.limits
         self.mode_specs = [*default_modes(), *modes]
         self.machine: ModeMachine | None = None
-        self.pipeline = pipeline
         self.loop = ControlLoop(config.control.rate_hz, self._tick)
-        self.frames: LatestSlot[_Captured] = LatestSlot()
-        self.perceptions: LatestSlot[_Processed] = LatestSlot()
-        self.latest: _Processed | None = None
+        self.capture: CameraCapture | None = None
+        self.vision: VisionWorker | None = None
+        if self.has_camera:
+            assert driver.camera is not None
+            self.capture = CameraCapture(
+                driver.camera,
+                frame_timeout_s=config.camera.frame_timeout_s,
+                rate_hz=config.camera.rate_hz,
+                first_frame_timeout_s=config.modes.startup_frame_timeout_s,
+                on_stall=self._camera_stall,
+                on_resume=self._camera_resumed,
+            )
+            self.vision = VisionWorker(
+                self.capture.frames,
+                inline=options.vision_inline,
+                thread_name=f"vision-{self.robot_id}",
+                on_perception=self._perceived,
+                after_frame=self._recalibrate_step,
+            )
+            self.vision.pipeline = pipeline
+        self.latest: Processed | None = None
+        """The newest perception the control loop took (``.perception``, ``.local``, ``.arrival_s``)."""
         self.memory = TargetMemory()
         self.odometry: Odometry | None = None
         self.safety = SafetyState()
@@ -172,7 +157,6 @@ class Daemon:
         self.last_command = STOP
         self.last_wheels = (0.0, 0.0)
         self.counters = _Counters()
-        self.camera_stalled = False
         self.estimate_source: Callable[[], TargetEstimate | None] | None = None
         """Set by the fleet component: the fused target estimate behaviors see as ``ctx.estimate``."""
         self.context_sources: dict[str, Callable[[], object]] = {}
@@ -190,13 +174,13 @@ class Daemon:
         self.ready = False
         self.started_s = math.nan
         self.crash: str | None = None
-        self._executor: ThreadPoolExecutor | None = None
         self._server: ControlServer | None = None
         self._stop_event: asyncio.Event | None = None
         self._safety_event: asyncio.Event | None = None
         self._recalibrator: Any = None
         self._recal_since_s = 0.0
         self._last_image_s = -math.inf
+        self._safety_key: tuple[str, ...] = ()
         self._started = False
         self._closed = False
         self._tasks_running: list[asyncio.Task[Any]] = []
@@ -223,8 +207,6 @@ class Daemon:
             self.mode_specs, self._mode_env, loop.time, camera=self.has_camera, config=self.config
         )
         self.machine.listeners.append(self._mode_changed)
-        if not self.options.vision_inline:
-            self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"vision-{self.robot_id}")
         try:
             await self.driver.start()
             self.driver.base.add_safety_listener(self._on_safety)
@@ -290,8 +272,8 @@ class Daemon:
             ("control", self.loop.run()),
             ("status", self._status_task()),
         ]
-        if self.has_camera:
-            tasks += [("capture", self._capture_task()), ("vision", self._vision_task())]
+        if self.capture is not None and self.vision is not None:
+            tasks += [("capture", self.capture.run()), ("vision", self.vision.run())]
         if self._server is not None:
             tasks.append(("socket", self._server.serve_forever()))
         tasks += [(f"component:{c.name}", c.run()) for c in self.components]
@@ -330,8 +312,8 @@ class Daemon:
                 await self.driver.close()
         except Exception as exc:
             self.log.warning("driver close failed", error=repr(exc))
-        if self._executor is not None:
-            self._executor.shutdown(wait=False, cancel_futures=True)
+        if self.vision is not None:
+            self.vision.close()
         self.log.info("daemon stopped", final_command=[self.last_command.linear_mps, self.last_command.angular_radps])
 
     # -- modes ----------------------------------------------------------------------------------
@@ -415,21 +397,22 @@ class Daemon:
             return f"battery {self.battery.percent:.0f}% < {modes.min_battery_percent:.0f}%"
         if self.safety.triggered:
             return f"safety sensor active: {', '.join(self.safety.active())}"
-        if not self.has_camera:
+        capture, vision = self.capture, self.vision
+        if capture is None or vision is None:
             return None
         try:
-            if self.pipeline is None:
-                self.pipeline = await self._process(self._build_pipeline)
+            if vision.pipeline is None:
+                vision.pipeline = await vision.call(self._build_pipeline)
         except (ConfigError, OSError, ValueError) as exc:
             return f"calibration/vision setup failed: {exc}"
         deadline = loop.time() + modes.startup_frame_timeout_s
-        while self.counters.frames == 0:
+        while capture.received == 0:
             if loop.time() >= deadline:
                 return f"camera delivered no frame within {modes.startup_frame_timeout_s:g} s"
             await asyncio.sleep(0.01)
-        first, t0 = self.counters.frames, loop.time()
+        first, t0 = capture.received, loop.time()
         await asyncio.sleep(self.options.startup_rate_window_s)
-        rate = (self.counters.frames - first) / (loop.time() - t0)
+        rate = (capture.received - first) / (loop.time() - t0)
         if rate < modes.min_frame_rate_hz:
             return f"camera frame rate {rate:.1f} Hz < {modes.min_frame_rate_hz:g} Hz"
         return None
@@ -449,6 +432,7 @@ class Daemon:
         """Driver callback (loop thread): latch and wake the safety task at once."""
         was = self.safety.triggered
         self.safety = state
+        self._safety_key = tuple(state.active())
         if state.triggered and not was and self._safety_event is not None:
             self._safety_event.set()
 
@@ -475,97 +459,34 @@ class Daemon:
 
     # -- capture and vision ---------------------------------------------------------------------
 
-    async def _capture_task(self) -> None:
-        camera = self.driver.camera
-        assert camera is not None and self.machine is not None
-        loop = asyncio.get_running_loop()
-        # Never shorter than two frame periods: a slow camera is not a stalled one.
-        frame_timeout = max(self.config.camera.frame_timeout_s, 2.0 / self.config.camera.rate_hz)
-        # The first frame may take longer (device start-up, renderer warm-up): startup's own limit.
-        timeout = max(frame_timeout, self.config.modes.startup_frame_timeout_s)
-        while True:
-            try:
-                async with asyncio.timeout(timeout):
-                    frame = await camera.read_frame()
-            except TimeoutError:
-                self._camera_stall(f"no frame for {timeout:g} s")
-                continue
-            except Exception as exc:
-                self.counters.camera_errors += 1
-                self._camera_stall(f"camera error: {exc!r}")
-                await asyncio.sleep(frame_timeout)
-                continue
-            timeout = frame_timeout
-            self.counters.frames += 1
-            self.frames.put(_Captured(frame, loop.time()))
-            if self.camera_stalled:
-                self._camera_resumed()
+    @property
+    def camera_stalled(self) -> bool:
+        return self.capture is not None and self.capture.stalled
+
+    @property
+    def pipeline(self) -> PerceptionPipeline | None:
+        return self.vision.pipeline if self.vision is not None else None
 
     def _camera_stall(self, reason: str) -> None:
         assert self.machine is not None
-        if self.camera_stalled:
-            return
-        self.camera_stalled = True
-        self.counters.camera_stalls += 1
         self.log.error("camera fault, stopping", reason=reason)
         if self.mode not in (STARTUP, "stopped", "manual", FAULT):
             self.machine.request(FAULT, f"fault: camera {reason}")
 
     def _camera_resumed(self) -> None:
         assert self.machine is not None
-        self.camera_stalled = False
         self.log.info("camera frames resumed")
         if self.mode == FAULT and self.machine.fault_reason.startswith("fault: camera"):
             resume = self.machine.resume_mode
             self.machine.request("detection" if resume not in ("manual", "stopped") else resume, "event: camera frames resumed")
 
-    async def _process(self, fn: Callable[..., Any], *args: Any) -> Any:
-        if self._executor is None:
-            return fn(*args)
-        return await asyncio.get_running_loop().run_in_executor(self._executor, fn, *args)
-
-    async def _vision_task(self) -> None:
-        from qbotd.perception.errors import FrameError
-
-        loop = asyncio.get_running_loop()
-        while True:
-            captured = await self.frames.get()
-            pipeline = self.pipeline
-            if pipeline is None:
-                continue
-            try:
-                perception: Perception = await self._process(pipeline.process, captured.frame)
-            except FrameError as exc:
-                self.counters.frame_errors += 1
-                if self.counters.frame_errors <= 5 or self.counters.frame_errors % 100 == 0:
-                    self.log.warning("bad frame skipped", error=str(exc), count=self.counters.frame_errors)
-                continue
-            perception = _restamp(perception, captured.arrival_s)
-            done = loop.time()
-            self.counters.processed += 1
-            self.counters.vision_ms.append(perception.target.processing_ms)
-            self.counters.vision_latency_s.append(done - captured.arrival_s)
-            self.perceptions.put(_Processed(perception, captured.arrival_s, done))
-            self.loop.wake()
-            self._record_perception(perception, captured.frame, done)
-            if self._recalibrator is not None:
-                await self._recalibrate_step(captured.frame, perception, done)
-
-    def _record_perception(self, perception: Perception, frame: RgbdFrame, now: float) -> None:
-        t = perception.target
-        self.sink.record(tm.topic(self.robot_id, tm.TARGET), now, _target_dict(t))
-        o = perception.obstacles
-        self.sink.record(
-            tm.topic(self.robot_id, tm.OBSTACLES),
-            now,
-            {
-                "nearest_m": o.nearest_m,
-                "nearest_bearing_rad": o.nearest_bearing_rad,
-                "sectors_free": list(o.sectors_free),
-                "sector_bearings_rad": list(o.sector_bearings_rad),
-                "valid_fraction": o.valid_fraction,
-            },
-        )
+    def _perceived(self, processed: Processed, frame: RgbdFrame) -> None:
+        """A new perception: run a control tick now, and record it."""
+        self.loop.wake()
+        now, p = processed.done_s, processed.perception
+        t = p.target
+        self.sink.record(tm.topic(self.robot_id, tm.TARGET), now, target_dict(t))
+        self.sink.record(tm.topic(self.robot_id, tm.OBSTACLES), now, obstacles_dict(p.obstacles))
         if now - self._last_image_s >= self.options.image_period_s:
             self._last_image_s = now
             marks = [{"u_px": t.u_px, "v_px": t.v_px, "radius_px": t.radius_px}] if t.detected else []
@@ -589,15 +510,17 @@ class Daemon:
             return Path(self.config.vision.calibration_file)
         return self.socket_path.with_name(f"qbotd-{self.robot_id}.calibration.toml")
 
-    async def _recalibrate_step(self, frame: RgbdFrame, perception: Perception, now: float) -> None:
+    async def _recalibrate_step(self, frame: RgbdFrame, processed: Processed) -> None:
+        """After each processed frame while recalibrating: feed the recalibrator, apply its result."""
         from qbotd.perception.calibration import save_calibration
 
-        recal = self._recalibrator
-        assert self.machine is not None and self.pipeline is not None
-        if now - self._recal_since_s < self.options.recalibration_settle_s:
+        recal, vision, pipeline = self._recalibrator, self.vision, self.pipeline
+        if recal is None or vision is None or pipeline is None or self.machine is None:
             return
-        await self._process(recal.add, frame, perception.target)
-        cal = await self._process(recal.result)
+        if processed.done_s - self._recal_since_s < self.options.recalibration_settle_s:
+            return
+        await vision.call(recal.add, frame, processed.perception.target)
+        cal = await vision.call(recal.result)
         if self._recalibrator is not recal:
             return
         if cal is None:
@@ -606,10 +529,10 @@ class Daemon:
                 self.machine.request(PREVIOUS, "event: recalibration found no target, thresholds kept")
             return
         self._recalibrator = None
-        await self._process(self.pipeline.apply_calibration, cal)
+        await vision.call(pipeline.apply_calibration, cal)
         path = self.calibration_path()
         try:
-            await self._process(save_calibration, cal, path)
+            await vision.call(save_calibration, cal, path)
         except OSError as exc:
             self.log.warning("calibration not saved", path=str(path), error=str(exc))
         self.log.info("recalibrated", frames=recal.frames, path=str(path))
@@ -624,8 +547,8 @@ class Daemon:
         return ModeContext(
             now_s=now,
             limits=self.limits,
-            target=latest.perception.target if latest else None,
-            obstacles=latest.perception.obstacles if latest else None,
+            target=latest.local.target if latest else None,
+            obstacles=latest.local.obstacles if latest else None,
             pose=self.odometry.pose if self.odometry else None,
             last_seen=self.memory.last,
             estimate=estimate,
@@ -638,10 +561,11 @@ class Daemon:
         assert self.machine is not None
         base = self.driver.base
         self.odometry = await base.read_odometry()
-        fresh = self.perceptions.take() if self.perceptions.fresh else None
+        slot = self.vision.perceptions if self.vision is not None else None
+        fresh = slot.take() if slot is not None and slot.fresh else None
         if fresh is not None:
             self.latest = fresh
-            self.memory.observe(fresh.perception.target, self.odometry.pose)
+            self.memory.observe(fresh.local.target, self.odometry.pose)
         mode = self.machine.mode
         step = self.machine.behavior.step(self.context(now))
         if step.request is not None and step.request.mode != mode:
@@ -686,7 +610,7 @@ class Daemon:
                 next_battery = now + self.options.battery_period_s
                 self.battery = await base.read_battery()
                 polled = await base.read_safety()
-                if polled != self.safety:
+                if tuple(polled.active()) != self._safety_key:
                     self._on_safety(polled)
             if self.odometry is not None:
                 pose = self.odometry.pose
@@ -698,63 +622,7 @@ class Daemon:
 
     def status(self) -> dict[str, Any]:
         """The ``status`` reply (see docs/daemon.md for the fields)."""
-        loop = asyncio.get_running_loop()
-        now = loop.time()
-        machine = self.machine
-        latest = self.latest
-        target: dict[str, Any] | None = None
-        if latest is not None:
-            target = {**_target_dict(latest.perception.target), "age_s": now - latest.done_s}
-        last_seen = self.memory.last
-        camera: dict[str, Any] = {
-            "kind": self.config.camera.kind if self.has_camera else "none",
-            "frames": self.counters.frames,
-            "dropped_frames": self.frames.dropped,
-            "frame_errors": self.counters.frame_errors,
-            "camera_errors": self.counters.camera_errors,
-            "stalls": self.counters.camera_stalls,
-            "stalled": self.camera_stalled,
-            "processed": self.counters.processed,
-            "vision_ms_p50": percentile(self.counters.vision_ms, 50),
-            "vision_ms_p99": percentile(self.counters.vision_ms, 99),
-            "vision_latency_ms_p99": percentile(self.counters.vision_latency_s, 99) * 1000.0,
-            "perceptions_dropped": self.perceptions.dropped,
-        }
-        result: dict[str, Any] = {
-            "robot_id": self.robot_id,
-            "driver": self.driver.name,
-            "mode": self.mode,
-            "mode_since_s": now - machine.since_s if machine else 0.0,
-            "mode_cause": machine.cause if machine else "",
-            "previous_mode": machine.previous if machine else "",
-            "fault": machine.fault_reason if machine and self.mode == FAULT else "",
-            "ready": self.ready,
-            "uptime_s": now - self.started_s,
-            "modes": sorted(machine.specs) if machine else [],
-            "pose": self.odometry.pose.as_dict() if self.odometry else None,
-            "pose_frame": self.odometry.frame_id if self.odometry else None,
-            "target": target,
-            "last_seen_age_s": now - last_seen.stamp_s if last_seen else None,
-            "command": {
-                "linear_mps": self.last_command.linear_mps,
-                "angular_radps": self.last_command.angular_radps,
-                "left_mps": self.last_wheels[0],
-                "right_mps": self.last_wheels[1],
-            },
-            "loop": self.loop.stats.summary(),
-            "battery": (
-                {"voltage_v": self.battery.voltage_v, "percent": self.battery.percent, "charging": self.battery.charging}
-                if self.battery
-                else None
-            ),
-            "safety": {"triggered": self.safety.triggered, "active": self.safety.active(), "events": self.counters.safety_events},
-            "camera": camera,
-            "dropped_frames": self.frames.dropped,
-            "recalibrations": self.counters.recalibrations,
-        }
-        for key, provider in self.status_sections.items():
-            result[key] = provider()
-        return result
+        return build_status(self)
 
     # -- control socket commands ----------------------------------------------------------------
 
@@ -789,34 +657,3 @@ class Daemon:
     def inject_control_stall(self, duration_s: float) -> None:
         """Hold the control loop for ``duration_s`` (the base's own watchdog must stop the wheels)."""
         self.loop.stall(duration_s)
-
-
-def _restamp(perception: Perception, arrival_s: float) -> Perception:
-    """Put the observation on the loop clock (the frame's arrival); keep the driver's stamp in extras.
-
-    Behaviors compare stamps with ``ctx.now_s`` (loop time); driver stamps are on the driver's
-    clock (world time for the fake), which need not share the loop's origin.
-    """
-    extras = {**perception.extras, "frame_stamp_s": perception.target.stamp_s}
-    return dataclasses.replace(
-        perception,
-        target=dataclasses.replace(perception.target, stamp_s=arrival_s),
-        obstacles=dataclasses.replace(perception.obstacles, stamp_s=arrival_s),
-        extras=extras,
-    )
-
-
-def _target_dict(t: Any) -> dict[str, Any]:
-    return {
-        "detected": t.detected,
-        "stamp_s": t.stamp_s,
-        "bearing_rad": t.bearing_rad,
-        "range_m": t.range_m,
-        "x_m": t.x_m,
-        "y_m": t.y_m,
-        "u_px": t.u_px,
-        "v_px": t.v_px,
-        "confidence": t.confidence,
-        "processing_ms": t.processing_ms,
-        "reason": t.reason,
-    }

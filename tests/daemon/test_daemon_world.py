@@ -328,7 +328,7 @@ async def test_startup_diagnostics_report_why_they_failed(tmp_path: Path) -> Non
     assert slow.daemon.machine is not None
     # A 2 Hz camera gives 0 or 1 frames in the 0.5 s measuring window: 0 or 2 Hz, both too slow.
     assert re.fullmatch(r"startup: camera frame rate [02]\.0 Hz < 5 Hz", slow.daemon.machine.fault_reason)
-    assert slow.daemon.counters.camera_stalls == 0  # slow is not stalled
+    assert slow.daemon.capture is not None and slow.daemon.capture.stalls == 0  # slow is not stalled
     await slow.stop()
     missing = tmp_path / "missing-calibration.toml"
     broken = await start_daemon(robot_config(SINGLE, ("vision.calibration_file", str(missing))))

@@ -1,0 +1,103 @@
+"""The daemon's ``status`` reply and telemetry payloads: plain JSON-able dicts, SI units in the keys."""
+
+from __future__ import annotations
+
+import asyncio
+from typing import TYPE_CHECKING, Any
+
+from qbotd.daemon.control_loop import percentile
+from qbotd.daemon.machine import FAULT
+from qbotd.perception.observation import ObstacleReport, TargetObservation
+
+if TYPE_CHECKING:
+    from qbotd.daemon.app import Daemon
+
+
+def target_dict(t: TargetObservation) -> dict[str, Any]:
+    return {
+        "detected": t.detected,
+        "stamp_s": t.stamp_s,
+        "bearing_rad": t.bearing_rad,
+        "range_m": t.range_m,
+        "x_m": t.x_m,
+        "y_m": t.y_m,
+        "u_px": t.u_px,
+        "v_px": t.v_px,
+        "radius_px": t.radius_px,
+        "confidence": t.confidence,
+        "processing_ms": t.processing_ms,
+        "reason": t.reason,
+    }
+
+
+def obstacles_dict(o: ObstacleReport) -> dict[str, Any]:
+    return {
+        "nearest_m": o.nearest_m,
+        "nearest_bearing_rad": o.nearest_bearing_rad,
+        "sectors_free": list(o.sectors_free),
+        "sector_bearings_rad": list(o.sector_bearings_rad),
+        "valid_fraction": o.valid_fraction,
+    }
+
+
+def _camera(d: Daemon) -> dict[str, Any]:
+    capture, vision = d.capture, d.vision
+    return {
+        "kind": d.config.camera.kind if d.has_camera else "none",
+        "frames": capture.received if capture else 0,
+        "dropped_frames": capture.frames.dropped if capture else 0,
+        "frame_errors": vision.frame_errors if vision else 0,
+        "camera_errors": capture.errors if capture else 0,
+        "stalls": capture.stalls if capture else 0,
+        "stalled": d.camera_stalled,
+        "processed": vision.processed if vision else 0,
+        "vision_ms_p50": percentile(vision.vision_ms, 50) if vision else None,
+        "vision_ms_p99": percentile(vision.vision_ms, 99) if vision else None,
+        "vision_latency_ms_p99": percentile(vision.latency_s, 99) * 1000.0 if vision else None,
+        "perceptions_dropped": vision.perceptions.dropped if vision else 0,
+    }
+
+
+def build_status(d: Daemon) -> dict[str, Any]:
+    """The ``status`` reply (fields documented in docs/daemon.md)."""
+    now = asyncio.get_running_loop().time()
+    machine = d.machine
+    latest = d.latest
+    last_seen = d.memory.last
+    battery = d.battery
+    camera = _camera(d)
+    result: dict[str, Any] = {
+        "robot_id": d.robot_id,
+        "driver": d.driver.name,
+        "mode": d.mode,
+        "mode_since_s": now - machine.since_s if machine else 0.0,
+        "mode_cause": machine.cause if machine else "",
+        "previous_mode": machine.previous if machine else "",
+        "fault": machine.fault_reason if machine and d.mode == FAULT else "",
+        "ready": d.ready,
+        "uptime_s": now - d.started_s,
+        "modes": sorted(machine.specs) if machine else [],
+        "pose": d.odometry.pose.as_dict() if d.odometry else None,
+        "pose_frame": d.odometry.frame_id if d.odometry else None,
+        "target": {**target_dict(latest.perception.target), "age_s": now - latest.done_s} if latest else None,
+        "last_seen_age_s": now - last_seen.stamp_s if last_seen else None,
+        "command": {
+            "linear_mps": d.last_command.linear_mps,
+            "angular_radps": d.last_command.angular_radps,
+            "left_mps": d.last_wheels[0],
+            "right_mps": d.last_wheels[1],
+        },
+        "loop": d.loop.stats.summary(),
+        "battery": (
+            {"voltage_v": battery.voltage_v, "percent": battery.percent, "charging": battery.charging}
+            if battery
+            else None
+        ),
+        "safety": {"triggered": d.safety.triggered, "active": d.safety.active(), "events": d.counters.safety_events},
+        "camera": camera,
+        "dropped_frames": camera["dropped_frames"],
+        "recalibrations": d.counters.recalibrations,
+    }
+    for key, provider in d.status_sections.items():
+        result[key] = provider()
+    return result
