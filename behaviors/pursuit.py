@@ -226,7 +226,10 @@ class PursuitLaw:
             self.memory.advance(own, self.last_command.angular_radps, dt_s)
         if obstacles is not None:
             obstacles = self.memory.update(obstacles, limits.robot_radius_m + self.gains.side_margin_m)
-        command = self._command(observation, obstacles, limits)
+        try:
+            command = self._command(observation, obstacles, limits)
+        except (ArithmeticError, ValueError):
+            command = STOP  # absurd input overflowed the maths: stop, never raise
         command = limit_command(command, limits).command
         self.last_command = command
         return command

@@ -309,9 +309,16 @@ class TrajectoryTracker:
         if not (_finite(pose.x_m, pose.y_m, pose.theta_rad, t_s, dt_s) and dt_s > 0.0):
             self.last = limit_command(STOP, self.limits)
             return self.last
-        if self.zoh_compensation:
-            held = self.last.command
-            pose = integrate_arc(pose, held.linear_mps, held.angular_radps, 0.5 * dt_s)
-            t_s += 0.5 * dt_s
-        self.last = limit_command(self.controller.step(pose, self.trajectory.at(t_s), dt_s), self.limits)
+        try:
+            if self.zoh_compensation:
+                held = self.last.command
+                t_s += 0.5 * dt_s
+                if not math.isfinite(t_s):
+                    raise OverflowError("time overflows")
+                pose = integrate_arc(pose, held.linear_mps, held.angular_radps, 0.5 * dt_s)
+            command = self.controller.step(pose, self.trajectory.at(t_s), dt_s)
+        except (ArithmeticError, ValueError):
+            # Absurd input (e.g. a period of 1e308 s) overflows the maths: stop, never raise.
+            command = STOP
+        self.last = limit_command(command, self.limits)
         return self.last

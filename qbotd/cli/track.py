@@ -87,5 +87,7 @@ def _print_text(report: dict[str, Any]) -> None:
         print(f"  wall clearance {report['min_wall_clearance_m']:.3f} m{' — CONTACT' if report['wall_contact'] else ''}")
     if "reference_max_deviation_m" in report:
         print(f"  vs solve_ivp: max deviation {report['reference_max_deviation_m']:.3g} m")
+        if "reference_note" in report:
+            print(f"  ({report['reference_note']})")
     for path in report.get("plots", []):
         print(f"  wrote {path}")

@@ -237,6 +237,11 @@ def metrics(config: TrackConfig, run: TrackRun, reference: TrackRun | None = Non
     if reference is not None:
         result["reference_max_deviation_m"] = float(np.hypot(run.x_m - reference.x_m, run.y_m - reference.y_m).max())
         result["reference_final_error_m"] = float(reference.error_m[-1])
+        if config.accel_limits:
+            result["reference_note"] = (
+                "solve_ivp integrates the ideal unicycle (no acceleration limits); "
+                "the deviation measures discretisation only with --no-accel-limits"
+            )
     return result
 
 
