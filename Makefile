@@ -3,6 +3,8 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# The Kinect binding builds against Debian's libfreenect-dev; without it the Kinect tests skip.
+EXTRAS := test$(shell pkg-config --exists libfreenect 2>/dev/null && echo ,kinect)
 DEMO_OUT ?= demo-out
 
 .PHONY: demo test lint typecheck bench clean venv
@@ -10,7 +12,7 @@ DEMO_OUT ?= demo-out
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python -m pip install --quiet -e '.[$(EXTRAS)]'
 	touch $(STAMP)
 
 venv: $(STAMP)
