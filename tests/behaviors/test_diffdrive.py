@@ -92,7 +92,8 @@ def test_integrate_arc_matches_fine_euler(v: float, w: float, theta: float, dt: 
     for _ in range(n):
         mid = pose.theta_rad + 0.5 * w * dt / n
         pose = Pose2D(pose.x_m + v * dt / n * math.cos(mid), pose.y_m + v * dt / n * math.sin(mid), pose.theta_rad + w * dt / n)
-    assert math.isclose(exact.x_m, pose.x_m, abs_tol=1e-7) and math.isclose(exact.y_m, pose.y_m, abs_tol=1e-7)
+    # Midpoint steps of h = dt/2000 are accurate to ~|v|·|ω|²·dt·h² ≈ 1e-6 m here.
+    assert math.isclose(exact.x_m, pose.x_m, abs_tol=2e-6) and math.isclose(exact.y_m, pose.y_m, abs_tol=2e-6)
     assert math.isclose(math.cos(exact.theta_rad - pose.theta_rad), 1.0, abs_tol=1e-12)
 
 
