@@ -2,6 +2,9 @@
 
 Frames: deterministic synthetic Kinect frames from the fake world's renderer
 (``qbotd.perception.synthetic``, seed 0): target at 0.5–4 m, distractors, three light levels.
+The first pass over the frames (also the warm-up) measures accuracy against the exact ground
+truth: ``detection_rate`` (centroid within 3 px), ``centroid_error_px_median``,
+``range_error_median`` (relative, frames with a depth reading).
 The pipeline (colour + blobs + refinement + depth corroboration + obstacles) and the baseline
 (``qbotd.perception.baseline``) run in the same process on the same frames, one OpenCV thread
 (``cv2.setNumThreads(1)``) so the numbers are single-core.
@@ -43,9 +46,10 @@ def _run(args: argparse.Namespace) -> int:
     intr = CameraIntrinsics()
     settings = VisionSettings(method=args.method)
     pipe = VisionPipeline(settings, intr, CameraMount())
-    frames = [RgbdFrame(f.rgb, f.depth_mm, float(i), i, intr) for i, f in enumerate(synthetic.frames(intr, args.frames, seed=0))]
-    for f in frames:  # warm-up: caches, first-call allocations
-        pipe.process(f)
+    synth = list(synthetic.frames(intr, args.frames, seed=0))
+    frames = [RgbdFrame(f.rgb, f.depth_mm, float(i), i, intr) for i, f in enumerate(synth)]
+    accuracy = synthetic.accuracy(synth, [pipe.process(f).target for f in frames])  # also the warm-up
+    for f in frames:
         baseline_detect(f.rgb, f.depth_mm, settings)
     times = []
     detected = 0
@@ -75,6 +79,7 @@ def _run(args: argparse.Namespace) -> int:
         "baseline_median_ms": float(np.median(bms)),
         "speedup": float(np.median(bms) / np.median(ms)),
         "detected_fraction": detected / args.iterations,
+        **accuracy,
         "opencv_threads": cv2.getNumThreads(),
         "machine": platform.processor() or platform.machine(),
     }

@@ -63,7 +63,7 @@ class HoughProposer:
             bbox = (int(u - rf), int(v - rf), max(1, int(2 * rf)), max(1, int(2 * rf)))
             cand = Candidate(u, v, math.pi * rf * rf * blobs.DISC_FILL / blobs.DISC_FILL, bbox, color_fraction=fraction)
             out.append(_replace_conf(cand, fraction * blobs.shape_confidence(cand, self._s.min_area_px)))
-        return out
+        return sorted(out, key=lambda c: -c.confidence)
 
 
 class Mog2Proposer:
@@ -98,7 +98,7 @@ class Mog2Proposer:
                 (x, y, w, h), color_fraction=float(hits[k] / areas[k]),
             )
             out.append(_replace_conf(cand, blobs.shape_confidence(cand, self._s.min_area_px)))
-        return out
+        return sorted(out, key=lambda c: -c.confidence)
 
 
 def _replace_conf(c: Candidate, confidence: float) -> Candidate:

@@ -91,6 +91,8 @@ def components(
     contain a strong pixel."""
     import cv2
 
+    if strong is None and connectivity == 8:
+        return _contour_components(mask, min_area_px, scale, limit)
     count, labels, stats, centroids = cv2.connectedComponentsWithStatsWithAlgorithm(
         mask, connectivity, cv2.CV_32S, cv2.CCL_BBDT
     )
@@ -112,6 +114,36 @@ def components(
         bbox = (sx * scale, sy * scale, sw * scale, sh * scale)
         out.append(Candidate(u * scale + half, v * scale + half, float(areas[i]), bbox, hull_area_px=hull))
     return out
+
+
+def _contour_components(mask: npt.NDArray[np.uint8], min_area_px: float, scale: int, limit: int) -> list[Candidate]:
+    """``components`` for 8-connectivity via outer contours (far cheaper than labelling with
+    statistics): each outer contour is one 8-connected blob; its pixels are the filled contour
+    AND the mask, so holes stay holes."""
+    import cv2
+
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    s2 = scale * scale
+    boxes = [(cv2.boundingRect(k), k) for k in contours]
+    boxes = [b for b in boxes if b[0][2] * b[0][3] * s2 >= min_area_px]  # area ≤ box area
+    boxes.sort(key=lambda b: -b[0][2] * b[0][3])
+    found = []
+    half = (scale - 1) / 2.0
+    for (x, y, w, h), outline in boxes[: 2 * limit]:
+        blob = np.zeros((h, w), np.uint8)
+        cv2.drawContours(blob, [outline], -1, 255, -1, offset=(-x, -y))
+        blob = np.asarray(cv2.bitwise_and(blob, mask[y : y + h, x : x + w]), np.uint8)
+        m = cv2.moments(blob, binaryImage=True)
+        area = float(m["m00"]) * s2
+        if area < min_area_px:
+            continue
+        hull = cv2.convexHull(outline)
+        hull_px = float(cv2.contourArea(hull) + 0.5 * cv2.arcLength(hull, True) + 1.0) * s2
+        u = (m["m10"] / m["m00"] + x) * scale + half
+        v = (m["m01"] / m["m00"] + y) * scale + half
+        found.append(Candidate(u, v, area, (x * scale, y * scale, w * scale, h * scale), hull_area_px=hull_px))
+    found.sort(key=lambda c: -c.area_px)
+    return found[:limit]
 
 
 def hull_area(blob: npt.NDArray[np.bool_] | npt.NDArray[np.uint8]) -> float:

@@ -283,6 +283,9 @@ def learn_from_labels(
     if totals[LUT_BITS][0].sum() == 0:
         raise ValueError("no labelled target pixels to learn from (every box empty or missing)")
     settings = settings or VisionSettings()
+    if settings.method not in ("scored", "largest"):
+        # The choice is about the colour model; circles or motion on stills would only add noise.
+        settings = msgspec.structs.replace(settings, method="scored")
     choice: tuple[int, float, float] = (LUT_BITS, RATIO_THRESHOLD, 0.0)
     if sum(f.box is not None for f in frames) >= 3:
         best: tuple[int, float] | None = None

@@ -105,7 +105,9 @@ class VisionPipeline:
         s = self.settings
         ds = s.downscale if min(rgb.shape[0], rgb.shape[1]) >= 64 * s.downscale else 1
         proposals, checked, best = self._search(rgb, depth, intr, ds)
-        coarse_only = s.method == "mog2"  # its background model is tied to one image size
+        # mog2's background model is tied to one image size; Hough at full resolution on a
+        # cluttered scene costs seconds.  Both stay at the coarse scale.
+        coarse_only = s.method in ("mog2", "hough")
         if ds > 1 and s.fine_fallback and not coarse_only and (best is None or best.confidence < s.min_confidence):
             # Nothing convincing at the coarse scale: a small or far ball may have been lost in
             # the shrink.  Search again at full resolution (costs ~4× the proposal stage).
@@ -134,7 +136,6 @@ class VisionPipeline:
         The few best proposals are ranked on their coarse geometry; only the winner is refined at
         full resolution and checked again with its exact pixels."""
         proposals = self._proposer(self, _shrink(rgb, ds), ds)
-        proposals.sort(key=lambda c: -c.confidence)
         checked = [self._corroborate(_at_border(c, rgb.shape), depth, intr) for c in proposals[:REFINE_TOP]]
         best = blobs.rank(checked, self.settings.method)
         if best is not None:
@@ -180,20 +181,10 @@ class VisionPipeline:
         if c.color_fraction < 1.0:  # a non-colour proposal (hough, mog2): keep its geometry
             return c
         roi, strong = self.color_masks(np.ascontiguousarray(rgb[y0:y1, x0:x1]), ds)
-        count, labels, stats, cents = cv2.connectedComponentsWithStatsWithAlgorithm(
-            roi, self.settings.connectivity, cv2.CV_32S, cv2.CCL_BBDT
-        )
-        if count <= 1:
+        found = _largest_blob(roi, strong, self.settings.connectivity)
+        if found is None:
             return c
-        areas = stats[1:, cv2.CC_STAT_AREA]
-        if strong is not None:
-            areas = np.where(np.bincount(labels[strong], minlength=count)[1:] > 0, areas, 0)
-            if not areas.any():
-                return c
-        k = 1 + int(np.argmax(areas))
-        bx, by, bw, bh, area = (int(v) for v in stats[k])
-        comp = np.where(labels == k, 255, 0).astype(np.uint8)
-        comp = np.ascontiguousarray(comp[by : by + bh, bx : bx + bw])
+        (bx, by, bw, bh), comp, area, (cu, cv) = found
         hull, hu, hv = blobs.hull_geometry(comp)
         solid = hull <= 0 or area >= 0.9 * hull
         return replace(
@@ -201,9 +192,9 @@ class VisionPipeline:
             hull_area_px=hull,
             # A solid blob's pixel centroid is exact; a broken-up one's is pulled towards the
             # parts the threshold kept, so use the centroid of its hull (the whole ball's outline).
-            u_px=(float(cents[k][0]) if solid else hu + bx) + x0,
-            v_px=(float(cents[k][1]) if solid else hv + by) + y0,
-            area_px=float(area),
+            u_px=(cu if solid else hu) + bx + x0,
+            v_px=(cv if solid else hv) + by + y0,
+            area_px=area,
             bbox=(bx + x0, by + y0, bw, bh),
             component=comp,
         )
@@ -307,6 +298,46 @@ class VisionPipeline:
         return det
 
 
+Blob = tuple[tuple[int, int, int, int], npt.NDArray[np.uint8], float, tuple[float, float]]
+
+
+def _largest_blob(
+    mask: npt.NDArray[np.uint8], strong: npt.NDArray[np.bool_] | None, connectivity: int
+) -> Blob | None:
+    """(bbox, its 0/255 crop, pixel count, centroid in the crop) of the biggest blob of ``mask``
+    (with ``strong``: the biggest containing a strong pixel), or None."""
+    import cv2
+
+    if strong is None and connectivity == 8:
+        # Outer contours are 8-connected, and far cheaper than labelling with statistics.
+        contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        if not contours:
+            return None
+        outline = max(contours, key=lambda k: (cv2.contourArea(k), len(k)))
+        bx, by, bw, bh = cv2.boundingRect(outline)
+        comp = np.zeros((bh, bw), np.uint8)
+        cv2.drawContours(comp, [outline], -1, 255, -1, offset=(-bx, -by))
+        comp = np.asarray(cv2.bitwise_and(comp, mask[by : by + bh, bx : bx + bw]), np.uint8)  # holes stay holes
+        m = cv2.moments(comp, binaryImage=True)
+        if m["m00"] <= 0:
+            return None
+        return (bx, by, bw, bh), np.asarray(comp, np.uint8), float(m["m00"]), (m["m10"] / m["m00"], m["m01"] / m["m00"])
+    count, labels, stats, cents = cv2.connectedComponentsWithStatsWithAlgorithm(
+        mask, connectivity, cv2.CV_32S, cv2.CCL_BBDT
+    )
+    if count <= 1:
+        return None
+    areas = stats[1:, cv2.CC_STAT_AREA]
+    if strong is not None:
+        areas = np.where(np.bincount(labels[strong], minlength=count)[1:] > 0, areas, 0)
+        if not areas.any():
+            return None
+    k = 1 + int(np.argmax(areas))
+    bx, by, bw, bh, area = (int(v) for v in stats[k])
+    crop = np.ascontiguousarray(np.where(labels[by : by + bh, bx : bx + bw] == k, 255, 0).astype(np.uint8))
+    return (bx, by, bw, bh), crop, float(area), (float(cents[k][0]) - bx, float(cents[k][1]) - by)
+
+
 def _median(values: npt.NDArray[np.uint16]) -> float:
     """Median (upper median for an even count) without ``np.median``'s per-call overhead."""
     k = values.size // 2
@@ -346,10 +377,10 @@ def _shrink(rgb: npt.NDArray[np.uint8], ds: int) -> npt.NDArray[np.uint8]:
 def _color_proposals(p: VisionPipeline, small: npt.NDArray[np.uint8], ds: int) -> list[Candidate]:
     s = p.settings
     mask, strong = p.color_masks(small, 1)
-    found = blobs.components(mask, s.connectivity, s.min_area_px, ds, strong=strong)
+    found = blobs.components(mask, s.connectivity, s.min_area_px, ds, strong=strong)  # largest first
     if s.method == "largest":
-        return [replace(c, confidence=c.area_px) for c in found]
-    return [replace(c, confidence=_prior(c, s.min_area_px)) for c in found]
+        return found
+    return sorted(found, key=lambda c: -_prior(c, s.min_area_px))
 
 
 def _prior(c: Candidate, min_area_px: float) -> float:
@@ -359,7 +390,7 @@ def _prior(c: Candidate, min_area_px: float) -> float:
 
 
 class Proposer(Protocol):
-    """Stage 2: candidates from the 1/``ds`` image, most promising first-ish (``confidence``)."""
+    """Stage 2: candidates from the 1/``ds`` image, most promising first."""
 
     def __call__(self, p: VisionPipeline, small: npt.NDArray[np.uint8], ds: int) -> list[Candidate]: ...
 

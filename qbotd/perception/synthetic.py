@@ -10,7 +10,7 @@ the wall, the target's own colour but not round).  Ground truth comes from
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,6 +18,7 @@ import numpy.typing as npt
 
 from qbotd.camera_model import CameraIntrinsics
 from qbotd.geometry import Pose2D
+from qbotd.perception.observation import TargetObservation
 from qbotd.world.projection import SphereVisibility, sphere_visibility
 from qbotd.world.render import LABEL_SPHERE, KinectNoise, Renderer
 from qbotd.world.scene import Box, CameraPose, Cylinder, Lighting, RectRoom, Scene, Sphere
@@ -102,3 +103,25 @@ def frames(
         u = float(uu.mean()) if area else math.nan
         v = float(vv.mean()) if area else math.nan
         yield SyntheticFrame(rgb, depth, truth, u, v, area, r, b, level)
+
+
+def accuracy(frames: Sequence[SyntheticFrame], targets: Sequence[TargetObservation]) -> dict[str, float]:
+    """Detection rate (centroid within 3 px of the rendered blob's), median centroid error (px)
+    and median relative range error of ``targets`` against the frames' ground truth."""
+    errors: list[float] = []
+    range_errors: list[float] = []
+    for f, t in zip(frames, targets, strict=True):
+        if not t.detected:
+            continue
+        e = math.hypot(t.u_px - f.visible_u_px, t.v_px - f.visible_v_px)
+        if e > 3.0:
+            continue
+        errors.append(e)
+        proj = f.truth.projection
+        if proj is not None and math.isfinite(t.range_m):
+            range_errors.append(abs(t.range_m - proj.range_m) / proj.range_m)
+    return {
+        "detection_rate": len(errors) / max(1, len(frames)),
+        "centroid_error_px_median": float(np.median(errors)) if errors else math.nan,
+        "range_error_median": float(np.median(range_errors)) if range_errors else math.nan,
+    }
