@@ -147,15 +147,22 @@ async def _main(
     for sig in signals:
         loop.add_signal_handler(sig, daemon.request_stop)
     try:
+        try:
+            await daemon.start()
+        except (ConfigError, SocketInUseError) as exc:
+            raise CliError(str(exc), exit_code=2) from None
+        except OSError as exc:
+            raise CliError(f"cannot start: {exc}") from None
+        except Exception as exc:
+            # start() already stopped the wheels and closed the driver; this is a bug or a device
+            # that misbehaves: one line for the operator, the traceback for the journal.
+            log.exception("start failed")
+            raise CliError(f"cannot start: {type(exc).__name__}: {exc}") from None
         await daemon.run()
     except DaemonCrashed as exc:
         notifier.stopping(f"crashed: {exc}")
         log.error("daemon crashed", error=str(exc))
         return 1
-    except (ConfigError, SocketInUseError) as exc:
-        raise CliError(str(exc), exit_code=2) from None
-    except OSError as exc:
-        raise CliError(f"cannot start: {exc}") from None
     finally:
         for sig in signals:
             loop.remove_signal_handler(sig)

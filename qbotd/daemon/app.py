@@ -373,11 +373,14 @@ class Daemon:
         if reason is not None:
             await self.machine.apply(FAULT, f"startup: {reason}")
         else:
-            initial = self.config.modes.initial_mode
+            initial: str = self.config.modes.initial_mode
             if initial not in self.machine.specs:
                 self.log.warning("initial mode unavailable", initial_mode=initial, reason="no camera")
                 initial = "stopped"
-            await self.machine.apply(initial, "startup passed")
+            if self.safety.triggered and initial not in SAFE_MODES:
+                # A sensor went active after the checks: hold still (the safety task stopped the wheels).
+                initial = "stopped" if all(n.startswith("bumper") for n in self.safety.active()) else FAULT
+            await self.machine.apply(initial, "startup passed" if initial != FAULT else f"safety: {', '.join(self.safety.active())}")
             self.ready = True
             for listener in self.on_ready:
                 listener(initial)

@@ -204,10 +204,12 @@ def test_demo_scenario_reaches_follow_and_clients_work(short_tmp: Path) -> None:
         assert qbotd("mode", "manual", "--socket", str(sock)).returncode == 0
         st = wait_status(sock, lambda s: s["mode"] == "manual", 5)
         assert st["mode_cause"] == "operator"
-        drove = qbotd("drive", "--linear", "5", "--angular", "0", "--duration", "0.6", "--json", "--socket", str(sock))
+        # Turning in place (nothing to bump into), far beyond the base's limit of π rad/s.
+        drove = qbotd("drive", "--linear", "0", "--angular", "10", "--duration", "0.6", "--json", "--socket", str(sock))
         assert drove.returncode == 0, drove.stderr
         reply = json.loads(drove.stdout)
-        assert reply["limited"] is True and reply["linear_mps"] == pytest.approx(0.7) and reply["commands_sent"] >= 3
+        assert reply["limited"] is True and reply["angular_radps"] == pytest.approx(3.14159, abs=1e-3)
+        assert reply["commands_sent"] >= 3
         unknown = qbotd("mode", "dance", "--socket", str(sock))
         assert unknown.returncode == 1 and "unknown mode 'dance'" in unknown.stderr
         assert qbotd("mode", "stop", "--socket", str(sock)).returncode == 0
