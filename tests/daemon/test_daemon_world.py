@@ -352,3 +352,23 @@ async def test_every_mode_change_is_logged_with_its_cause(capsys: pytest.Capture
     assert "cause='startup passed'" in lines[0] and "mode=detection" in lines[0]
     assert "cause='event: target seen at bearing" in lines[1] and "mode=follow" in lines[1]
     assert "cause=operator" in lines[2] and "mode=stopped" in lines[2] and "previous=follow" in lines[2]
+
+
+@pytest.mark.looptime
+async def test_cliff_event_stops_at_once_and_faults(tmp_path: Path) -> None:
+    body = Path(SINGLE).read_text() + '\n[[events]]\nt_s = 3.0\nrobot = "qbot1"\nkind = "cliff"\nside = "left"\nduration_s = 2.0\n'
+    h = await start_daemon(robot_config(write_scenario(tmp_path, body)))
+    await h.wait_mode("detection", 3)
+    assert abs(h.wheel_speeds()[0]) > 0.0 or h.daemon.last_command.angular_radps != 0.0
+    await h.wait_for(lambda: h.daemon.safety.triggered, 5, step_s=0.005)
+    # The safety task stops the base at once: well before the next 20 ms control tick matters.
+    await asyncio.sleep(0.005)
+    assert h.wheel_speeds() == pytest.approx((0.0, 0.0), abs=1e-3)
+    await h.wait_mode("fault", 1)
+    assert h.daemon.machine is not None and h.daemon.machine.fault_reason == "safety: cliff_left"
+    with pytest.raises(RequestError, match="safety sensor active: cliff_left"):
+        h.daemon.request_mode("detect")
+    await h.wait_for(lambda: not h.daemon.safety.triggered, 5)
+    assert h.daemon.request_mode("detect") == "detection"  # the operator decides when to go on
+    await h.wait_mode("detection", 2)
+    await h.stop()
