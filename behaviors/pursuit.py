@@ -7,9 +7,9 @@ Per camera observation of the target (bearing β = −atan(ξx/f), range d):
 * speed:    v = v_ff + K_v (d − d_goal), clamped to [−v_rev, v_max]; never forward because of the
   error term once d < d_goal, so the robot does not drive into the target.  v_ff is the target's
   own speed along the line of sight, estimated per frame as ḋ + v̄ cos β (ḋ the range rate
-  between frames, v̄ the robot's mean forward speed over the same interval — odometry when the
-  caller passes it, else the commands) and low-pass filtered.  Without it a target that runs away at speed s would be
-  followed at d_goal + s/K_v, outside any useful tolerance.  With ``max_reverse_mps`` = 0 (the
+  between frames, v̄ the robot's mean odometry speed over the same interval) and low-pass
+  filtered; it is used only when the caller passes the odometry speed.  Without it a target
+  that runs away at speed s would be followed at d_goal + s/K_v, outside any useful tolerance.  With ``max_reverse_mps`` = 0 (the
   default, the seed's law) v_ff ≥ 0 and v ≥ 0: the robot never backs up, so it cannot hold the
   stand-off against a target that comes at it; with v_rev > 0 it backs away at up to v_rev;
 * turning has priority at the wheels: v ≤ v_max_wheel − |ω| b/2, so the target stays in view;
@@ -203,6 +203,7 @@ class PursuitLaw:
         self._own_speed_sum = 0.0
         self._own_speed_n = 0
         self.memory = ObstacleMemory()
+        self._measured = False
         self.pass_side = 0
         """−1: passing the remembered obstacle on its right, +1 on its left, 0: none."""
 
@@ -216,10 +217,13 @@ class PursuitLaw:
     ) -> VelocityCommand:
         """The command to hold until the next control tick (saturated to ``limits``, always finite).
 
-        ``measured_linear_mps``: the base's own forward speed from odometry, if known (better than
-        the last command, which the base follows only within its acceleration limit).
+        ``measured_linear_mps``: the base's forward speed from odometry.  The range-rate
+        feed-forward needs it and is skipped without it: estimated from the commands instead,
+        which the base follows only within its acceleration limit, it closes a positive loop
+        (v chatters by ±0.45 m/s in front of a still ball).
         """
-        own = self.last_command.linear_mps if measured_linear_mps is None else measured_linear_mps
+        self._measured = measured_linear_mps is not None and math.isfinite(measured_linear_mps)
+        own = measured_linear_mps if measured_linear_mps is not None and self._measured else self.last_command.linear_mps
         if math.isfinite(own):
             self._own_speed_sum += own
             self._own_speed_n += 1
@@ -247,7 +251,7 @@ class PursuitLaw:
         if math.isnan(range_m):
             linear = 0.0
         else:
-            ff = self.target_speed_mps if g.feedforward else 0.0
+            ff = self.target_speed_mps if g.feedforward and self._measured else 0.0
             if g.max_reverse_mps == 0.0:
                 ff = max(0.0, ff)
             linear = ff + g.k_v * (range_m - g.standoff_m)

@@ -66,23 +66,28 @@ def test_reverse_only_when_allowed_and_only_away() -> None:
 
 
 def test_feedforward_matches_a_receding_target() -> None:
+    # The robot follows at 0.4 m/s (odometry) and the range stays at the stand-off: the ball
+    # recedes at 0.4 m/s, so the law keeps commanding ≈ 0.4 m/s with zero range error.
     law = PursuitLaw(PursuitGains())
-    # Robot standing still, target receding at 0.4 m/s while held at the stand-off range + 0.
-    cmd = None
     for i in range(30):
-        cmd = law.step(seen(0.0, 0.8 + 0.4 * i / 30, i / 30), None, LIMITS, 1 / 30)
-    assert cmd is not None and cmd.linear_mps > 0.4  # v_ff ≈ 0.4 plus the range error term
-    assert law.range_rate_mps == pytest.approx(0.4, rel=0.05)
+        cmd = law.step(seen(0.0, 0.8, i / 30), None, LIMITS, 1 / 30, measured_linear_mps=0.4)
+    assert law.target_speed_mps == pytest.approx(0.4, rel=0.01)
+    assert cmd.linear_mps == pytest.approx(0.4, rel=0.01)
+    # Without odometry the feed-forward is off: the plain law, zero error → zero speed.
+    plain = PursuitLaw(PursuitGains())
+    for i in range(30):
+        cmd = plain.step(seen(0.0, 0.8, i / 30), None, LIMITS, 1 / 30)
+    assert cmd.linear_mps == 0.0
 
 
 def test_frames_are_not_double_counted_at_the_control_rate() -> None:
     law = PursuitLaw(PursuitGains())
-    law.step(seen(0.0, 1.0, 0.0), None, LIMITS, 0.02)
-    law.step(seen(0.0, 1.1, 0.1), None, LIMITS, 0.02)
-    rate = law.range_rate_mps
+    law.step(seen(0.0, 1.0, 0.0), None, LIMITS, 0.02, 0.0)
+    law.step(seen(0.0, 1.1, 0.1), None, LIMITS, 0.02, 0.0)
+    rate, speed = law.range_rate_mps, law.target_speed_mps
     for _ in range(5):  # the same frame again, as a 50 Hz loop would see it
-        law.step(seen(0.0, 1.1, 0.1), None, LIMITS, 0.02)
-    assert law.range_rate_mps == rate
+        law.step(seen(0.0, 1.1, 0.1), None, LIMITS, 0.02, 0.0)
+    assert (law.range_rate_mps, law.target_speed_mps) == (rate, speed) and speed > 0
 
 
 def test_lost_target_coasts_then_searches_toward_the_last_side() -> None:
