@@ -501,6 +501,23 @@ class Renderer:
             with np.errstate(divide="ignore"):
                 t = np.divide(np.float32(1.0), invz)
             room_invz = invz
+            top_minus_h0 = room.height_m - rays.height_m
+            if scene.chamber is None and top_minus_h0 > 0:
+                # Camera below the top, z = floor only: "below the top" (t·up ≤ T ⇔ invz ≥ up/T)
+                # and "before the floor" (invz > 1/t_floor) are both per-row thresholds on invz.
+                with np.errstate(divide="ignore"):
+                    thr = np.maximum(rays.up32 / np.float32(top_minus_h0), np.float32(1.0) / rays.floor_t)
+                shown_room = invz > thr
+                m8r = shown_room.view(np.uint8)
+                cv2.copyTo(t, m8r, z)
+                if rgb is not None:
+                    walls_rgb = _constant_image(rgb.shape, faces[0][1]).copy()
+                    for v, colour in faces[1:]:
+                        cv2.copyTo(_constant_image(rgb.shape, colour), cv2.compare(v, invz, cv2.CMP_EQ), walls_rgb)
+                    cv2.copyTo(walls_rgb, m8r, rgb)
+                if self._labels is not None:
+                    self._labels[shown_room] = LABEL_WALL
+                return z
         chamber_near: BoolA | None = None
         chamber_rgb: U8 | None = None
         if scene.chamber is not None:
