@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
+from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -34,10 +36,12 @@ from qbotd.behaviors.fleet_modes import (
 )
 from qbotd.behaviors.modes import TargetEstimate
 from qbotd.config.fleet import FleetConfig
+from qbotd.drivers.contracts import Odometry
 from qbotd.estimation.fleet import FleetKnowledge, report_of_estimate
 from qbotd.logsetup import get_logger
 from qbotd.mesh.node import LocalState, MeshNode
 from qbotd.mesh.schema import VERSION, Ack, Command
+from qbotd.world.kinematics import integrate_arc
 
 if TYPE_CHECKING:
     import zmq.asyncio
@@ -70,6 +74,8 @@ class FleetComponent:
         self.knowledge: FleetKnowledge | None = None
         self.behaviors: dict[str, FleetBehavior] = {}
         self._last_perception: object = None
+        self._odometry: deque[Odometry] = deque(maxlen=64)
+        """Recent odometry (one per control tick), to look up the pose at a frame's stamp."""
         self._resume: str = ""
         self._clock: Callable[[], float] = lambda: asyncio.get_running_loop().time()
         self._log = get_logger("fleet")
@@ -124,14 +130,23 @@ class FleetComponent:
         self.knowledge.on_state(state, self.now())
 
     def _on_tick(self, _loop_s: float) -> None:
-        """Fuse this robot's newest perception (once) with the pose it was taken at."""
+        """Fuse this robot's newest perception (once) with the pose at the frame's stamp.
+
+        The perception reaches the control tick a frame period or more after the frame was
+        taken; a robot turning at 2 rad/s has turned ~0.1 rad by then, which is 10 cm at 1 m.
+        """
         daemon = self.daemon
-        if daemon is None or daemon.latest is None or daemon.latest is self._last_perception:
+        if daemon is None:
+            return
+        if daemon.odometry is not None and (not self._odometry or daemon.odometry is not self._odometry[-1]):
+            self._odometry.append(daemon.odometry)
+        if daemon.latest is None or daemon.latest is self._last_perception:
             return
         self._last_perception = daemon.latest
-        if daemon.odometry is not None and self.knowledge is not None:
-            odom = daemon.odometry
-            self.knowledge.observe(odom.pose, daemon.latest.perception.target, odom.angular_radps)
+        target = daemon.latest.perception.target
+        odom = pose_at(self._odometry, target.stamp_s)
+        if odom is not None and self.knowledge is not None:
+            self.knowledge.observe(odom.pose, target, odom.angular_radps)
 
     # -- outputs ------------------------------------------------------------------------------
     def _local_state(self) -> LocalState | None:
@@ -218,6 +233,18 @@ class FleetComponent:
             "published": node.stats.published if node else 0,
             "security": self.fleet.mesh.security,
         }
+
+
+def pose_at(history: deque[Odometry], stamp_s: float) -> Odometry | None:
+    """The odometry sample nearest to ``stamp_s``, moved along its arc to exactly that time."""
+    if not history:
+        return None
+    best = min(history, key=lambda o: abs(o.stamp_s - stamp_s))
+    dt = stamp_s - best.stamp_s
+    if not math.isfinite(dt) or abs(dt) > 0.2:
+        return best
+    pose = integrate_arc(best.pose, best.linear_mps, best.angular_radps, dt)
+    return Odometry(stamp_s, pose, best.linear_mps, best.angular_radps, best.frame_id)
 
 
 def fleet_mode_specs(component: FleetComponent) -> list[ModeSpec]:
