@@ -13,7 +13,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from qbotd.cli.common import CliError, add_config_options, positive_float, print_json, robot_config_from_args
+from qbotd.cli.common import (
+    CliError,
+    add_config_options,
+    positive_float,
+    print_json,
+    robot_config_from_args,
+)
 
 
 def register(sub: Any) -> None:
@@ -144,7 +150,11 @@ def _match_labels(images: list[Path], labels: list[Any]) -> list[tuple[Path, Any
 
 
 def _calibrate(args: argparse.Namespace) -> int:
-    from qbotd.perception.calibration import ColorCalibration, learn_from_labels, save_calibration
+    from qbotd.perception.calibration import (
+        ColorCalibration,
+        learn_from_labels,
+        save_calibration,
+    )
     from qbotd.perception.errors import FrameError
     from qbotd.perception.evaluation import read_labels
     from qbotd.perception.frames import read_rgb
@@ -157,7 +167,12 @@ def _calibrate(args: argparse.Namespace) -> int:
     pairs = _match_labels(list(args.images), labels)
     try:
         frames = [(read_rgb(path), lab.box) for path, lab in pairs]
-        cal = learn_from_labels(frames, ColorCalibration.from_settings(settings), source=f"qbotd vision calibrate ({len(frames)} frames)")
+        cal = learn_from_labels(
+            frames,
+            ColorCalibration.from_settings(settings),
+            source=f"qbotd vision calibrate ({len(frames)} frames)",
+            settings=settings,
+        )
     except FrameError as exc:
         raise CliError(str(exc)) from None
     except ValueError as exc:

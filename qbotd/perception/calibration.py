@@ -30,8 +30,9 @@ from __future__ import annotations
 
 import datetime as _dt
 import math
+import zlib
 from collections import deque
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Literal
@@ -98,7 +99,7 @@ def _check_lut(cal: ColorCalibration, source: str) -> ColorCalibration:
     if cal.color_space == "learned":
         try:
             decode_lut(cal.lut, cal.lut_bits)
-        except Exception as exc:  # binascii.Error, zlib.error, ValueError: all mean a bad file
+        except (ValueError, zlib.error, UnicodeEncodeError) as exc:  # binascii.Error is a ValueError
             raise ConfigError(
                 f"{source}: lut: expected base64 zlib data of {(1 << cal.lut_bits) ** 3} scores "
                 f"(written by qbotd vision calibrate): {exc}"
@@ -196,7 +197,7 @@ def _scores(
 
 
 def _threshold(ratio: float) -> int:
-    return int(round(SCORE_OFFSET + SCORE_PER_OCTAVE * math.log2(ratio)))
+    return round(SCORE_OFFSET + SCORE_PER_OCTAVE * math.log2(ratio))
 
 
 def _calibration(
@@ -221,7 +222,7 @@ def _calibration(
         lut=encode_lut(scores),
         source=source,
         target_pixels=pixels,
-        created=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        created=_dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
     )
 
 
@@ -282,7 +283,7 @@ def learn_from_labels(
     frames = counts[LUT_BITS]
     if totals[LUT_BITS][0].sum() == 0:
         raise ValueError("no labelled target pixels to learn from (every box empty or missing)")
-    settings = settings or VisionSettings()
+    settings = msgspec.structs.replace(settings or VisionSettings(), calibration_file="")
     if settings.method not in ("scored", "largest"):
         # The choice is about the colour model; circles or motion on stills would only add noise.
         settings = msgspec.structs.replace(settings, method="scored")
@@ -404,11 +405,6 @@ class Recalibrator:
         if len(consistent) < min_frames:
             return None
         base = ColorCalibration.from_settings(self._settings)
-        return learn_from_labels(((f.rgb, f.box) for f in consistent), base, source="recalibration")
-
-
-def learn_from_files(
-    pairs: Sequence[tuple[npt.NDArray[np.uint8], Box | None]], base: ColorCalibration | None = None
-) -> ColorCalibration:
-    """``learn_from_labels`` for the CLI (a named wrapper so the source says where it came from)."""
-    return learn_from_labels(pairs, base, source=f"labels ({len(pairs)} frames)")
+        return learn_from_labels(
+            ((f.rgb, f.box) for f in consistent), base, source="recalibration", settings=self._settings
+        )

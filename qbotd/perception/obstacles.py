@@ -73,8 +73,8 @@ class ObstacleDetector:
         if exclude is not None:
             x, y, w, h = exclude
             gx, gy = 0.25 * w, 0.25 * h
-            r0, r1 = int((y - gy) // STEP), int(math.ceil((y + h + gy) / STEP))
-            c0, c1 = int((x - gx) // STEP), int(math.ceil((x + w + gx) / STEP))
+            r0, r1 = int((y - gy) // STEP), math.ceil((y + h + gy) / STEP)
+            c0, c1 = int((x - gx) // STEP), math.ceil((x + w + gx) / STEP)
             z[max(r0, 0) : max(r1, 0), max(c0, 0) : max(c1, 0)] = 0.0
         valid = z > 0
         corridor_cols = valid[:, self._corridor_columns]

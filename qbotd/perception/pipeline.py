@@ -171,7 +171,6 @@ class VisionPipeline:
         """Centroid, area and outline of the candidate from the full-resolution colour mask."""
         if ds == 1 and c.component is not None:
             return c
-        import cv2
 
         h_img, w_img = rgb.shape[:2]
         x, y, w, h = c.bbox

@@ -6,12 +6,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from tests.perception.helpers import frame, make_pipeline
-from qbotd.camera_model import CameraIntrinsics
 from qbotd.drivers.contracts import RgbdFrame
+
+from qbotd.camera_model import CameraIntrinsics
 from qbotd.perception.errors import FrameError
 from qbotd.perception.frames import depth_to_mm, read_depth_mm, read_rgb
+from tests.perception.helpers import frame, make_pipeline
 
 GOOD = np.zeros((480, 640, 3), np.uint8)
 

@@ -8,11 +8,11 @@ import cv2
 import numpy as np
 import pytest
 
-from tests.perception.helpers import frame, make_pipeline
 from qbotd.camera_model import CameraIntrinsics
 from qbotd.perception import synthetic
 from qbotd.perception.blobs import components
 from qbotd.perception.overlay import RED, draw_overlay
+from tests.perception.helpers import frame, make_pipeline
 
 YELLOW = (235, 205, 30)
 

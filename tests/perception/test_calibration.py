@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.perception.helpers import ROBOCUP, frame, make_pipeline, needs_data
 from qbotd.camera_model import CameraIntrinsics, CameraMount
 from qbotd.config.loader import ConfigError
 from qbotd.perception import synthetic
@@ -22,6 +21,7 @@ from qbotd.perception.calibration import (
 from qbotd.perception.settings import VisionSettings
 from qbotd.world.projection import project_world_sphere
 from qbotd.world.render import Renderer
+from tests.perception.helpers import ROBOCUP, frame, make_pipeline, needs_data
 
 
 def stationary_frames(level: float, count: int) -> tuple[list[object], object]:

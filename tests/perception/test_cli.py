@@ -11,8 +11,8 @@ import cv2
 import numpy as np
 import pytest
 
-from tests.perception.helpers import KINECT, QBOTD, ROBOCUP, needs_data
 from qbotd.perception.calibration import load_calibration
+from tests.perception.helpers import KINECT, QBOTD, ROBOCUP, needs_data
 
 EVAL_KEYS = {
     "images", "with_target", "detected", "detection_rate", "false_detections",
@@ -21,7 +21,7 @@ EVAL_KEYS = {
 
 
 def run(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([str(QBOTD), "vision", *args], capture_output=True, text=True, timeout=120)
+    return subprocess.run([str(QBOTD), "vision", *args], check=False, capture_output=True, text=True, timeout=120)
 
 
 @needs_data

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import math
 
-from tests.perception.helpers import frame, make_pipeline
 from qbotd.camera_model import CameraIntrinsics, CameraMount
 from qbotd.geometry import Pose2D
 from qbotd.perception.pipeline import VisionPipeline
 from qbotd.perception.settings import VisionSettings
 from qbotd.world.render import KinectNoise, Renderer
 from qbotd.world.scene import Box, CameraPose, Lighting, RectRoom, Scene, Sphere
+from tests.perception.helpers import frame, make_pipeline
 
 ROOM = RectRoom(-2.0, -4.0, 3.0, 4.0, height_m=1.2)
 

@@ -11,14 +11,14 @@ import math
 
 import numpy as np
 import pytest
-
-from tests.perception.helpers import KINECT, ROBOCUP, needs_data
-from qbotd.camera_model import CameraIntrinsics, CameraMount
 from qbotd.drivers.contracts import RgbdFrame
+
+from qbotd.camera_model import CameraIntrinsics, CameraMount
 from qbotd.perception.evaluation import evaluate, read_labels, split_calibration
 from qbotd.perception.frames import read_depth_mm, read_rgb
 from qbotd.perception.pipeline import VisionPipeline
 from qbotd.perception.settings import VisionSettings
+from tests.perception.helpers import KINECT, ROBOCUP, needs_data
 
 pytestmark = needs_data
 

@@ -12,9 +12,9 @@ import math
 import numpy as np
 import pytest
 
-from tests.perception.helpers import frame, make_pipeline
 from qbotd.camera_model import CameraIntrinsics
 from qbotd.perception import synthetic
+from tests.perception.helpers import frame, make_pipeline
 
 
 @pytest.fixture(scope="module")
