@@ -81,8 +81,8 @@ def sim_command(args: argparse.Namespace) -> int:
 
     configure("sim", "warning", stream=sys.stderr)  # stdout is for the metrics
 
-    if args.behavior == "follow":
-        raise CliError("qbotd sim follow: not implemented yet (use `qbotd sim encircle` or `formation`)", exit_code=2)
+    if args.behavior == "follow" and args.fast:
+        raise CliError("qbotd sim follow needs the daemon engine (drop --fast)", exit_code=2)
     settings = _settings(args)
     names = {f"qbot{i + 1}" for i in range(args.robots)}
     if args.kill and not args.fast:

@@ -30,7 +30,7 @@ from qbotd.behaviors.encircle import spacing_errors_rad
 from qbotd.config.fleet import FleetConfig, Member, MeshSection
 from qbotd.config.robot import RobotConfig, load_robot_config
 from qbotd.drivers.contracts import RgbdFrame
-from qbotd.perception.observation import ObstacleReport, Perception
+from qbotd.perception.observation import Perception
 from qbotd.sim.fleet import SimOptions, SimResult, build_scenario
 from qbotd.world.scene import CameraPose, Scene
 from qbotd.world.sensor import GeometricSensor, SensorNoise
@@ -55,8 +55,8 @@ class GeometricPipeline:
     def process(self, frame: RgbdFrame) -> Perception:
         scene = self.world.scene(for_robot=self.robot)
         camera = self.world.camera_pose(self.robot, self.sensor.mount)
-        target = self.sensor.observe(scene, camera, frame.stamp_s)
-        return Perception(target, ObstacleReport(frame.stamp_s), frame.seq)
+        perception = self.sensor.perceive(scene, camera, frame.stamp_s)
+        return Perception(perception.target, perception.obstacles, frame.seq, perception.extras)
 
     def apply_calibration(self, cal: Any) -> None:
         return None
@@ -109,14 +109,16 @@ async def _run(opts: SimOptions, base_fleet: FleetConfig) -> SimResult:
                 world, name, GeometricSensor(config.camera.intrinsics(), config.camera.mount(), noise, opts.seed * 1000 + i)
             )
         driver = FakeDriver.in_world(config, world, clock, renderer)
-        component, specs = fleet_extension(fleet, Path("."), auto_mode=opts.behavior, context=ctx)
+        auto = "" if opts.behavior == "follow" else opts.behavior  # follow: the daemon's own modes
+        component, specs = fleet_extension(fleet, Path("."), auto_mode=auto, context=ctx)
         components.append(component)
         daemons.append(
             Daemon(config, driver, components=[component], modes=specs, pipeline=pipeline,
                    options=DaemonOptions(vision_inline=True, serve_socket=False))
         )
     result = SimResult(opts.behavior, len(names), opts.duration_s, opts.settle_s, opts.seed)
-    radius = base_fleet.encircle.radius_m
+    # follow is scored against the pursuit's stand-off distance, encircle against r_d.
+    radius = first.control.standoff_m if opts.behavior == "follow" else base_fleet.encircle.radius_m
     radius_sq: list[float] = []
     est_sq: list[float] = []
     loop = asyncio.get_running_loop()
