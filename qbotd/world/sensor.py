@@ -107,6 +107,8 @@ class GeometricSensor:
         cols = np.linspace(0.0, intrinsics.width_px - 1.0, obstacle_rays)
         self._ray_tan = -(cols - intrinsics.cx_px) / intrinsics.fx_px  # tan(bearing), positive left
         self._ray_bearing = np.arctan(self._ray_tan)
+        self._max_tan = float(np.max(np.abs(self._ray_tan)))
+        self._edge_sec = math.sqrt(1.0 + self._max_tan**2)  # 1 / cos of the widest ray's bearing
         n = self.vision.obstacle_sectors
         edges = np.linspace(half_fov, -half_fov, n + 1)
         self.sector_bearings_rad = tuple(float(0.5 * (edges[i] + edges[i + 1])) for i in range(n))
@@ -317,6 +319,17 @@ class GeometricSensor:
         dy = s * np.cos(self._ray_bearing) + c * np.sin(self._ray_bearing)
         discs = [(cy.x_m, cy.y_m, cy.radius_m, 0.0, cy.height_m) for cy in scene.cylinders]
         discs += [(sp.x_m, sp.y_m, sp.radius_m, sp.z_m - sp.radius_m, sp.z_m + sp.radius_m) for sp in scene.spheres if not sp.is_target]
+        # Only discs within reach matter: beyond the depth range nothing gives a reading, and a
+        # disc behind the camera or outside the field of view is never hit by these rays.
+        reach = self.noise.max_range_m / max(math.cos(self._ray_bearing[0]), 1e-3)
+        keep = []
+        for disc in discs:
+            ox, oy = disc[0] - cam_x, disc[1] - cam_y
+            fwd = c * ox + s * oy
+            # inside the wedge, or within r of its edge: |lateral|·cos φ − fwd·sin φ ≤ r
+            if fwd > -disc[2] and math.hypot(ox, oy) - disc[2] <= reach and abs(-s * ox + c * oy) - disc[2] * self._edge_sec <= max(fwd, 0.0) * self._max_tan + 1e-9:
+                keep.append(disc)
+        discs = keep
         rows: list[F64] = []
         spans: list[tuple[float, float, bool]] = []
         if discs:

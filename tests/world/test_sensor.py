@@ -189,3 +189,20 @@ def test_bad_camera_is_an_error_not_a_free_corridor() -> None:
     # a ball with a NaN coordinate is simply not seen
     broken = Scene(spheres=(Sphere(math.nan, 0.0, 0.12, 0.12, YELLOW, True),))
     assert not sensor.observe(broken, CameraPose(Pose2D()), 0.0).detected
+
+
+def test_obstacle_culling_keeps_what_the_rays_can_hit() -> None:
+    # many robots around: the culled ray cast must equal casting against each robot alone
+    robots = tuple(Cylinder(2.0 * math.cos(a), 2.0 * math.sin(a), 0.175, 0.45, (40, 40, 48)) for a in np.linspace(-1.2, 1.2, 13))
+    camera = CameraPose(Pose2D(0.0, 0.0, 0.1))
+    sensor = _ideal()
+    together = sensor.obstacles(Scene(cylinders=robots), camera, 0.0)
+    nearest = min(sensor.obstacles(Scene(cylinders=(r,)), camera, 0.0).nearest_m for r in robots)
+    assert together.nearest_m == pytest.approx(nearest)
+    blocked_any = [any(not sensor.obstacles(Scene(cylinders=(r,)), camera, 0.0).sectors_free[i] for r in robots) for i in range(7)]
+    assert [not f for f in together.sectors_free] == blocked_any
+    # a robot just outside the field of view's edge is still hit by the widest ray
+    edge = math.atan(319.5 / 525.0)
+    beside = Cylinder(0.1 + 0.8 * math.cos(edge + 0.15), 0.8 * math.sin(edge + 0.15), 0.175, 0.45, (40, 40, 48))
+    near = Scene(cylinders=(beside,))
+    assert not all(sensor.obstacles(near, CameraPose(Pose2D()), 0.0).sectors_free)
