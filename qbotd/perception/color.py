@@ -43,6 +43,8 @@ def encode_lut(table: npt.NDArray[np.uint8]) -> str:
     return base64.b64encode(zlib.compress(np.ascontiguousarray(table, np.uint8).tobytes(), 9)).decode("ascii")
 
 
+REFINE_WEAK_SCORE = 32
+"""Two octaves of likelihood ratio (16 score units each): a weak pixel is ≥ 1/4 as likely."""
 WEAK = 128
 STRONG = 255
 
@@ -61,6 +63,7 @@ class ColorModel:
     def __init__(self, cal: ColorCalibration) -> None:
         self.calibration = cal
         self._hist: Any = None
+        self._grow_hist: Any = None
         if cal.color_space == "learned":
             import cv2
 
@@ -70,6 +73,9 @@ class ColorModel:
             # A plain 3-D numpy array reaches OpenCV as a 2-D Mat with 16 channels and the
             # back-projection silently reads garbage; wrap it as a true 3-D Mat.
             self._hist = cv2.Mat(levels.astype(np.float32), wrap_channels=False)  # type: ignore[no-untyped-call]
+            grow_at = max(1, min(weak_at, cal.lut_threshold - REFINE_WEAK_SCORE))
+            grown = np.where(table >= cal.lut_threshold, STRONG, np.where(table >= grow_at, WEAK, 0))
+            self._grow_hist = cv2.Mat(grown.astype(np.float32), wrap_channels=False)  # type: ignore[no-untyped-call]
 
     @property
     def has_weak_level(self) -> bool:
@@ -91,6 +97,16 @@ class ColorModel:
         upper_part = cv2.inRange(hsv, lo, (179, hi[1], hi[2]))
         lower_part = cv2.inRange(hsv, (0, lo[1], lo[2]), hi)
         return _u8(cv2.bitwise_or(upper_part, lower_part))
+
+    def grow_levels(self, rgb: npt.NDArray[np.uint8]) -> tuple[Mask, bool]:
+        """(three-level image, has a weak level) for refining a found blob: a learned model's weak
+        level reaches ``REFINE_WEAK_SCORE`` below the strong threshold, so the winner grows over
+        its own shaded rim (only pixels connected to it count); box models are unchanged."""
+        import cv2
+
+        if self._grow_hist is None:
+            return self.levels(rgb), self.has_weak_level
+        return _u8(cv2.calcBackProject([rgb], [0, 1, 2], self._grow_hist, [0, 256, 0, 256, 0, 256], 1)), True
 
     def mask(self, rgb: npt.NDArray[np.uint8]) -> Mask:
         """Binary mask (255 = target colour, strong level only) of an RGB uint8 image."""

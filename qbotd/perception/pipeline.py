@@ -179,20 +179,32 @@ class VisionPipeline:
         x1, y1 = min(w_img, x + w + m), min(h_img, y + h + m)
         if c.color_fraction < 1.0:  # a non-colour proposal (hough, mog2): keep its geometry
             return c
-        roi, strong = self.color_masks(np.ascontiguousarray(rgb[y0:y1, x0:x1]), ds)
+        crop = np.ascontiguousarray(rgb[y0:y1, x0:x1])
+        roi, strong = self.color_masks(crop, ds)
         found = _largest_blob(roi, strong, self.settings.connectivity)
         if found is None:
             return c
         (bx, by, bw, bh), comp, area, (cu, cv) = found
         hull, hu, hv = blobs.hull_geometry(comp)
         solid = hull <= 0 or area >= 0.9 * hull
+        # A solid blob's pixel centroid is exact; a broken-up one's is pulled towards the parts
+        # the threshold kept, so use the centroid of its hull (the whole ball's outline).
+        u, v = (cu if solid else hu) + bx + x0, (cv if solid else hv) + by + y0
+        levels, weak = self._model.grow_levels(crop)
+        if weak:
+            # The position (not the shape judgement) comes from the blob grown over its own
+            # shaded rim: a learned model tends to keep only a ball's lit side.
+            grown = close_mask(levels, ds)
+            seed = np.zeros(grown.shape, bool)
+            seed[by : by + bh, bx : bx + bw] = comp > 0
+            g = _largest_blob(grown, seed & (grown > 0), self.settings.connectivity)
+            if g is not None:
+                u, v = g[3][0] + g[0][0] + x0, g[3][1] + g[0][1] + y0
         return replace(
             c,
             hull_area_px=hull,
-            # A solid blob's pixel centroid is exact; a broken-up one's is pulled towards the
-            # parts the threshold kept, so use the centroid of its hull (the whole ball's outline).
-            u_px=(cu if solid else hu) + bx + x0,
-            v_px=(cv if solid else hv) + by + y0,
+            u_px=u,
+            v_px=v,
             area_px=area,
             bbox=(bx + x0, by + y0, bw, bh),
             component=comp,

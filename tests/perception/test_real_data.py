@@ -45,7 +45,7 @@ def test_robocup_dark_subset_meets_targets(robocup_result: dict[str, object]) ->
     assert dark["images"] == 70
     assert dark["detection_rate"] >= 0.90
     assert dark["false_detection_rate"] <= 0.05
-    assert dark["centroid_error_px_median"] <= 4.0
+    assert dark["centroid_error_px_median"] <= 3.5
 
 
 @pytest.mark.slow
@@ -56,7 +56,8 @@ def test_robocup_bright_subset_and_overall(robocup_result: dict[str, object]) ->
     assert bright["false_detection_rate"] <= 0.10
     assert robocup_result["detection_rate"] >= 0.78  # type: ignore[operator]
     assert robocup_result["false_detection_rate"] <= 0.07  # type: ignore[operator]
-    assert robocup_result["centroid_error_px_median"] <= 4.0  # type: ignore[operator]
+    assert robocup_result["centroid_error_px_median"] <= 3.5  # type: ignore[operator]
+    assert bright["centroid_error_px_median"] <= 3.0
 
 
 @pytest.mark.slow
