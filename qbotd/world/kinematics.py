@@ -14,48 +14,19 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from qbotd.behaviors.diffdrive import body_to_wheels, integrate_arc, saturate_wheels, wheels_to_body
 from qbotd.drivers.contracts import DriverLimits
-from qbotd.geometry import Pose2D, wrap_angle
+from qbotd.geometry import Pose2D
 
-
-def wheels_to_body(left_mps: float, right_mps: float, wheel_base_m: float) -> tuple[float, float]:
-    """(v_L, v_R) → (v, ω):  v = (v_R + v_L)/2, ω = (v_R − v_L)/b."""
-    return 0.5 * (right_mps + left_mps), (right_mps - left_mps) / wheel_base_m
-
-
-def body_to_wheels(linear_mps: float, angular_radps: float, wheel_base_m: float) -> tuple[float, float]:
-    """(v, ω) → (v_L, v_R):  v_R = v + ω b/2, v_L = v − ω b/2."""
-    half = 0.5 * angular_radps * wheel_base_m
-    return linear_mps - half, linear_mps + half
-
-
-def saturate_wheels(left_mps: float, right_mps: float, max_mps: float) -> tuple[float, float, bool]:
-    """Scale both wheel speeds by one factor so neither exceeds ``max_mps`` (curvature kept).
-
-    Returns the scaled speeds and whether scaling was needed.  Non-finite input stops the wheels.
-    """
-    if not (math.isfinite(left_mps) and math.isfinite(right_mps)):
-        return 0.0, 0.0, True
-    peak = max(abs(left_mps), abs(right_mps))
-    if peak <= max_mps:
-        return left_mps, right_mps, False
-    scale = max_mps / peak
-    return left_mps * scale, right_mps * scale, True
-
-
-def integrate_arc(pose: Pose2D, linear_mps: float, angular_radps: float, dt_s: float) -> Pose2D:
-    """Exact unicycle motion for constant (v, ω) over ``dt_s``."""
-    theta = pose.theta_rad
-    dtheta = angular_radps * dt_s
-    if abs(dtheta) < 1e-9:
-        # Second-order series of the arc formula: exact to rounding for tiny turns.
-        dx = linear_mps * dt_s * (math.cos(theta) - 0.5 * dtheta * math.sin(theta))
-        dy = linear_mps * dt_s * (math.sin(theta) + 0.5 * dtheta * math.cos(theta))
-    else:
-        radius = linear_mps / angular_radps
-        dx = radius * (math.sin(theta + dtheta) - math.sin(theta))
-        dy = -radius * (math.cos(theta + dtheta) - math.cos(theta))
-    return Pose2D(pose.x_m + dx, pose.y_m + dy, wrap_angle(theta + dtheta))
+__all__ = [
+    "ActuatorNoise",
+    "DiffDrive",
+    "WheelState",
+    "body_to_wheels",
+    "integrate_arc",
+    "saturate_wheels",
+    "wheels_to_body",
+]
 
 
 @dataclass(frozen=True, slots=True)
