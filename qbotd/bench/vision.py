@@ -7,7 +7,10 @@ truth: ``detection_rate`` (centroid within 3 px), ``centroid_error_px_median``,
 ``range_error_median`` (relative, frames with a depth reading).
 The pipeline (colour + blobs + refinement + depth corroboration + obstacles) and the baseline
 (``qbotd.perception.baseline``) run in the same process on the same frames, one OpenCV thread
-(``cv2.setNumThreads(1)``) so the numbers are single-core.
+(``cv2.setNumThreads(1)``) so the numbers are single-core.  ``median_ms``/``p99_ms`` are wall
+time; ``cpu_median_ms``/``cpu_p99_ms`` the thread's CPU time for the same calls — on a shared
+machine the wall-time tail is other processes preempting this one, the CPU time is what the
+pipeline itself costs on one core.
 """
 
 from __future__ import annotations
@@ -52,12 +55,15 @@ def _run(args: argparse.Namespace) -> int:
     for f in frames:
         baseline_detect(f.rgb, f.depth_mm, settings)
     times = []
+    cpu = []
     detected = 0
     for i in range(args.iterations):
         f = frames[i % len(frames)]
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         out = pipe.process(f)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
         detected += out.target.detected
     base = []
     for i in range(args.baseline_iterations):
@@ -67,6 +73,7 @@ def _run(args: argparse.Namespace) -> int:
         base.append(time.perf_counter() - t0)
     ms = np.asarray(times) * 1000.0
     bms = np.asarray(base) * 1000.0
+    cms = np.asarray(cpu) * 1000.0
     result = {
         "frames": args.frames,
         "iterations": args.iterations,
@@ -76,6 +83,8 @@ def _run(args: argparse.Namespace) -> int:
         "median_ms": float(np.median(ms)),
         "p99_ms": float(np.percentile(ms, 99)),
         "max_ms": float(ms.max()),
+        "cpu_median_ms": float(np.median(cms)),
+        "cpu_p99_ms": float(np.percentile(cms, 99)),
         "baseline_median_ms": float(np.median(bms)),
         "speedup": float(np.median(bms) / np.median(ms)),
         "detected_fraction": detected / args.iterations,
@@ -88,6 +97,7 @@ def _run(args: argparse.Namespace) -> int:
     else:
         print(
             f"vision pipeline ({args.method}) on {intr.width_px}x{intr.height_px} RGB-D: median {result['median_ms']:.3f} ms, "
-            f"p99 {result['p99_ms']:.3f} ms; baseline median {result['baseline_median_ms']:.2f} ms; speedup {result['speedup']:.1f}x"
+            f"p99 {result['p99_ms']:.3f} ms (CPU time: median {result['cpu_median_ms']:.3f} ms, p99 {result['cpu_p99_ms']:.3f} ms); "
+            f"baseline median {result['baseline_median_ms']:.2f} ms; speedup {result['speedup']:.1f}x"
         )
     return 0

@@ -41,6 +41,7 @@ import msgspec
 import numpy as np
 import numpy.typing as npt
 
+from qbotd.camera_model import CameraIntrinsics, CameraMount
 from qbotd.config.loader import ConfigError, convert, read_toml
 from qbotd.perception.color import decode_lut, encode_lut
 from qbotd.perception.settings import Hue, UInt8, VisionSettings
@@ -357,16 +358,15 @@ class Recalibrator:
     def __init__(
         self,
         settings: VisionSettings,
-        intrinsics: object,
-        mount: object,
+        intrinsics: CameraIntrinsics,
+        mount: CameraMount,
         *,
         max_frames: int = 10,
         min_confidence: float = 0.5,
     ) -> None:
-        from qbotd.camera_model import CameraIntrinsics, CameraMount
-        from qbotd.perception.pipeline import VisionPipeline
-
-        assert isinstance(intrinsics, CameraIntrinsics) and isinstance(mount, CameraMount)
+        from qbotd.perception.pipeline import (
+            VisionPipeline,  # imports this module: import late
+        )
         search = msgspec.structs.replace(settings, method="scored", calibration_file="", min_confidence=min_confidence)
         self._search = VisionPipeline(search, intrinsics, mount)
         self._search.apply_calibration(relaxed_search_calibration(settings))
