@@ -10,6 +10,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 import uuid
 from collections.abc import Iterator
@@ -24,32 +25,47 @@ PYTHON = sys.executable
 
 
 class NotifyListener:
-    """A NOTIFY_SOCKET as systemd binds it: AF_UNIX datagrams, path or abstract name."""
+    """A NOTIFY_SOCKET as systemd binds it (AF_UNIX datagrams, path or abstract name), drained
+    continuously by a thread like the service manager does — an unread datagram socket holds only
+    ``net.unix.max_dgram_qlen`` (10) messages and the sender's further ones are dropped."""
 
     def __init__(self, address: str) -> None:
         self.address = address
         self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
         self.sock.bind("\0" + address[1:] if address.startswith("@") else address)
+        self.sock.settimeout(0.1)
         self.messages: list[dict[str, str]] = []
+        self._lock = threading.Lock()
+        self._closed = threading.Event()
+        self._thread = threading.Thread(target=self._drain, daemon=True)
+        self._thread.start()
 
-    def wait_for(self, key: str, timeout_s: float, value: str | None = None) -> dict[str, str]:
-        deadline = time.monotonic() + timeout_s
-        for msg in self.messages:
-            if key in msg and (value is None or msg[key] == value):
-                return msg
-        while time.monotonic() < deadline:
-            self.sock.settimeout(max(0.01, deadline - time.monotonic()))
+    def _drain(self) -> None:
+        while not self._closed.is_set():
             try:
                 data = self.sock.recv(4096)
             except TimeoutError:
-                break
+                continue
+            except OSError:
+                return
             msg = dict(line.split("=", 1) for line in data.decode().splitlines() if "=" in line)
-            self.messages.append(msg)
-            if key in msg and (value is None or msg[key] == value):
-                return msg
-        raise AssertionError(f"no {key}={value or '*'} within {timeout_s} s; got {self.messages}")
+            with self._lock:
+                self.messages.append(msg)
+
+    def wait_for(self, key: str, timeout_s: float, value: str | None = None) -> dict[str, str]:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            with self._lock:
+                for msg in self.messages:
+                    if key in msg and (value is None or msg[key] == value):
+                        return msg
+            if time.monotonic() > deadline:
+                raise AssertionError(f"no {key}={value or '*'} within {timeout_s} s; got {self.messages}")
+            time.sleep(0.02)
 
     def close(self) -> None:
+        self._closed.set()
+        self._thread.join(2)
         self.sock.close()
 
 
@@ -132,6 +148,16 @@ def test_sigterm_stops_the_wheels_in_a_shared_world(short_tmp: Path) -> None:
         assert ready["STATUS"] == "qbot1: manual" and ready["MAINPID"] == str(proc.pid)
         listener.wait_for("WATCHDOG", 5, "1")  # from the control loop, every WATCHDOG_USEC/2
         assert status(sock)["ready"] is True
+        # Operator commands: limits enforced on drive, mode changes by alias.
+        drove = qbotd("drive", "--linear", "0", "--angular", "10", "--duration", "0.6", "--json", "--socket", str(sock))
+        assert drove.returncode == 0, drove.stderr
+        reply = json.loads(drove.stdout)
+        assert reply["limited"] is True and reply["angular_radps"] == pytest.approx(3.14159, abs=1e-3)
+        assert reply["commands_sent"] >= 3
+        assert qbotd("mode", "stop", "--socket", str(sock)).returncode == 0
+        wait_status(sock, lambda s: s["mode"] == "stopped" and s["mode_cause"] == "operator", 5)
+        assert qbotd("mode", "manual", "--socket", str(sock)).returncode == 0
+        wait_status(sock, lambda s: s["mode"] == "manual", 5)
         drive = subprocess.Popen(
             [PYTHON, "-m", "qbotd", "drive", "--linear", "0", "--angular", "1.0", "--duration", "30", "--socket", str(sock)],
             cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
@@ -198,22 +224,12 @@ def test_demo_scenario_reaches_follow_and_clients_work(short_tmp: Path) -> None:
         # (The circling ball may have run into the robot by now: then it is "stopped (safety: …)".)
         assert text.returncode == 0 and text.stdout.startswith("qbot1  mode ")
         assert "  loop:    " in text.stdout and "  safety:  " in text.stdout and "  peers:   0" in text.stdout
-        # Operator commands through the real CLI.
+        # Operator commands through the real CLI (driving itself: the shared-world test, where
+        # no circling ball can bump the robot mid-test).
         bad = qbotd("drive", "--linear", "0.1", "--socket", str(sock))
         assert bad.returncode == 1 and "not in manual mode" in bad.stderr
-        assert qbotd("mode", "manual", "--socket", str(sock)).returncode == 0
-        st = wait_status(sock, lambda s: s["mode"] == "manual", 5)
-        assert st["mode_cause"] == "operator"
-        # Turning in place (nothing to bump into), far beyond the base's limit of π rad/s.
-        drove = qbotd("drive", "--linear", "0", "--angular", "10", "--duration", "0.6", "--json", "--socket", str(sock))
-        assert drove.returncode == 0, drove.stderr
-        reply = json.loads(drove.stdout)
-        assert reply["limited"] is True and reply["angular_radps"] == pytest.approx(3.14159, abs=1e-3)
-        assert reply["commands_sent"] >= 3
         unknown = qbotd("mode", "dance", "--socket", str(sock))
         assert unknown.returncode == 1 and "unknown mode 'dance'" in unknown.stderr
-        assert qbotd("mode", "stop", "--socket", str(sock)).returncode == 0
-        wait_status(sock, lambda s: s["mode"] == "stopped", 5)
         proc.send_signal(signal.SIGINT)
         assert proc.wait(10) == 0
     finally:
