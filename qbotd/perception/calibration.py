@@ -389,7 +389,12 @@ class Recalibrator:
 
     @property
     def frames(self) -> int:
+        """Frames taken since construction or the last :meth:`reset` (at most ``max_frames``)."""
         return len(self._finds)
+
+    def reset(self) -> None:
+        """Forget every frame (a new recalibration run)."""
+        self._finds.clear()
 
     def result(self, min_frames: int = 3) -> ColorCalibration | None:
         """A calibration learned from the consistent finds, or None if the target was not found in

@@ -60,6 +60,8 @@ def test_recalibrator_needs_consistent_finds() -> None:
     for _ in range(4):
         rec.add(empty)
     assert rec.frames == 4 and rec.result() is None
+    rec.reset()
+    assert rec.frames == 0
 
 
 def test_save_and_load_round_trip(tmp_path: Path) -> None:
