@@ -103,29 +103,27 @@ def barrier_constraints(
     own: Vec2, neighbours: Sequence[Vec2], obstacles: Sequence[Obstacle], p: SafetyParams
 ) -> tuple[Matrix, Matrix]:
     """Rows of A u ≤ b for the neighbours (half responsibility) and obstacles (full)."""
-    rows: list[Matrix] = []
-    rhs: list[float] = []
     pi = np.asarray(own, dtype=float)
-    d2 = p.pair_distance_m**2
-    for q in neighbours:
-        diff = pi - np.asarray(q, dtype=float)
-        dist2 = float(diff @ diff)
-        if dist2 > p.sensing_radius_m**2:
-            continue
-        h = dist2 - d2
-        rows.append(-2.0 * diff)
-        rhs.append(0.5 * p.gamma * h**3)
+    blocks_a: list[Matrix] = []
+    blocks_b: list[Matrix] = []
+    if len(neighbours):
+        diff = pi - np.asarray(neighbours, dtype=float).reshape(-1, 2)
+        dist2 = np.einsum("ij,ij->i", diff, diff)
+        near = dist2 <= p.sensing_radius_m**2
+        h = dist2[near] - p.pair_distance_m**2
+        blocks_a.append(-2.0 * diff[near])
+        blocks_b.append(0.5 * p.gamma * h**3)
     for ob in obstacles:
         clearance = ob.clearance_m if ob.clearance_m is not None else p.target_clearance_m
         dist_req = clearance + abs(p.point_ahead_m) + p.margin_m
-        diff = pi - np.array([ob.x_m, ob.y_m])
-        h = float(diff @ diff) - dist_req**2
-        a = -2.0 * diff
-        rows.append(a)
-        rhs.append(p.gamma * h**3 + float(a @ np.array([ob.vx_mps, ob.vy_mps])))
-    if not rows:
+        diff1 = pi - np.array([ob.x_m, ob.y_m])
+        h1 = float(diff1 @ diff1) - dist_req**2
+        row = -2.0 * diff1
+        blocks_a.append(row[None, :])
+        blocks_b.append(np.array([p.gamma * h1**3 + float(row @ np.array([ob.vx_mps, ob.vy_mps]))]))
+    if not blocks_a:
         return np.zeros((0, 2)), np.zeros(0)
-    return np.array(rows), np.array(rhs)
+    return np.vstack(blocks_a), np.concatenate(blocks_b)
 
 
 @functools.lru_cache(maxsize=256)

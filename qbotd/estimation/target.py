@@ -219,20 +219,21 @@ class TargetFilter:
         if lag > self.settings.max_lag_s:
             self.ignored_late += 1
             return False
-        h = np.zeros((2, 4))
-        h[0, 0] = h[1, 1] = 1.0
+        # H = [I₂  −lag·I₂] (lag = 0 for an in-order measurement); written out, it is cheap.
         r = obs.covariance()
         if lag > 0.0:
-            h[0, 2] = h[1, 3] = -lag
             r = r + self._q(lag)[:2, :2]
         else:
+            lag = 0.0
             self._predict(obs.stamp_s)
-        innovation = np.array([obs.x_m, obs.y_m]) - h @ self.x
-        s = h @ self.P @ h.T + r
-        try:
-            s_inv = np.linalg.inv(s)
-        except np.linalg.LinAlgError:
+        p = self.P
+        pht = p[:, :2] - lag * p[:, 2:]
+        s = pht[:2] - lag * pht[2:] + r
+        det = s[0, 0] * s[1, 1] - s[0, 1] * s[1, 0]
+        if not det > 1e-18:
             return False
+        s_inv = np.array([[s[1, 1], -s[0, 1]], [-s[1, 0], s[0, 0]]]) / det
+        innovation = np.array([obs.x_m, obs.y_m]) - (self.x[:2] - lag * self.x[2:])
         if float(innovation @ s_inv @ innovation) > self.settings.gate_chi2:
             self.rejected += 1
             self._consecutive_rejects += 1
@@ -240,10 +241,10 @@ class TargetFilter:
                 self._initialise(obs)
                 return True
             return False
-        k = self.P @ h.T @ s_inv
+        k = pht @ s_inv
         self.x = self.x + k @ innovation
-        joseph = np.eye(4) - k @ h
-        self.P = joseph @ self.P @ joseph.T + k @ r @ k.T
+        p = p - k @ s @ k.T
+        self.P = 0.5 * (p + p.T)
         if self.t_s - self._heading_s >= 0.1:
             self._learn_turn_rate(self.t_s - self._heading_s, self._heading)
             self._heading_s = self.t_s
