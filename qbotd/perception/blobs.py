@@ -219,7 +219,24 @@ def rank(candidates: list[Candidate], method: str) -> Candidate | None:
     return max(ok, key=lambda c: c.score) if ok else None
 
 
-def with_score(c: Candidate, confidence: float, reason: str = "") -> Candidate:
-    """``c`` with its confidence, ranking score (confidence, mildly favouring size) and reason."""
+def with_score(
+    c: Candidate,
+    confidence: float,
+    reason: str = "",
+    *,
+    depth_m: float = math.nan,
+    range_m: float = math.nan,
+    expected_radius_px: float = math.nan,
+) -> Candidate:
+    """``c`` with its confidence, ranking score (confidence × √area: of equally ball-like blobs
+    the bigger is surer), reason and depth results, in one copy."""
     score = confidence * math.sqrt(c.area_px)
-    return replace(c, confidence=confidence, score=score, reason=reason)
+    return replace(
+        c,
+        confidence=confidence,
+        score=score,
+        reason=reason,
+        depth_m=depth_m,
+        range_m=range_m,
+        expected_radius_px=expected_radius_px,
+    )

@@ -98,6 +98,11 @@ class ColorModel:
         lower_part = cv2.inRange(hsv, (0, lo[1], lo[2]), hi)
         return _u8(cv2.bitwise_or(upper_part, lower_part))
 
+    @property
+    def can_grow(self) -> bool:
+        """Whether :meth:`grow_levels` differs from :meth:`levels` (learned models only)."""
+        return self._grow_hist is not None
+
     def grow_levels(self, rgb: npt.NDArray[np.uint8]) -> tuple[Mask, bool]:
         """(three-level image, has a weak level) for refining a found blob: a learned model's weak
         level reaches ``REFINE_WEAK_SCORE`` below the strong threshold, so the winner grows over

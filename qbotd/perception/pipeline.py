@@ -190,8 +190,8 @@ class VisionPipeline:
         # A solid blob's pixel centroid is exact; a broken-up one's is pulled towards the parts
         # the threshold kept, so use the centroid of its hull (the whole ball's outline).
         u, v = (cu if solid else hu) + bx + x0, (cv if solid else hv) + by + y0
-        levels, weak = self._model.grow_levels(crop)
-        if weak:
+        if self._model.can_grow:
+            levels, _ = self._model.grow_levels(crop)
             # The position (not the shape judgement) comes from the blob grown over its own
             # shaded rim: a learned model tends to keep only a ball's lit side.
             grown = close_mask(levels, ds)
@@ -258,8 +258,14 @@ class VisionPipeline:
         if reason and not size_reason and self._cut_ball_possible(c):
             # Cut by the image border, a near ball's outline is no longer round; depth vouches.
             reason = blobs.shape_reason(c, cut_by_border=True)
-        c = replace(c, depth_m=z_centre - SPHERE_MEDIAN_DEPTH * radius_m, range_m=range_m, expected_radius_px=expected)
-        return blobs.with_score(c, shape_conf * (0.5 + 0.5 * agreement), reason or size_reason)
+        return blobs.with_score(
+            c,
+            shape_conf * (0.5 + 0.5 * agreement),
+            reason or size_reason,
+            depth_m=z_centre - SPHERE_MEDIAN_DEPTH * radius_m,
+            range_m=range_m,
+            expected_radius_px=expected,
+        )
 
     def _cut_ball_possible(self, c: Candidate) -> bool:
         """A colour blob cut by the image border, which depth may vouch for as a near ball."""
