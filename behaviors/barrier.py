@@ -141,7 +141,16 @@ def solve_qp_2d(u_nom: Vec2, a: Matrix, b: Matrix) -> tuple[Vec2, bool]:
     ok = norms2 > 1e-18
     a, b, norms2 = a[ok], b[ok], norms2[ok]
     excess = a @ u0 - b
-    cands = [u0 - (excess / norms2)[:, None] * a]
+    projections = u0 - (excess / norms2)[:, None] * a
+    # A violated constraint whose projection is feasible gives the optimum at once: the
+    # projection minimises over that half-plane, which contains the feasible set.
+    violated = excess > _TOL
+    proj_ok = np.all(projections @ a.T <= b[None, :] + 1e-7 * (1.0 + np.abs(b[None, :])), axis=1)
+    direct = np.flatnonzero(violated & proj_ok)
+    if direct.size:
+        best1 = projections[direct[0]]
+        return (float(best1[0]), float(best1[1])), True
+    cands = [projections]
     m = a.shape[0]
     if m >= 2:
         i, j = _pairs(m)

@@ -147,6 +147,9 @@ class FleetController:
         self._started_s: float | None = None
         self.reverse = False
         self.switches = 0
+        d = abs(settings.safety.point_ahead_m)
+        self._safety_forward = replace(settings.safety, point_ahead_m=d)
+        self._safety_reverse = replace(settings.safety, point_ahead_m=-d)
         self._switched_s = -math.inf
 
     @property
@@ -207,7 +210,7 @@ class FleetController:
         u = self._nominal(inputs, pose, est, peer_centres)
         self._choose_direction(inputs.now_s, pose, u, est, peer_points)
         d = self.point_ahead_m
-        safety = replace(s.safety, point_ahead_m=d)
+        safety = self._safety_reverse if self.reverse else self._safety_forward
         if est is not None:
             u = self._add_gaze(pose, u, est)
         obstacles = [] if est is None else [Obstacle(est.x_m, est.y_m, est.vx_mps, est.vy_mps)]
