@@ -407,13 +407,20 @@ class Renderer:
         if rows.size == 0:
             return
         r0 = int(rows[0])
-        t = rays.floor_t[r0:].astype(np.float64)  # (rows, 1) horizontal hit distance along the ray
+        t = rays.floor_t[r0:].astype(np.float64)  # (rows, 1) ray parameter at the floor
         f = rays.fwd if rays.fwd.shape[0] == 1 else rays.fwd[r0:]
         inv = 1.0 / self.floor_tile_m
-        # world point of each floor pixel = camera + t·(dx, dy), with (dx, dy) the ray's world direction
-        gx = (frame.x_m + t * frame.cos_t * f) * inv - (t * (frame.sin_t * inv)) * rays.left
-        gy = (frame.y_m + t * frame.sin_t * f) * inv + (t * (frame.cos_t * inv)) * rays.left
-        odd = ((np.floor(gx) + np.floor(gy)) % 2.0).astype(np.uint8)
+        # Floor point of each pixel in tile units = (camera + t·(dx, dy)) / tile, with (dx, dy) the
+        # ray's world direction: per row an offset plus a multiple of left[col].  The offsets are
+        # reduced modulo 2 tiles (parity is all that matters) so float32 keeps its precision.
+        ax = np.mod((frame.x_m + t * frame.cos_t * f) * inv, 2.0).astype(np.float32)
+        ay = np.mod((frame.y_m + t * frame.sin_t * f) * inv, 2.0).astype(np.float32)
+        gx = ax + (t * (-frame.sin_t * inv)).astype(np.float32) * rays.left32
+        gy = ay + (t * (frame.cos_t * inv)).astype(np.float32) * rays.left32
+        np.floor(gx, out=gx)
+        np.floor(gy, out=gy)
+        gx += gy
+        odd = (gx.astype(np.int32) & 1).astype(np.uint8)
         floor = _constant_rgb(scene.floor_color, 0.92 * _floor_shade(scene.lighting))
         cv2.copyTo(_constant_image((rgb.shape[0] - r0, rgb.shape[1], 3), floor), odd, rgb[r0:])
 
