@@ -39,10 +39,11 @@ class ObservationNoise:
     bearing_std_rad: float = 0.006
     pose_std_m: float = 0.005
     """Uncertainty of the observer's own position in the shared frame."""
-    edge_bearing_rad: float = 0.40
-    """Beyond this bearing the ball may be cut by the image border (its centroid is biased)."""
-    edge_std_m: float = 0.12
-    """Extra cross-range σ for such detections (about the ball's radius)."""
+    half_fov_rad: float = 0.5475
+    """Half the camera's horizontal field of view (Kinect: atan(320/525))."""
+    target_radius_m: float = 0.12
+    """A detection whose ball would reach past the image border is not used: the border cuts
+    the disc, and its centroid, radius and depth are biased by up to the ball's radius."""
     timing_s: float = 0.02
     """Frame-to-pose timing uncertainty: while turning at ω the bearing is off by up to ω·this."""
 
@@ -72,18 +73,18 @@ def observation_in_world(
 ) -> WorldObservation | None:
     """Map a detection in the robot frame to the world frame with a polar-noise covariance.
 
-    Cross-range uncertainty grows near the image border (a partly visible ball) and with the
-    robot's turn rate (the pose and the frame are not taken at exactly the same instant).
-    ``None`` when nothing usable was detected (no detection, or no range).
+    Cross-range uncertainty grows with the robot's turn rate (the pose and the frame are not
+    taken at exactly the same instant).  ``None`` when nothing usable was detected: no
+    detection, no range, or a ball cut by the image border.
     """
     if not obs.detected or not (math.isfinite(obs.x_m) and math.isfinite(obs.y_m)):
         return None
     wx, wy = pose.to_world(obs.x_m, obs.y_m)
     rng = math.hypot(obs.x_m, obs.y_m)
     sr = noise.range_std_m + noise.range_std_per_m2 * rng * rng
+    if abs(math.atan2(obs.y_m, obs.x_m)) + math.atan2(noise.target_radius_m, max(rng, 1e-3)) > noise.half_fov_rad:
+        return None
     st = noise.bearing_std_rad * max(rng, 0.1) + abs(angular_radps) * noise.timing_s * rng
-    if abs(math.atan2(obs.y_m, obs.x_m)) > noise.edge_bearing_rad:
-        st += noise.edge_std_m
     phi = pose.theta_rad + math.atan2(obs.y_m, obs.x_m)
     c, s = math.cos(phi), math.sin(phi)
     rot = np.array([[c, -s], [s, c]])
