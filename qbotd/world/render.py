@@ -61,6 +61,10 @@ LABEL_CYLINDER = 2000
 LABEL_BOX = 3000
 
 
+DepthModel = Literal["none", "quadratic", "disparity"]
+DEPTH_MODELS: tuple[DepthModel, ...] = ("none", "quadratic", "disparity")
+
+
 @dataclass(frozen=True, slots=True)
 class KinectNoise:
     """What makes the synthetic Kinect look like a real one.  All randomness is seeded.
@@ -79,7 +83,7 @@ class KinectNoise:
     from the camera's yaw rate over ``exposure_s`` (needs ``render(..., yaw_rate_radps=...)``).
     """
 
-    depth_model: Literal["none", "quadratic", "disparity"] = "quadratic"
+    depth_model: DepthModel = "quadratic"
     depth_sigma_mm_per_m2: float = 2.0
     min_range_m: float = 0.5
     max_range_m: float = 4.0
@@ -94,6 +98,8 @@ class KinectNoise:
     exposure_s: float = 0.02
 
     def __post_init__(self) -> None:
+        if self.depth_model not in DEPTH_MODELS:
+            raise ValueError(f"depth_model must be one of {', '.join(DEPTH_MODELS)}, got {self.depth_model!r}")
         if not 0.0 <= self.min_range_m < self.max_range_m:
             raise ValueError(f"need 0 <= min_range_m < max_range_m, got {self.min_range_m}, {self.max_range_m}")
         for name in ("edge_hole_probability", "dropout_probability"):

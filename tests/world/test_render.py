@@ -14,7 +14,7 @@ import pytest
 from qbotd.camera_model import CameraIntrinsics
 from qbotd.geometry import Pose2D
 from qbotd.world.projection import project_world_sphere, world_to_optical
-from qbotd.world.render import LABEL_BOX, LABEL_CYLINDER, LABEL_SPHERE, LABEL_WALL, KinectNoise, Renderer
+from qbotd.world.render import DEPTH_MODELS, LABEL_BOX, LABEL_CYLINDER, LABEL_SPHERE, LABEL_WALL, DepthModel, KinectNoise, Renderer
 from qbotd.world.scene import Box, CameraPose, CircularChamber, Cylinder, Lighting, RectRoom, Scene, Sphere
 
 INTR = CameraIntrinsics()
@@ -264,6 +264,8 @@ def test_noise_validation() -> None:
         KinectNoise(edge_hole_probability=1.5)
     with pytest.raises(ValueError, match="rgb_sigma"):
         KinectNoise(rgb_sigma=-1.0)
+    with pytest.raises(ValueError, match="depth_model must be one of"):
+        KinectNoise(depth_model="gaussian")  # type: ignore[arg-type]
 
 
 def _expected_wall_depth(camera: CameraPose, scene: Scene, u: float, v: float) -> float:
@@ -364,8 +366,8 @@ def test_bad_camera_is_a_clear_error_and_bad_objects_are_skipped() -> None:
     assert depth.dtype == np.uint16
 
 
-@pytest.mark.parametrize("model", ["quadratic", "disparity", "none"])
-def test_no_surface_is_no_reading_under_every_noise_model(model: str) -> None:
+@pytest.mark.parametrize("model", DEPTH_MODELS)
+def test_no_surface_is_no_reading_under_every_noise_model(model: DepthModel) -> None:
     # looking over a low wall into the void: sky pixels must read 0, never 65535 or garbage
     scene = Scene(room=RectRoom(-3.0, -3.0, 3.0, 3.0, height_m=0.4))
     for seed in range(3):
