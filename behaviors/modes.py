@@ -127,6 +127,8 @@ class ModeContext:
     """The latest observation (detected or not); ``None`` before the first processed frame."""
     obstacles: ObstacleReport | None = None
     pose: Pose2D | None = None
+    measured_linear_mps: float | None = None
+    """The base's measured forward speed (odometry), for the pursuit law's feed-forward."""
     last_seen: Sighting | None = None
     estimate: TargetEstimate | None = None
     manual: ManualCommand | None = None
@@ -248,7 +250,9 @@ class FollowBehavior:
             return Step(STOP, ModeRequest("detection", cause))
         if observation is None:
             return Step(STOP)
-        return Step(self._law.step(observation, ctx.obstacles, ctx.limits, dt))
+        return Step(
+            self._law.step(observation, ctx.obstacles, ctx.limits, dt, measured_linear_mps=ctx.measured_linear_mps)
+        )
 
 
 class ManualBehavior:

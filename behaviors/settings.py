@@ -21,7 +21,7 @@ class ControlSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, k
     k_v: NonNegative = 1.2
     """Pursuit speed gain K_v, 1/s (v = K_v (d − d_goal))."""
     standoff_m: Annotated[float, msgspec.Meta(ge=0.3, le=4.0)] = 0.8
-    max_linear_mps: Annotated[float, msgspec.Meta(gt=0.0, le=0.7)] = 0.5
+    max_linear_mps: Annotated[float, msgspec.Meta(gt=0.0, le=0.7)] = 0.7
     obstacle_stop_m: NonNegative = 0.35
     """Stop forward motion when the corridor is blocked closer than this, m."""
     obstacle_slow_m: NonNegative = 0.9
@@ -37,7 +37,7 @@ class ControlSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, k
     pursuit_feedforward: bool = True
     """Add the target's estimated receding speed to the pursuit speed (holds the stand-off on a
     moving target); False = the plain proportional law v = K_v (d − d_goal)."""
-    pursuit_max_reverse_mps: Annotated[float, msgspec.Meta(ge=0.0, le=0.7)] = 0.0
+    pursuit_max_reverse_mps: Annotated[float, msgspec.Meta(ge=0.0, le=0.7)] = 0.5
     """Pursuit may back away from a target closer than the stand-off at up to this speed, m/s
     (0 = never reverse: v = K_v (d − d_goal) clamped at zero)."""
     pursuit_rate_filter: Annotated[float, msgspec.Meta(gt=0.0, le=1.0)] = 0.3

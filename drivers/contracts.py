@@ -150,12 +150,6 @@ class Camera(Protocol):
         """Wait for and return the next frame (never one already returned)."""
 
 
-class Clock(Protocol):
-    """A monotonic clock in seconds."""
-
-    def __call__(self) -> float: ...
-
-
 @runtime_checkable
 class Driver(Protocol):
     """A robot: a base and, optionally, a camera.  ``start`` before use, ``close`` when done."""
@@ -167,6 +161,9 @@ class Driver(Protocol):
 
     @property
     def camera(self) -> Camera | None: ...
+
+    def clock(self) -> float:
+        """Now on the clock that stamps this driver's data (``stamp_s`` fields), seconds."""
 
     async def start(self) -> None: ...
 

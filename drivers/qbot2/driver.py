@@ -15,6 +15,7 @@ Built from a :class:`~qbotd.config.robot.RobotConfig`:
 
 from __future__ import annotations
 
+import asyncio
 import math
 from typing import TYPE_CHECKING
 
@@ -64,6 +65,10 @@ class QBot2Driver:
     @property
     def base(self) -> Base:
         return self._base
+
+    def clock(self) -> float:
+        """The driver's time base: the event loop's clock (base and Kinect stamps are mapped onto it)."""
+        return asyncio.get_running_loop().time()
 
     @property
     def kobuki(self) -> KobukiBase:

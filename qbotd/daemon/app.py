@@ -472,9 +472,10 @@ class Daemon:
 
     def _camera_stall(self, reason: str) -> None:
         assert self.machine is not None
-        self.log.error("camera fault, stopping", reason=reason)
         if self.mode not in (STARTUP, "stopped", "manual", FAULT):
             self.machine.request(FAULT, f"fault: camera {reason}")
+            self.loop.wake()  # the fault tick stops the wheels now, not at the next period
+        self.log.error("camera fault, stopping", reason=reason)
 
     def _camera_resumed(self) -> None:
         assert self.machine is not None
@@ -493,7 +494,7 @@ class Daemon:
         if now - self._last_image_s >= self.options.image_period_s:
             self._last_image_s = now
             marks = [{"u_px": t.u_px, "v_px": t.v_px, "radius_px": t.radius_px}] if t.detected else []
-            self.sink.record_image(tm.topic(self.robot_id, tm.IMAGE), now, frame.rgb, marks)
+            self.sink.record_image(tm.topic(self.robot_id, tm.IMAGE), now, frame.rgb, marks, depth_mm=frame.depth_mm)
 
     # -- recalibration --------------------------------------------------------------------------
 
@@ -553,6 +554,7 @@ class Daemon:
             target=latest.local.target if latest else None,
             obstacles=latest.local.obstacles if latest else None,
             pose=self.odometry.pose if self.odometry else None,
+            measured_linear_mps=self.odometry.linear_mps if self.odometry else None,
             last_seen=self.memory.last,
             estimate=estimate,
             manual=self.manual,
@@ -577,10 +579,12 @@ class Daemon:
         if not command.is_finite():
             self.counters.nonfinite_commands += 1
             command = STOP
-        if mode in (STARTUP, FAULT) or (self.safety.triggered and mode != "manual"):
-            command = STOP
-        limited = limit_command(command, self.limits)
-        await base.set_velocity(limited.command.linear_mps, limited.command.angular_radps)
+        hard_stop = mode in (STARTUP, FAULT) or (self.safety.triggered and mode != "manual")
+        limited = limit_command(STOP if hard_stop else command, self.limits)
+        if hard_stop:
+            await base.stop()  # at once, not ramped down at the acceleration limit
+        else:
+            await base.set_velocity(limited.command.linear_mps, limited.command.angular_radps)
         sent = asyncio.get_running_loop().time()
         self.last_command = limited.command
         self.last_wheels = (limited.left_mps, limited.right_mps)

@@ -95,6 +95,7 @@ def build_status(d: Daemon) -> dict[str, Any]:
         ),
         "safety": {"triggered": d.safety.triggered, "active": d.safety.active(), "events": d.counters.safety_events},
         "camera": camera,
+        "base": d.driver.base.info(),
         "dropped_frames": camera["dropped_frames"],
         "recalibrations": d.counters.recalibrations,
     }

@@ -302,6 +302,7 @@ async def test_light_drop_is_recovered_by_recalibration(tmp_path: Path) -> None:
     cal_out = tmp_path / "cal.toml"
     config = robot_config(
         write_scenario(tmp_path, DIMMING),
+        ("vision.hsv_lower", [20, 100, 80]),  # tuned for full light: V >= 80 loses the ball at 20 %
         ("control.search_rate_radps", 0.05),
         ("modes.detection_timeout_s", 5.0),
     )

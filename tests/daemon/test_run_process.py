@@ -288,7 +288,11 @@ def test_fleet_extension_and_recording_through_qbotd_run(short_tmp: Path) -> Non
                 short_tmp / f"{rid}.sock", "--robot-id", rid, "--world", endpoint, "--fleet", str(fleet), *extra,
                 log=short_tmp / f"{rid}.log",
             ))
-        st = wait_status(short_tmp / "qbot1.sock", lambda s: any(p.get("id") == "qbot2" for p in s["peers"]), 30)
+        st = wait_status(
+            short_tmp / "qbot1.sock",
+            lambda s: any(p.get("id") == "qbot2" for p in s["peers"]) and s["mode"] != "startup",
+            30,
+        )
         assert "encircle" in st["modes"] and "formation" in st["modes"]
         fleet_reply = subprocess.run(
             [PYTHON, "-c", f"import json; from qbotd.daemon.control_socket import request; print(json.dumps(request(__import__('pathlib').Path('{short_tmp / 'qbot1.sock'}'), {{'cmd': 'fleet'}})))"],

@@ -109,3 +109,19 @@ def test_cli_set_flag_overrides_file(tmp_path: Path) -> None:
     result = run_qbotd(["config", "show", "--config", str(path), "--set", "control.standoff_m=1.5"])
     assert result.returncode == 0, result.stderr
     assert '"standoff_m": 1.5' in result.stdout
+
+
+def test_shipped_robot_toml_documents_the_defaults() -> None:
+    """config/robot.toml lists every key with its default value, so reading it tells the truth."""
+    import msgspec
+    import tomllib
+
+    from qbotd.config.robot import RobotConfig
+
+    shipped = tomllib.loads((REPO / "config" / "robot.toml").read_text())
+    defaults = msgspec.to_builtins(RobotConfig())
+    for section, values in defaults.items():
+        assert set(shipped[section]) == set(values), f"[{section}] keys differ from the schema"
+        for key, value in values.items():
+            expected = list(value) if isinstance(value, tuple) else value
+            assert shipped[section][key] == expected, f"{section}.{key}: file {shipped[section][key]!r}, default {expected!r}"
