@@ -1,4 +1,5 @@
-"""``qbotd fleet status``: every peer's id, mode, last-seen age and pose, heard on the mesh.
+"""``qbotd fleet status`` (every peer's id, mode, last-seen age and pose, heard on the mesh) and
+``qbotd fleet mode ROBOT MODE`` (a directed ``set_mode`` message over ROUTER/DEALER).
 
 It listens to the mesh itself (no daemon needed on this machine): it subscribes to every robot's
 PUB socket for ``--listen`` seconds with a fleet key (``--as ID``: that robot's secret key from
@@ -27,6 +28,14 @@ def register(sub: Any) -> None:
     s.add_argument("--listen", type=positive_float, default=1.5, metavar="S", help="how long to listen (default 1.5 s)")
     s.add_argument("--json", action="store_true")
     s.set_defaults(handler=status_command)
+    m = fleet_sub.add_parser("mode", help="ask one robot to switch mode (directed message, ROUTER/DEALER)")
+    m.add_argument("robot", help="robot id")
+    m.add_argument("mode", help="mode name, e.g. encircle, formation, detection, stopped")
+    m.add_argument("--fleet", type=Path, default=None, help="fleet.toml (default: config/fleet.toml)")
+    m.add_argument("--as", dest="identity", default="", metavar="ID", help="whose CURVE key to send with")
+    m.add_argument("--timeout", type=positive_float, default=2.0, metavar="S")
+    m.add_argument("--json", action="store_true")
+    m.set_defaults(handler=mode_command)
 
 
 def _identity(fleet: FleetConfig, keys_dir: Path, wanted: str) -> str:
@@ -43,25 +52,58 @@ def _identity(fleet: FleetConfig, keys_dir: Path, wanted: str) -> str:
     raise CliError(f"no secret key in {keys_dir} for any robot (run `qbotd keys generate`)")
 
 
-def status_command(args: argparse.Namespace) -> int:
-    import asyncio
+def _load(args: argparse.Namespace) -> tuple[FleetConfig, Path, str]:
+    import sys
 
     from qbotd.config.fleet import load_fleet_config
     from qbotd.config.robot import DEFAULT_CONFIG_DIR
-    from qbotd.mesh.keys import resolve_keys_dir
-    from qbotd.mesh.node import MeshNode
-
-    import sys
-
     from qbotd.logsetup import configure
+    from qbotd.mesh.keys import resolve_keys_dir
 
-    configure("fleet-status", "warning", stream=sys.stderr)  # stdout is for the answer
+    configure("fleet-cli", "warning", stream=sys.stderr)  # stdout is for the answer
     path = args.fleet or DEFAULT_CONFIG_DIR / "fleet.toml"
     fleet = load_fleet_config(path)
     if not fleet.robots:
         raise CliError(f"{path}: no [[robots]]")
     keys_dir = resolve_keys_dir(Path(path), fleet)
-    identity = _identity(fleet, keys_dir, args.identity)
+    return fleet, keys_dir, _identity(fleet, keys_dir, args.identity)
+
+
+def mode_command(args: argparse.Namespace) -> int:
+    """Send ``set_mode`` (or ``stop`` for mode ``stopped``) and print the robot's answer."""
+    import asyncio
+
+    from qbotd.mesh.node import MeshNode
+
+    fleet, keys_dir, identity = _load(args)
+    if args.robot not in {m.id for m in fleet.robots}:
+        raise CliError(f"{args.robot}: not in the fleet", exit_code=2)
+
+    async def send() -> Any:
+        node = MeshNode(identity, fleet, keys_dir=keys_dir, listen_only=True)
+        await node.start()
+        try:
+            kind = "stop" if args.mode == "stopped" else "set_mode"
+            return await node.send_command(args.robot, kind, args.mode, timeout_s=args.timeout)
+        finally:
+            await node.stop()
+
+    ack = asyncio.run(send())
+    if ack is None:
+        raise CliError(f"{args.robot}: no answer within {args.timeout:g} s (not running, or our key is not trusted)")
+    if args.json:
+        print_json({"robot": args.robot, "ok": ack.ok, "detail": ack.detail})
+    else:
+        print(f"{args.robot}: {'ok' if ack.ok else 'refused'} ({ack.detail})")
+    return 0 if ack.ok else 1
+
+
+def status_command(args: argparse.Namespace) -> int:
+    import asyncio
+
+    from qbotd.mesh.node import MeshNode
+
+    fleet, keys_dir, identity = _load(args)
 
     async def listen() -> dict[str, Any]:
         node = MeshNode(identity, fleet, keys_dir=keys_dir, listen_only=True)

@@ -24,6 +24,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import random
+import time
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -154,7 +155,9 @@ class MeshNode:
         self.listeners: list[StateListener] = []
         self.boot_id = random.SystemRandom().getrandbits(62)
         self._seq = 0
-        self._cmd_seq = 0
+        # Commands carry no boot id: start from the wall clock in µs so a restarted sender (or
+        # a new ``qbotd fleet mode`` process) is never taken for a replay.
+        self._cmd_seq = time.time_ns() // 1000
         self._pub: zmq.asyncio.Socket | None = None
         self._sub: zmq.asyncio.Socket | None = None
         self._router: zmq.asyncio.Socket | None = None

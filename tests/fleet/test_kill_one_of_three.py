@@ -8,7 +8,10 @@ not spend its time on the approach.
 
 from __future__ import annotations
 
+import json
 import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -91,6 +94,13 @@ def test_kill_one_of_three_and_restart(tmp_path: Path) -> None:
                 break
         else:
             raise AssertionError(f"qbotd fleet status: {status}")
+        # A directed message to one robot, twice (a second CLI process must not look like a replay).
+        for mode in ("stopped", "encircle"):
+            out = subprocess.run(
+                [sys.executable, "-m", "qbotd", "fleet", "mode", "qbot2", mode, "--fleet", str(fp.fleet_path), "--json"],
+                capture_output=True, text=True, timeout=30,
+            )
+            assert out.returncode == 0 and json.loads(out.stdout)["ok"], out.stdout + out.stderr
     finally:
         codes = fp.close()
     assert codes["qbot1"] == 0 and codes["qbot2"] == 0 and codes["world"] == 0
