@@ -22,6 +22,9 @@ import numpy as np
 import numpy.typing as npt
 
 DISC_FILL = math.pi / 4.0
+RECTANGLE_FILL = 0.92
+"""Above this fill a blob is a rectangle: a small blurred disc reaches 0.9 (its hull counts
+half the perimeter), a poster or shirt 0.95–1."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -175,7 +178,7 @@ def shape_reason(c: Candidate, *, cut_by_border: bool = False) -> str:
     cut by the frame edge) is allowed."""
     if c.aspect < 0.3:
         return f"elongated blob ({c.bbox[2]}×{c.bbox[3]} px)"
-    if c.fill > 0.88 and c.area_px >= 150 and not cut_by_border:
+    if c.fill > RECTANGLE_FILL and c.area_px >= 150 and not cut_by_border:
         return f"not round: fills {c.fill:.0%} of its box (a rectangle, not a ball)"
     if c.fill < 0.2:
         return f"not round: fills only {c.fill:.0%} of its box"

@@ -35,7 +35,7 @@ from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import msgspec
 import numpy as np
@@ -51,6 +51,8 @@ if TYPE_CHECKING:
     from qbotd.perception.observation import TargetObservation
 
 Box = tuple[float, float, float, float]
+FieldModel = dict[str, Any]
+"""``ColorCalibration`` keyword arguments of the field rule (``{}`` = no rule)."""
 """A labelled target: centre u, centre v, width, height — full-resolution pixels."""
 
 LUT_BITS = 4
@@ -80,6 +82,11 @@ class ColorCalibration(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
     """Scores from here up to ``lut_threshold`` are "weak" target colour (0 = no weak level)."""
     lut: str = ""
     """base64 of zlib-compressed uint8 scores, (2**lut_bits)**3 of them, index (r, g, b)."""
+    field_hsv_lower: tuple[Hue, UInt8, UInt8] = (0, 0, 0)
+    field_hsv_upper: tuple[Hue, UInt8, UInt8] = (179, 255, 255)
+    field_min_fraction: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 0.0
+    """The ball lies on the field: a candidate whose surroundings (``field_context``'s ring) hold
+    less than this share of field colour (the HSV box above) is rejected; 0 = no field rule."""
     source: str = "settings"
     target_pixels: Annotated[int, msgspec.Meta(ge=0)] = 0
     created: str = ""
@@ -207,6 +214,7 @@ def _calibration(
     base: ColorCalibration | None,
     source: str,
     pixels: int,
+    field: FieldModel,
 ) -> ColorCalibration:
     bits, ratio, weak_octaves = choice
     threshold = _threshold(ratio)
@@ -224,6 +232,7 @@ def _calibration(
         source=source,
         target_pixels=pixels,
         created=_dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        **field,
     )
 
 
@@ -289,6 +298,7 @@ def learn_from_labels(
         # The choice is about the colour model; circles or motion on stills would only add noise.
         settings = msgspec.structs.replace(settings, method="scored")
     choice: tuple[int, float, float] = (LUT_BITS, RATIO_THRESHOLD, 0.0)
+    field = _field_model(frames)
     if sum(f.box is not None for f in frames) >= 3:
         best: tuple[int, float] | None = None
         for grid in SELECTION_GRID:
@@ -298,7 +308,7 @@ def learn_from_labels(
                 rest_t, rest_b = target - f.target, background - f.background
                 if rest_t.sum() == 0:
                     continue
-                cal = _calibration(_scores(rest_t, rest_b, grid[0]), grid, base, source, 0)
+                cal = _calibration(_scores(rest_t, rest_b, grid[0]), grid, base, source, 0, field)
                 h, m = _fold_score(cal, f, settings)
                 hits += h
                 margin += m
@@ -306,10 +316,81 @@ def learn_from_labels(
                 best, choice = (hits, margin), grid
     target, background = totals[choice[0]]
     scores = _scores(target, background, choice[0])
-    cal = _calibration(scores, choice, base, source, int(target.sum()))
+    cal = _calibration(scores, choice, base, source, int(target.sum()), field)
     hsv = [f.hsv for f in frames if f.hsv is not None]
     lower, upper = _hsv_box(np.vstack(hsv), scores, cal.lut_threshold, choice[0])
     return msgspec.structs.replace(cal, hsv_lower=lower, hsv_upper=upper)
+
+
+FIELD_MIN_SATURATION = 50
+FIELD_MIN_VALUE = 30
+FIELD_HUE_MARGIN = 4
+FIELD_ON_SHARE = 0.2
+"""The field rule is learned only if every calibration ball has at least this share of field
+colour around it (the field is visible in this venue and light)."""
+FIELD_KEEP = 0.25
+"""A candidate needs at least this fraction of the smallest field share seen in calibration."""
+
+
+def field_ring(shape: tuple[int, ...], u_px: float, v_px: float, radius_px: float) -> tuple[
+    tuple[int, int, int, int], npt.NDArray[np.bool_]
+]:
+    """((x0, y0, x1, y1) crop, ring mask in it): the surroundings of a ball of ``radius_px`` at
+    (u, v) — the annulus from 1.5 radii to max(3 radii, 1.5 radii + 8 px), clipped to the image."""
+    inner = 1.5 * radius_px
+    outer = max(3.0 * radius_px, inner + 8.0)
+    x0, y0 = max(0, int(u_px - outer)), max(0, int(v_px - outer))
+    x1, y1 = min(shape[1], int(u_px + outer) + 1), min(shape[0], int(v_px + outer) + 1)
+    vv, uu = np.ogrid[y0:y1, x0:x1]
+    d2 = (uu - u_px) ** 2 + (vv - v_px) ** 2
+    return (x0, y0, x1, y1), (d2 >= inner * inner) & (d2 <= outer * outer)
+
+
+def field_share(
+    rgb: npt.NDArray[np.uint8],
+    u_px: float,
+    v_px: float,
+    radius_px: float,
+    lower: tuple[int, int, int],
+    upper: tuple[int, int, int],
+) -> float:
+    """Share of the ring around (u, v) (``field_ring``) whose colour is in the field's HSV box."""
+    import cv2
+
+    (x0, y0, x1, y1), ring = field_ring(rgb.shape, u_px, v_px, radius_px)
+    if not ring.any():
+        return 0.0
+    hsv = cv2.cvtColor(np.ascontiguousarray(rgb[y0:y1, x0:x1]), cv2.COLOR_RGB2HSV)
+    inside = np.asarray(cv2.inRange(hsv, lower, upper), np.uint8) > 0
+    return float(inside[ring].mean())
+
+
+def _field_model(frames: list[_FrameCounts]) -> FieldModel:
+    """The field rule from the labelled balls' surroundings: the field is the dominant chromatic
+    colour there — hue between the chromatic ring pixels' quartiles (± ``FIELD_HUE_MARGIN``),
+    saturation and value above their 10th percentiles.  The rule is on only if every labelled
+    ball shows ≥ ``FIELD_ON_SHARE`` of it; a candidate then needs ``FIELD_KEEP`` × the smallest
+    share seen.  Returns ColorCalibration field values ({} = no rule)."""
+    import cv2
+
+    balls = [(f.rgb, f.box) for f in frames if f.box is not None]
+    rings = []
+    for rgb, (cx, cy, w, h) in balls:
+        (x0, y0, x1, y1), ring = field_ring(rgb.shape, cx, cy, max(w, h) / 2.0)
+        rings.append(np.asarray(cv2.cvtColor(np.ascontiguousarray(rgb[y0:y1, x0:x1]), cv2.COLOR_RGB2HSV))[ring])
+    if not rings:
+        return {}
+    pixels = np.vstack(rings)
+    chromatic = pixels[(pixels[:, 1] >= FIELD_MIN_SATURATION) & (pixels[:, 2] >= FIELD_MIN_VALUE)]
+    if chromatic.shape[0] < 50:
+        return {}
+    q25, q75 = np.percentile(chromatic[:, 0], [25, 75])
+    lower = (max(0, int(q25) - FIELD_HUE_MARGIN), int(np.percentile(chromatic[:, 1], 10)), int(np.percentile(chromatic[:, 2], 10)))
+    upper = (min(179, int(q75) + FIELD_HUE_MARGIN), 255, 255)
+    shares = [field_share(rgb, box[0], box[1], max(box[2], box[3]) / 2.0, lower, upper) for rgb, box in balls]
+    if min(shares) < FIELD_ON_SHARE:
+        return {}
+    return {"field_hsv_lower": lower, "field_hsv_upper": upper, "field_min_fraction": round(FIELD_KEEP * min(shares), 3)}
 
 
 def _hsv_box(

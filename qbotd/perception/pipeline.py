@@ -35,7 +35,7 @@ from qbotd.camera_model import CameraIntrinsics, CameraMount, optical_to_robot
 from qbotd.drivers.contracts import RgbdFrame
 from qbotd.perception import blobs
 from qbotd.perception.blobs import Candidate
-from qbotd.perception.calibration import ColorCalibration, load_calibration
+from qbotd.perception.calibration import ColorCalibration, field_share, load_calibration
 from qbotd.perception.color import ColorModel
 from qbotd.perception.errors import FrameError
 from qbotd.perception.frames import check_depth, check_rgb
@@ -111,7 +111,7 @@ class VisionPipeline:
         if ds > 1 and s.fine_fallback and not coarse_only and (best is None or best.confidence < s.min_confidence):
             # Nothing convincing at the coarse scale: a small or far ball may have been lost in
             # the shrink.  Search again at full resolution (costs ~4× the proposal stage).
-            fine = self._search(rgb, depth, intr, 1)
+            fine = self._search(rgb, depth, intr, 1, grow=True)
             if fine[2] is not None and (best is None or fine[2].confidence > best.confidence):
                 proposals, checked, best = fine
                 ds = 1
@@ -129,17 +129,29 @@ class VisionPipeline:
     # -- stages -------------------------------------------------------------------------------
 
     def _search(
-        self, rgb: npt.NDArray[np.uint8], depth: npt.NDArray[np.uint16] | None, intr: CameraIntrinsics, ds: int
+        self,
+        rgb: npt.NDArray[np.uint8],
+        depth: npt.NDArray[np.uint16] | None,
+        intr: CameraIntrinsics,
+        ds: int,
+        *,
+        grow: bool = False,
     ) -> tuple[list[Candidate], list[Candidate], Candidate | None]:
         """(proposals, checked candidates, winner or None) at 1/``ds`` resolution.
 
         The few best proposals are ranked on their coarse geometry; only the winner is refined at
-        full resolution and checked again with its exact pixels."""
-        proposals = self._proposer(self, _shrink(rgb, ds), ds)
-        checked = [self._corroborate(_at_border(c, rgb.shape), depth, intr) for c in proposals[:REFINE_TOP]]
+        full resolution and checked again with its exact pixels.  ``grow`` (the full-resolution
+        fallback of a colour method): blobs are seeded on strong colour and grown over the
+        model's grow level (hysteresis), so a small blurred ball whose core alone is strong
+        colour reaches the minimum area."""
+        if grow:
+            proposals = _color_proposals(self, rgb, ds, grow=True)
+        else:
+            proposals = self._proposer(self, _shrink(rgb, ds), ds)
+        checked = [self._check(rgb, c, depth, intr) for c in proposals[:REFINE_TOP]]
         best = blobs.rank(checked, self.settings.method)
         if best is not None:
-            refined = self._corroborate(_at_border(self._refine(rgb, best, ds), rgb.shape), depth, intr)
+            refined = self._check(rgb, self._refine(rgb, best, ds), depth, intr)
             checked = [refined if c is best else c for c in checked]
             best = refined if not refined.reason else None
         return proposals, checked, best
@@ -149,11 +161,16 @@ class VisionPipeline:
         return self._model.mask(rgb)
 
     def color_masks(
-        self, rgb: npt.NDArray[np.uint8], scale: int
+        self, rgb: npt.NDArray[np.uint8], scale: int, *, grow: bool = False
     ) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.bool_] | None]:
-        """(closed weak-or-strong mask, strong pixels or None without a weak level) for blobs."""
-        levels = close_mask(self._model.levels(rgb), scale)
-        if not self._model.has_weak_level:
+        """(closed weak-or-strong mask, strong pixels or None without a weak level) for blobs;
+        ``grow``: the weak level reaches down to the model's grow level (``ColorModel.grow_levels``)."""
+        if grow:
+            raw, weak = self._model.grow_levels(rgb)
+        else:
+            raw, weak = self._model.levels(rgb), self._model.has_weak_level
+        levels = close_mask(raw, scale)
+        if not weak:
             return levels, None
         return levels, levels == 255
 
@@ -209,6 +226,20 @@ class VisionPipeline:
             bbox=(bx + x0, by + y0, bw, bh),
             component=comp,
         )
+
+    def _check(
+        self, rgb: npt.NDArray[np.uint8], c: Candidate, depth: npt.NDArray[np.uint16] | None, intr: CameraIntrinsics
+    ) -> Candidate:
+        """Shape, depth and field-context checks of one candidate."""
+        c = self._corroborate(_at_border(c, rgb.shape), depth, intr)
+        cal = self._model.calibration
+        if c.reason or cal.field_min_fraction <= 0.0 or self.settings.method == "largest":
+            return c
+        share = field_share(rgb, c.u_px, c.v_px, c.radius_px, cal.field_hsv_lower, cal.field_hsv_upper)
+        if share >= cal.field_min_fraction:
+            return c
+        return replace(c, reason=f"not on the field: {share:.0%} of its surroundings are field colour "
+                       f"(calibration: at least {cal.field_min_fraction:.0%})")
 
     def _corroborate(
         self, c: Candidate, depth: npt.NDArray[np.uint16] | None, intr: CameraIntrinsics
@@ -391,9 +422,11 @@ def _shrink(rgb: npt.NDArray[np.uint8], ds: int) -> npt.NDArray[np.uint8]:
     return np.asarray(cv2.resize(rgb, (w // ds, h // ds), interpolation=cv2.INTER_AREA), dtype=np.uint8)
 
 
-def _color_proposals(p: VisionPipeline, small: npt.NDArray[np.uint8], ds: int) -> list[Candidate]:
+def _color_proposals(
+    p: VisionPipeline, small: npt.NDArray[np.uint8], ds: int, *, grow: bool = False
+) -> list[Candidate]:
     s = p.settings
-    mask, strong = p.color_masks(small, 1)
+    mask, strong = p.color_masks(small, 1, grow=grow)
     found = blobs.components(mask, s.connectivity, s.min_area_px, ds, strong=strong)  # largest first
     if s.method == "largest":
         return found
