@@ -22,9 +22,17 @@ import numpy as np
 import numpy.typing as npt
 
 DISC_FILL = math.pi / 4.0
-RECTANGLE_FILL = 0.92
-"""Above this fill a blob is a rectangle: a small blurred disc reaches 0.9 (its hull counts
-half the perimeter), a poster or shirt 0.95–1."""
+RECTANGLE_FILL = 0.88
+RECTANGLE_FILL_PER_PX = 0.3
+"""Above ``RECTANGLE_FILL + RECTANGLE_FILL_PER_PX / radius_px`` a blob fills its box like a
+rectangle (a poster, a shirt: 0.92–1).  A sharp disc fills π/4 at any size; a blurred and
+thresholded one fills more the smaller it is (measured on rendered discs blurred by σ = 0.3 r:
+0.80 at r = 50 px, 0.83 at 10, 0.88 at 5), so a small ball gets the margin."""
+
+
+def rectangle_fill(radius_px: float) -> float:
+    """The fill above which a blob of this apparent radius counts as a rectangle."""
+    return RECTANGLE_FILL + RECTANGLE_FILL_PER_PX / max(radius_px, 1.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -178,7 +186,7 @@ def shape_reason(c: Candidate, *, cut_by_border: bool = False) -> str:
     cut by the frame edge) is allowed."""
     if c.aspect < 0.3:
         return f"elongated blob ({c.bbox[2]}×{c.bbox[3]} px)"
-    if c.fill > RECTANGLE_FILL and c.area_px >= 150 and not cut_by_border:
+    if c.fill > rectangle_fill(c.radius_px) and c.area_px >= 150 and not cut_by_border:
         return f"not round: fills {c.fill:.0%} of its box (a rectangle, not a ball)"
     if c.fill < 0.2:
         return f"not round: fills only {c.fill:.0%} of its box"

@@ -216,7 +216,8 @@ class VisionPipeline:
             seed[by : by + bh, bx : bx + bw] = comp > 0
             g = _largest_blob(grown, seed & (grown > 0), self.settings.connectivity)
             if g is not None:
-                u, v = g[3][0] + g[0][0] + x0, g[3][1] + g[0][1] + y0
+                (gx, gy, gw, gh), _, _, (gu, gv) = g
+                u, v = gu + gx + x0, _lower_rim_corrected(gv, gw, gh) + gy + y0
         return replace(
             c,
             hull_area_px=hull,
@@ -384,6 +385,22 @@ def _largest_blob(
     bx, by, bw, bh, area = (int(v) for v in stats[k])
     crop = np.ascontiguousarray(np.where(labels[by : by + bh, bx : bx + bw] == k, 255, 0).astype(np.uint8))
     return (bx, by, bw, bh), crop, float(area), (float(cents[k][0]) - bx, float(cents[k][1]) - by)
+
+
+LOWER_RIM_SHIFT = 0.25
+"""At most this share of the blob's height the centre may move down (``_lower_rim_corrected``)."""
+
+
+def _lower_rim_corrected(v_px: float, width_px: int, height_px: int) -> float:
+    """Centre row of a blob wider than tall, in its box: towards the centre of the circle through
+    its top edge with its width as diameter, at most ``LOWER_RIM_SHIFT`` × its height below the
+    pixel centroid.  Lit from above, a ball's lower rim is too dark for the colour model, and a
+    robot in front hides a ball's lower part: both shorten the blob from below and lift its
+    centroid (2–4 px on 10–25 px balls in the RoboCup halls).  The cap keeps the estimate in the
+    middle half of what is visible, so a ball hidden more than that is not pushed off its pixels."""
+    if width_px <= height_px:
+        return v_px
+    return min((width_px - 1) / 2.0, v_px + LOWER_RIM_SHIFT * height_px)
 
 
 def _median(values: npt.NDArray[np.uint16]) -> float:
