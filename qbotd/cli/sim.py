@@ -101,6 +101,10 @@ def sim_command(args: argparse.Namespace) -> int:
             if args.fast:
                 result = FleetSim(opts, settings).run()
             else:
+                try:
+                    import looptime  # noqa: F401  (the daemon engine's fast-forwarding loop)
+                except ImportError:
+                    raise CliError("the daemon engine needs the looptime package (pip install looptime), or use --fast") from None
                 from qbotd.sim.daemons import run_daemons
 
                 result = run_daemons(opts, _fleet(args))
