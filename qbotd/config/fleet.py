@@ -9,6 +9,7 @@ from typing import Annotated, Any, Literal
 
 import msgspec
 
+from qbotd.behaviors.barrier import SafetyParams
 from qbotd.config.loader import ConfigError, load_struct
 from qbotd.config.robot import DEFAULT_CONFIG_DIR, RobotId, StartPose, _Table
 
@@ -80,12 +81,15 @@ class FleetConfig(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True)
                     f"{source}: robots[{i}].public_key: expected a 40-character Z85 key, "
                     f"got {len(m.public_key)} characters"
                 )
-        if self.encircle.radius_m * 2 * math.sin(math.pi / max(len(self.robots), 2)) < (
-            self.encircle.safety_distance_m
-        ) and len(self.robots) > 1:
+        # Ring neighbours' chord must hold the barrier's pair distance: the safety distance plus
+        # both robots' point-ahead offsets and a margin (behaviors/barrier.py, docs/fleet.md).
+        needed_m = SafetyParams(safety_distance_m=self.encircle.safety_distance_m).pair_distance_m
+        chord_m = self.encircle.radius_m * 2 * math.sin(math.pi / max(len(self.robots), 2))
+        if len(self.robots) > 1 and chord_m < needed_m:
             raise ConfigError(
-                f"{source}: encircle.radius_m: too small for {len(self.robots)} robots "
-                f"{self.encircle.safety_distance_m} m apart"
+                f"{source}: encircle.radius_m: {self.encircle.radius_m} m is too small for "
+                f"{len(self.robots)} robots: neighbours would be {chord_m:.2f} m apart, "
+                f"need {needed_m:.2f} m (safety distance + point-ahead offsets + margin)"
             )
         return self
 

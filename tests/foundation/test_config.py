@@ -125,3 +125,15 @@ def test_shipped_robot_toml_documents_the_defaults() -> None:
         for key, value in values.items():
             expected = list(value) if isinstance(value, tuple) else value
             assert shipped[section][key] == expected, f"{section}.{key}: file {shipped[section][key]!r}, default {expected!r}"
+
+
+def test_fleet_ring_too_small_for_its_robots(tmp_path: Path) -> None:
+    """10 robots on a 1 m ring are 0.62 m apart: less than 0.45 m plus the point-ahead offsets."""
+    members = "".join(
+        f'[[robots]]\nid = "r{i}"\npub = "tcp://127.0.0.1:{6000 + i}"\nrouter = "tcp://127.0.0.1:{7000 + i}"\n'
+        for i in range(10)
+    )
+    path = _write(tmp_path, f"[encircle]\nradius_m = 1.0\n{members}", "fleet.toml")
+    with pytest.raises(ConfigError, match=r"encircle.radius_m: 1.0 m is too small for 10 robots"):
+        load_fleet_config(path)
+    load_fleet_config(_write(tmp_path, f"[encircle]\nradius_m = 1.5\n{members}", "fleet.toml"))
