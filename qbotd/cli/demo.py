@@ -16,6 +16,7 @@ import math
 import subprocess
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +47,7 @@ def demo_command(args: argparse.Namespace) -> int:
     radius = load_fleet_config().encircle.radius_m
     fp = FleetProcesses(out, robots, scenario=args.scenario, extra_sets=SMALL_CAMERA)
     rows: list[tuple[float, float, float, float]] = []
+    tracks: list[Any] = []  # the Snapshots, for the paths figure
 
     def say(text: str) -> None:
         if not args.json:
@@ -73,6 +75,7 @@ def demo_command(args: argparse.Namespace) -> int:
                 spacing, mean_r, sep = snap.ring(robots)
                 rms = math.sqrt(sum((math.dist(snap.poses[r][:2], snap.target) - radius) ** 2 for r in robots) / len(robots))
                 rows.append((snap.world_t_s, spacing, rms, sep))
+                tracks.append(snap)
                 if snap.world_t_s - t_last >= 2.0:
                     t_last = snap.world_t_s
                     say(f"  t={snap.world_t_s:5.1f} s  spacing error {spacing:5.1f} deg  radius error {rms:5.2f} m  "
@@ -92,6 +95,7 @@ def demo_command(args: argparse.Namespace) -> int:
         codes = fp.close()
     summary = _summary(rows, args.settle, final, codes, interrupted)
     _write_truth(out, rows)
+    _write_paths(out, tracks, robots, radius, args.settle)
     summary["plots"] = _plots(out) if not args.no_record else []
     import json
 
@@ -148,6 +152,38 @@ def _write_truth(out: Path, rows: list[tuple[float, float, float, float]]) -> No
     plt.close(fig)
 
 
+def _write_paths(out: Path, snaps: Sequence[Any], robots: Sequence[str], radius_m: float, settle_s: float) -> None:
+    """``paths.png``: every robot's true path and the ball's, with the desired ring at the end."""
+    if not snaps:
+        return
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 7))
+    ax.plot([s.target[0] for s in snaps], [s.target[1] for s in snaps], "k--", linewidth=1, label="ball")
+    for rid in robots:
+        pts = [s.poses[rid][:2] for s in snaps if rid in s.poses]
+        settled = [s.poses[rid][:2] for s in snaps if rid in s.poses and s.world_t_s >= settle_s]
+        line = ax.plot([p[0] for p in pts], [p[1] for p in pts], linewidth=0.8, alpha=0.5)[0]
+        ax.plot([p[0] for p in settled], [p[1] for p in settled], color=line.get_color(), linewidth=1.5, label=rid)
+        ax.plot(*pts[-1], "o", color=line.get_color())
+    last = snaps[-1]
+    ring = [(last.target[0] + radius_m * math.cos(a / 50 * math.tau), last.target[1] + radius_m * math.sin(a / 50 * math.tau)) for a in range(51)]
+    ax.plot([p[0] for p in ring], [p[1] for p in ring], ":", color="grey", label=f"desired ring r = {radius_m} m (at the end)")
+    ax.plot(*last.target, "ko")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(f"qbotd demo: true paths (bold after {settle_s:.0f} s)")
+    fig.tight_layout()
+    fig.savefig(out / "paths.png", dpi=100)
+    plt.close(fig)
+
+
 def _plots(out: Path) -> list[str]:
     made = []
     for mcap in sorted((out / "recordings").glob("*.mcap")):
@@ -166,4 +202,4 @@ def _print_summary(s: dict[str, Any], out: Path) -> None:
     print(f"  min separation        {s['min_separation_m']:.3f} m")
     print(f"  collisions            {s['collisions']}  {s['collision_kinds']}")
     print(f"  exit codes            {s['exit_codes']}")
-    print(f"  files                 {out}/summary.json, truth.csv, truth.png" + (", plots/" if s["plots"] else ""))
+    print(f"  files                 {out}/summary.json, truth.csv, truth.png, paths.png" + (", plots/" if s["plots"] else ""))
