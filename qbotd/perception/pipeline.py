@@ -45,6 +45,8 @@ from qbotd.perception.settings import VisionSettings
 
 REFINE_TOP = 3
 """Proposals that get depth-corroborated and ranked; only the winner is refined."""
+CHECK_MAX = 8
+"""With a field rule, proposals are checked until ``REFINE_TOP`` pass, at most this many."""
 NO_DEPTH_FACTOR = 0.7
 """Confidence multiplier when the frame has no depth image at all."""
 NO_READING_FACTOR = 0.6
@@ -111,7 +113,8 @@ class VisionPipeline:
         if ds > 1 and s.fine_fallback and not coarse_only and (best is None or best.confidence < s.min_confidence):
             # Nothing convincing at the coarse scale: a small or far ball may have been lost in
             # the shrink.  Search again at full resolution (costs ~4× the proposal stage).
-            fine = self._search(rgb, depth, intr, 1, grow=True)
+            veto = [c for c in checked if c.reason and not c.at_border] if self._model.can_grow else []
+            fine = self._search(rgb, depth, intr, 1, grow=True, veto=veto)
             if fine[2] is not None and (best is None or fine[2].confidence > best.confidence):
                 proposals, checked, best = fine
                 ds = 1
@@ -136,6 +139,7 @@ class VisionPipeline:
         ds: int,
         *,
         grow: bool = False,
+        veto: list[Candidate] | None = None,
     ) -> tuple[list[Candidate], list[Candidate], Candidate | None]:
         """(proposals, checked candidates, winner or None) at 1/``ds`` resolution.
 
@@ -143,15 +147,19 @@ class VisionPipeline:
         full resolution and checked again with its exact pixels.  ``grow`` (the full-resolution
         fallback of a colour method): blobs are seeded on strong colour and grown over the
         model's grow level (hysteresis), so a small blurred ball whose core alone is strong
-        colour reaches the minimum area."""
+        colour reaches the minimum area.  ``veto``: candidates the coarse search rejected; a
+        blob that is mostly one of them keeps its rejection (a learned model's growth makes a
+        poster's edges ragged enough to pass the shape rules: the fallback is for what the
+        shrink lost, not a second opinion on what it saw; blobs cut by the image border, whose
+        shape says little at the coarse scale, are judged again)."""
         if grow:
             proposals = _color_proposals(self, rgb, ds, grow=True)
         else:
             proposals = self._proposer(self, _shrink(rgb, ds), ds)
-        checked = [self._check(rgb, c, depth, intr) for c in proposals[:REFINE_TOP]]
+        checked = self._check_best(rgb, proposals, depth, intr, veto or [])
         best = blobs.rank(checked, self.settings.method)
         if best is not None:
-            refined = self._check(rgb, self._refine(rgb, best, ds), depth, intr)
+            refined = self._check(rgb, self._refine(rgb, best, ds, grow=grow), depth, intr)
             checked = [refined if c is best else c for c in checked]
             best = refined if not refined.reason else None
         return proposals, checked, best
@@ -184,8 +192,9 @@ class VisionPipeline:
             f"{self.intrinsics.width_px}×{self.intrinsics.height_px} px"
         )
 
-    def _refine(self, rgb: npt.NDArray[np.uint8], c: Candidate, ds: int) -> Candidate:
-        """Centroid, area and outline of the candidate from the full-resolution colour mask."""
+    def _refine(self, rgb: npt.NDArray[np.uint8], c: Candidate, ds: int, *, grow: bool = False) -> Candidate:
+        """Centroid, area and outline of the candidate from the full-resolution colour mask (with
+        ``grow``: the hysteresis mask the candidate was found in)."""
         if ds == 1 and c.component is not None:
             return c
 
@@ -197,7 +206,7 @@ class VisionPipeline:
         if c.color_fraction < 1.0:  # a non-colour proposal (hough, mog2): keep its geometry
             return c
         crop = np.ascontiguousarray(rgb[y0:y1, x0:x1])
-        roi, strong = self.color_masks(crop, ds)
+        roi, strong = self.color_masks(crop, ds, grow=grow)
         found = _largest_blob(roi, strong, self.settings.connectivity)
         if found is None:
             return c
@@ -227,6 +236,26 @@ class VisionPipeline:
             bbox=(bx + x0, by + y0, bw, bh),
             component=comp,
         )
+
+    def _check_best(
+        self,
+        rgb: npt.NDArray[np.uint8],
+        proposals: list[Candidate],
+        depth: npt.NDArray[np.uint16] | None,
+        intr: CameraIntrinsics,
+        veto: list[Candidate],
+    ) -> list[Candidate]:
+        """Check proposals in order until ``REFINE_TOP`` pass (or ``CHECK_MAX`` were checked): a
+        few same-colour things off the field must not crowd out a small ball further down."""
+        checked: list[Candidate] = []
+        passed = 0
+        for c in proposals[:CHECK_MAX]:
+            if passed >= REFINE_TOP or (len(checked) >= REFINE_TOP and not self._model.calibration.field_min_fraction):
+                break
+            vetoed = next((v for v in veto if _mostly(v, c)), None)
+            checked.append(replace(c, reason=vetoed.reason) if vetoed else self._check(rgb, c, depth, intr))
+            passed += not checked[-1].reason
+        return checked
 
     def _check(
         self, rgb: npt.NDArray[np.uint8], c: Candidate, depth: npt.NDArray[np.uint16] | None, intr: CameraIntrinsics
@@ -385,6 +414,12 @@ def _largest_blob(
     bx, by, bw, bh, area = (int(v) for v in stats[k])
     crop = np.ascontiguousarray(np.where(labels[by : by + bh, bx : bx + bw] == k, 255, 0).astype(np.uint8))
     return (bx, by, bw, bh), crop, float(area), (float(cents[k][0]) - bx, float(cents[k][1]) - by)
+
+
+def _mostly(inner: Candidate, outer: Candidate) -> bool:
+    """``inner``'s centre lies in ``outer``'s box and it has at least half of ``outer``'s area."""
+    x, y, w, h = outer.bbox
+    return x <= inner.u_px < x + w and y <= inner.v_px < y + h and inner.area_px >= 0.5 * outer.area_px
 
 
 LOWER_RIM_SHIFT = 0.25
