@@ -206,10 +206,13 @@ class Inbox:
             return None
         key = (type(message).__name__, sender)
         last = self._senders.get(key)
-        if last is not None and last.boot_id == boot and message.seq <= last.seq:
+        if last is None:
+            self._senders[key] = _Sender(boot, message.seq)
+        elif last.boot_id == boot and message.seq <= last.seq:
             self.dropped["out_of_order"] += 1
             return None
-        self._senders[key] = _Sender(boot, message.seq)
+        else:
+            last.boot_id, last.seq = boot, message.seq
         self.accepted += 1
         return message
 

@@ -138,7 +138,7 @@ class GeometricSensor:
     def _observe_sphere(self, scene: Scene, camera: CameraPose, target: Sphere, stamp_s: float) -> TargetObservation:
         nz = self.noise
         intr = self.intrinsics
-        vis = sphere_visibility(intr, camera, scene, target)
+        vis = sphere_visibility(intr, camera, _near_sight_line(scene, camera, target), target)
         proj = vis.projection
         if proj is None:
             return TargetObservation.missing(stamp_s, "target behind the camera")
@@ -351,6 +351,33 @@ class GeometricSensor:
             return np.zeros((0, dx.size)), np.zeros(0), np.zeros(0), np.zeros(0, dtype=bool)
         sp = np.asarray(spans, dtype=np.float64).reshape(-1, 3)
         return np.vstack(rows), sp[:, 0], sp[:, 1], sp[:, 2] > 0
+
+def _near_sight_line(scene: Scene, camera: CameraPose, target: Sphere) -> Scene:
+    """``scene`` without the robots (cylinders) that cannot come near the camera → ball sight
+    line: a footprint grown by the ball's radius that misses the line's bounding box misses
+    the line.  A cheap superset of what ``sphere_visibility`` keeps as possible occluders (it
+    still makes the exact test on the rest), so many-robot scenes cost what the few near the
+    line cost; the result is the same."""
+    if len(scene.cylinders) < 4:
+        return scene
+    pose = camera.robot
+    cx = pose.x_m + math.cos(pose.theta_rad) * camera.forward_m
+    cy = pose.y_m + math.sin(pose.theta_rad) * camera.forward_m
+    grow = target.radius_m + _BOX_SLACK_M
+    x0, x1 = min(cx, target.x_m) - grow, max(cx, target.x_m) + grow
+    y0, y1 = min(cy, target.y_m) - grow, max(cy, target.y_m) + grow
+    near = tuple(
+        c for c in scene.cylinders
+        if c.x_m + c.radius_m > x0 and c.x_m - c.radius_m < x1 and c.y_m + c.radius_m > y0 and c.y_m - c.radius_m < y1
+    )
+    if len(near) == len(scene.cylinders):
+        return scene
+    return Scene(scene.spheres, near, scene.boxes, scene.room, scene.chamber, scene.floor_color, scene.lighting, scene.stamp_s)
+
+
+_BOX_SLACK_M = 1e-3
+"""Bounding-box slack of the sight-line pre-filter (far above rounding; only costs exactness tests)."""
+
 
 def _overlap(lo: float | F64, hi: float | F64, a: float, b: float) -> F64:
     """Length of [lo, hi] ∩ [a, b] (0 when empty)."""

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import msgspec
 import numpy as np
+import numpy.typing as npt
 
 from qbotd.camera_model import CameraMount
 from qbotd.drivers.contracts import BatteryState, DriverLimits, Odometry, SafetyState
@@ -48,6 +49,8 @@ CLIFF_SENSOR_RADIUS_M = 0.15
 """Kobuki's three cliff sensors look down just inside the shell's front edge…"""
 CLIFF_SENSOR_BEARINGS = (("left", math.radians(45.0)), ("center", 0.0), ("right", math.radians(-45.0)))
 """…at 45° left, straight ahead and 45° right."""
+_BROAD_MARGIN_M = 1e-6
+"""Slack of the robot-pair broad phase over the hysteresis distance (rounding of the squared test)."""
 
 _Contacts = tuple[
     dict[str, list[tuple[str, str, Contact]]],
@@ -130,6 +133,10 @@ class World:
         self.events: deque[WorldEvent] = deque(maxlen=MAX_EVENTS)
         self.counters: Counter[str] = Counter()
         self.max_penetration_m = 0.0
+        self._version = 0
+        """Bumped by everything that changes what a camera sees (substeps, teleports, parking)."""
+        self._scene_cache: tuple[int, Scene] | None = None
+        self._pairs_cache: dict[int, tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]] = {}
         """Deepest overlap seen before resolution (a substep's worth of motion at most)."""
         self._room = RectRoom(**msgspec.structs.asdict(scenario.room)) if scenario.room else None
         self._chamber = (
@@ -197,6 +204,7 @@ class World:
     def set_limits(self, name: str, limits: DriverLimits) -> None:
         """Give robot ``name`` its driver's limits (wheel base, speeds, watchdog timeout)."""
         self._robot(name).drive.limits = limits
+        self._version += 1
 
     def command_wheels(self, name: str, left_mps: float, right_mps: float) -> None:
         """Command wheel rim speeds from now on (saturated keeping curvature); feeds the watchdog."""
@@ -223,6 +231,7 @@ class World:
         """Teleport a robot (tests, scenario set-up); wheels stop, odometry follows."""
         robot = self._robot(name)
         robot.drive.teleport(pose)
+        self._version += 1
         robot.odom_pose = pose
         robot.contacts.clear()
 
@@ -232,6 +241,7 @@ class World:
         robot = self._robot(name)
         self.stop(name)
         robot.present = False
+        self._version += 1
         robot.contacts.clear()
         for other in self._robots.values():
             other.contacts.pop(f"robot:{name}", None)
@@ -242,6 +252,7 @@ class World:
         if pose is not None:
             self.place(name, pose)
         robot.present = True
+        self._version += 1
         robot.last_command_s = self.time_s
 
     def present(self, name: str) -> bool:
@@ -315,7 +326,20 @@ class World:
         )
 
     def scene(self, for_robot: str | None = None) -> Scene:
-        """What a camera sees now; ``for_robot``'s own body is left out."""
+        """What a camera sees now; ``for_robot``'s own body is left out.
+
+        The whole scene is built once per world state (every robot's camera in a substep shares
+        it); each call only leaves out the asking robot's own cylinder.
+        """
+        full = self._scene_cache
+        if full is None or full[0] != self._version:
+            full = self._scene_cache = (self._version, self._build_scene())
+        scene = full[1]
+        if for_robot is None or for_robot not in self._robots:
+            return scene
+        return scene.without(for_robot)
+
+    def _build_scene(self) -> Scene:
         r = self.target_path.radius_m
         target = Sphere(self._target.x_m, self._target.y_m, r, r, self.scenario.target.color, True)
         cylinders = tuple(
@@ -328,7 +352,7 @@ class World:
                 name,
             )
             for name, rob in self._robots.items()
-            if name != for_robot and rob.present
+            if rob.present
         )
         return Scene(
             (target, *self._distractors),
@@ -364,6 +388,7 @@ class World:
         dt = self.substep_s
         t_now = self.time_s
         self._steps += 1
+        self._version += 1
         t_next = self.time_s
         self._target = self.target_path.state(t_next)
         for name, robot in self._robots.items():
@@ -419,14 +444,46 @@ class World:
         return out
 
     def _pair_contacts(self) -> list[tuple[str, _Robot, str, _Robot, Contact]]:
+        """Exact contacts of every robot pair that can matter this substep, in pair order.
+
+        A broad phase over all pairs at once (numpy) keeps the pairs whose gap is below the
+        hysteresis release distance (plus a margin for rounding) and the pairs with an active
+        contact on either side; every other pair has a gap over ``CONTACT_OFF_M``, so resolving
+        and detecting it would change nothing.  Kept pairs get the exact ``disc_disc``.
+        """
         items = [(name, robot) for name, robot in self._robots.items() if robot.present]
+        n = len(items)
+        if n < 2:
+            return []
+        ii, jj = self._pair_index(n)
+        xs = np.fromiter((r.drive.pose.x_m for _, r in items), np.float64, n)
+        ys = np.fromiter((r.drive.pose.y_m for _, r in items), np.float64, n)
+        rs = np.fromiter((r.drive.limits.robot_radius_m for _, r in items), np.float64, n)
+        dx, dy = xs[ii] - xs[jj], ys[ii] - ys[jj]
+        reach = rs[ii] + rs[jj] + (CONTACT_OFF_M + _BROAD_MARGIN_M)
+        near = dx * dx + dy * dy < reach * reach
+        index = {name: k for k, (name, _) in enumerate(items)}
+        for k, (_, robot) in enumerate(items):
+            for key in robot.contacts:
+                if key.startswith("robot:") and (other := index.get(key[6:])) is not None:
+                    a, b = (k, other) if k < other else (other, k)
+                    near[a * n - a * (a + 1) // 2 + (b - a - 1)] = True
         out = []
-        for i, (na, a) in enumerate(items):
-            for nb, b in items[i + 1 :]:
-                pa, pb = a.drive.pose, b.drive.pose
-                contact = disc_disc(pa.x_m, pa.y_m, a.drive.limits.robot_radius_m, pb.x_m, pb.y_m, b.drive.limits.robot_radius_m)
-                out.append((na, a, nb, b, contact))
+        rows, cols = ii.tolist(), jj.tolist()
+        for p in np.flatnonzero(near).tolist():
+            na, a = items[rows[p]]
+            nb, b = items[cols[p]]
+            pa, pb = a.drive.pose, b.drive.pose
+            contact = disc_disc(pa.x_m, pa.y_m, a.drive.limits.robot_radius_m, pb.x_m, pb.y_m, b.drive.limits.robot_radius_m)
+            out.append((na, a, nb, b, contact))
         return out
+
+    def _pair_index(self, n: int) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
+        """Row and column of every pair i < j of ``n`` robots, row-major (cached per ``n``)."""
+        cached = self._pairs_cache.get(n)
+        if cached is None:
+            cached = self._pairs_cache[n] = np.triu_indices(n, 1)
+        return cached
 
     def _contacts(self) -> _Contacts:
         static = {name: self._static_contacts(robot) for name, robot in self._robots.items() if robot.present}
