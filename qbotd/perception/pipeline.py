@@ -260,14 +260,19 @@ class VisionPipeline:
     def _check(
         self, rgb: npt.NDArray[np.uint8], c: Candidate, depth: npt.NDArray[np.uint16] | None, intr: CameraIntrinsics
     ) -> Candidate:
-        """Shape, depth and field-context checks of one candidate."""
+        """Shape, depth and field-context checks of one candidate.  With a field rule, a blob
+        cut by the image border that is only rejected for its box-like shape is judged as a cut
+        ball when the field surrounds it (the field vouches, as depth does in ``_corroborate``)."""
         c = self._corroborate(_at_border(c, rgb.shape), depth, intr)
         cal = self._model.calibration
-        if c.reason or cal.field_min_fraction <= 0.0 or self.settings.method == "largest":
+        if cal.field_min_fraction <= 0.0 or self.settings.method == "largest":
+            return c
+        cut = bool(c.reason) and self._cut_ball_possible(c) and not blobs.shape_reason(c, cut_by_border=True)
+        if c.reason and (not cut or c.reason != blobs.shape_reason(c)):
             return c
         share = field_share(rgb, c.u_px, c.v_px, c.radius_px, cal.field_hsv_lower, cal.field_hsv_upper)
         if share >= cal.field_min_fraction:
-            return c
+            return replace(c, reason="") if cut else c
         return replace(c, reason=f"not on the field: {share:.0%} of its surroundings are field colour "
                        f"(calibration: at least {cal.field_min_fraction:.0%})")
 

@@ -1,8 +1,7 @@
 """Real OpenCV on real images: the RoboCup MSL ball set and the TUM/Kinect office frame.
 
-The RoboCup thresholds are what the pipeline reaches (see docs/vision.md) minus a small margin;
-where the issue's target is met (the dark subset's detection and false-detection rates) the test
-asserts the target itself.
+The RoboCup thresholds are what the pipeline reaches (see docs/vision.md) minus a small margin,
+or the issue's target itself where that is the stricter bound.
 """
 
 from __future__ import annotations
@@ -43,21 +42,23 @@ def test_calibration_protocol_is_first_five_with_a_ball() -> None:
 def test_robocup_dark_subset_meets_targets(robocup_result: dict[str, object]) -> None:
     dark = robocup_result["subsets"]["20230709/r5"]  # type: ignore[index]
     assert dark["images"] == 70
-    assert dark["detection_rate"] >= 0.90
-    assert dark["false_detection_rate"] <= 0.05
-    assert dark["centroid_error_px_median"] <= 3.5
+    assert dark["detection_rate"] >= 0.95  # reached 0.986 (69 of 70)
+    assert dark["false_detection_rate"] <= 0.03  # reached 0.014 (1 of 70)
+    assert dark["centroid_error_px_median"] <= 2.8  # reached 2.33 px
 
 
 @pytest.mark.slow
 def test_robocup_bright_subset_and_overall(robocup_result: dict[str, object]) -> None:
     bright = robocup_result["subsets"]["20190606/r2"]  # type: ignore[index]
     assert bright["images"] == 43 and bright["with_target"] == 37
-    assert bright["detection_rate"] >= 0.50
-    assert bright["false_detection_rate"] <= 0.10
-    assert robocup_result["detection_rate"] >= 0.78  # type: ignore[operator]
-    assert robocup_result["false_detection_rate"] <= 0.07  # type: ignore[operator]
-    assert robocup_result["centroid_error_px_median"] <= 3.5  # type: ignore[operator]
-    assert bright["centroid_error_px_median"] <= 3.0
+    assert bright["detection_rate"] >= 0.68  # reached 0.730 (27 of 37)
+    assert bright["false_detection_rate"] <= 0.03  # reached 0 of 43
+    assert bright["centroid_error_px_median"] <= 2.0  # reached 1.42 px
+    # Over both: the issue's false-detection and centroid targets are met and asserted as such;
+    # detection reached 0.897 (96 of 107), just short of the 0.90 target.
+    assert robocup_result["detection_rate"] >= 0.86  # type: ignore[operator]
+    assert robocup_result["false_detection_rate"] <= 0.05  # type: ignore[operator]
+    assert robocup_result["centroid_error_px_median"] <= 3.0  # type: ignore[operator]
 
 
 @pytest.mark.slow

@@ -1,0 +1,102 @@
+"""Context rules learned at calibration: the ball lies on the field; a ball shortened from below.
+
+Scenes are drawn with OpenCV (a green field below a white wall, yellow discs, seeded noise), so
+the geometry is exact and each rule can be shown to change the outcome.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from qbotd.perception.calibration import ColorCalibration, learn_from_labels
+from tests.perception.helpers import frame, make_pipeline
+
+FIELD_RGB = (40, 150, 50)
+WALL_RGB = (225, 225, 220)
+BALL_RGB = (235, 205, 40)
+HORIZON_PX = 200
+
+
+def scene(balls: list[tuple[int, int, int]], seed: int, shade_below_px: int = 0) -> npt.NDArray[np.uint8]:
+    """640×480: wall above row ``HORIZON_PX``, field below; yellow discs (u, v, radius); the
+    bottom ``shade_below_px`` rows of each disc lost in the field's colour (a rim too dark for
+    the colour model, or hidden behind something)."""
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    img = np.empty((480, 640, 3), np.uint8)
+    img[:HORIZON_PX] = WALL_RGB
+    img[HORIZON_PX:] = FIELD_RGB
+    for u, v, r in balls:
+        cv2.circle(img, (u, v), r, BALL_RGB, -1)
+        if shade_below_px:
+            disc = np.zeros(img.shape[:2], np.uint8)
+            cv2.circle(disc, (u, v), r, 1, -1)
+            disc[: v + r - shade_below_px + 1] = 0
+            img[disc > 0] = FIELD_RGB
+    noisy = img.astype(np.int16) + rng.integers(-6, 7, img.shape)
+    return np.clip(noisy, 0, 255).astype(np.uint8)
+
+
+def calibration() -> ColorCalibration:
+    """Learned from five frames with one ball on the field each (the documented protocol)."""
+    samples = []
+    for i, (u, v, r) in enumerate([(200, 300, 14), (420, 330, 12), (320, 260, 10), (120, 400, 16), (520, 280, 11)]):
+        samples.append((scene([(u, v, r)], seed=i), (float(u), float(v), 2.0 * r + 1, 2.0 * r + 1)))
+    return learn_from_labels(samples, source="test")
+
+
+def test_field_rule_is_learned_and_rejects_a_ball_coloured_disc_above_the_field() -> None:
+    cal = calibration()
+    assert cal.field_min_fraction > 0.0
+    lo, hi = cal.field_hsv_lower, cal.field_hsv_upper
+    import cv2
+
+    field_hue = int(cv2.cvtColor(np.uint8([[FIELD_RGB]]), cv2.COLOR_RGB2HSV)[0, 0, 0])
+    assert lo[0] <= field_hue <= hi[0]
+    pipe = make_pipeline()
+    pipe.apply_calibration(cal)
+    # A same-colour disc on the wall, bigger than the ball on the field: it would win on size.
+    on_wall_and_field = scene([(150, 90, 18), (450, 350, 11)], seed=10)
+    det = pipe.process_detailed(frame(on_wall_and_field))
+    t = det.perception.target
+    assert t.detected and abs(t.u_px - 450) < 2 and abs(t.v_px - 350) < 2
+    wall = [c for c in det.candidates if abs(c.u_px - 150) < 3]
+    assert wall and wall[0].reason.startswith("not on the field")
+    # Only the wall disc: no target, and the reason says why.
+    only_wall = pipe.process(frame(scene([(150, 90, 18)], seed=11))).target
+    assert not only_wall.detected and "not on the field" in only_wall.reason
+    # Without the field rule the same pipeline takes the wall disc.
+    plain = make_pipeline()
+    plain.apply_calibration(ColorCalibration(**{**_fields(cal), "field_min_fraction": 0.0}))
+    assert plain.process(frame(scene([(150, 90, 18)], seed=11))).target.detected
+
+
+def test_no_field_rule_when_the_calibration_balls_are_not_surrounded_by_one_colour() -> None:
+    import cv2
+
+    samples = []
+    for i, (u, v) in enumerate([(200, 300), (420, 330), (320, 260)]):
+        img = scene([(u, v, 12)], seed=20 + i)
+        cv2.circle(img, (u, v), 45, (10, 10, 10), -1)  # every ball in a black robot's shadow
+        cv2.circle(img, (u, v), 12, BALL_RGB, -1)
+        samples.append((img, (float(u), float(v), 25.0, 25.0)))
+    assert learn_from_labels(samples).field_min_fraction == 0.0
+
+
+def test_centre_of_a_ball_shaded_from_below_moves_towards_the_true_centre() -> None:
+    pipe = make_pipeline()
+    pipe.apply_calibration(calibration())
+    u, v, r = 330, 320, 16
+    shaded = scene([(u, v, r)], seed=30, shade_below_px=8)  # the lowest quarter is lost
+    t = pipe.process(frame(shaded)).target
+    assert t.detected
+    ys, _ = np.nonzero(np.abs(shaded.astype(int) - BALL_RGB).sum(axis=2) < 60)
+    visible_centroid_v = float(ys.mean())
+    assert visible_centroid_v < v - 2.0  # what the visible pixels alone say
+    assert abs(t.v_px - v) <= 1.0 and abs(t.u_px - u) <= 1.0
+
+
+def _fields(cal: ColorCalibration) -> dict[str, object]:
+    return {name: getattr(cal, name) for name in cal.__struct_fields__}
