@@ -337,17 +337,20 @@ FIELD_KEEP = 0.25
 
 
 def field_ring(shape: tuple[int, ...], u_px: float, v_px: float, radius_px: float) -> tuple[
-    tuple[int, int, int, int], npt.NDArray[np.bool_]
+    tuple[int, int, int, int, int], npt.NDArray[np.bool_]
 ]:
-    """((x0, y0, x1, y1) crop, ring mask in it): the surroundings of a ball of ``radius_px`` at
-    (u, v) — the annulus from 1.5 radii to max(3 radii, 1.5 radii + 8 px), clipped to the image."""
+    """((x0, y0, x1, y1, step) crop, ring mask of the crop's every ``step``-th pixel): the
+    surroundings of a ball of ``radius_px`` at (u, v) — the annulus from 1.5 radii to
+    max(3 radii, 1.5 radii + 8 px), clipped to the image.  Big rings are sampled on a grid of
+    about 32 × 32 points (a share needs no more, and a poster-sized ring costs no more)."""
     inner = 1.5 * radius_px
     outer = max(3.0 * radius_px, inner + 8.0)
+    step = max(1, int(outer // 16))
     x0, y0 = max(0, int(u_px - outer)), max(0, int(v_px - outer))
     x1, y1 = min(shape[1], int(u_px + outer) + 1), min(shape[0], int(v_px + outer) + 1)
-    vv, uu = np.ogrid[y0:y1, x0:x1]
+    vv, uu = np.ogrid[y0:y1:step, x0:x1:step]
     d2 = (uu - u_px) ** 2 + (vv - v_px) ** 2
-    return (x0, y0, x1, y1), (d2 >= inner * inner) & (d2 <= outer * outer)
+    return (x0, y0, x1, y1, step), (d2 >= inner * inner) & (d2 <= outer * outer)
 
 
 def field_share(
@@ -361,12 +364,20 @@ def field_share(
     """Share of the ring around (u, v) (``field_ring``) whose colour is in the field's HSV box."""
     import cv2
 
-    (x0, y0, x1, y1), ring = field_ring(rgb.shape, u_px, v_px, radius_px)
-    if not ring.any():
+    pixels = ring_hsv(rgb, u_px, v_px, radius_px)
+    if pixels.shape[0] == 0:
         return 0.0
-    hsv = cv2.cvtColor(np.ascontiguousarray(rgb[y0:y1, x0:x1]), cv2.COLOR_RGB2HSV)
-    inside = np.asarray(cv2.inRange(hsv, lower, upper), np.uint8) > 0
-    return float(inside[ring].mean())
+    inside = np.asarray(cv2.inRange(pixels.reshape(-1, 1, 3), lower, upper), np.uint8) > 0
+    return float(inside.mean())
+
+
+def ring_hsv(rgb: npt.NDArray[np.uint8], u_px: float, v_px: float, radius_px: float) -> npt.NDArray[np.uint8]:
+    """HSV values (N × 3) of the ``field_ring`` samples around (u, v)."""
+    import cv2
+
+    (x0, y0, x1, y1, step), ring = field_ring(rgb.shape, u_px, v_px, radius_px)
+    hsv = cv2.cvtColor(np.ascontiguousarray(rgb[y0:y1:step, x0:x1:step]), cv2.COLOR_RGB2HSV)
+    return np.asarray(hsv, np.uint8)[ring]
 
 
 def _field_model(frames: list[_FrameCounts]) -> FieldModel:
@@ -375,13 +386,8 @@ def _field_model(frames: list[_FrameCounts]) -> FieldModel:
     saturation and value above their 10th percentiles.  The rule is on only if every labelled
     ball shows ≥ ``FIELD_ON_SHARE`` of it; a candidate then needs ``FIELD_KEEP`` × the smallest
     share seen.  Returns ColorCalibration field values ({} = no rule)."""
-    import cv2
-
     balls = [(f.rgb, f.box) for f in frames if f.box is not None]
-    rings = []
-    for rgb, (cx, cy, w, h) in balls:
-        (x0, y0, x1, y1), ring = field_ring(rgb.shape, cx, cy, max(w, h) / 2.0)
-        rings.append(np.asarray(cv2.cvtColor(np.ascontiguousarray(rgb[y0:y1, x0:x1]), cv2.COLOR_RGB2HSV))[ring])
+    rings = [ring_hsv(rgb, cx, cy, max(w, h) / 2.0) for rgb, (cx, cy, w, h) in balls]
     if not rings:
         return {}
     pixels = np.vstack(rings)
