@@ -113,7 +113,16 @@ class FleetSettings:
     below 180° minus this)."""
     min_dwell_s: float = 3.0
     """Keep a driving direction at least this long (each switch costs a half turn)."""
-    """Drive backward when the target is behind the direction of travel (camera faces it)."""
+    braking_accel_radps2: float = 2.0
+    """Angular deceleration the yaw-rate cap assumes (the base's 3.5 rad/s² derated for the
+    control period and command latency); 0 disables the cap."""
+    min_turn_cap_radps: float = 0.8
+    """The cap never goes below this (a ring turning with the target needs ~0.5 rad/s)."""
+    align_gain: float = 1.0
+    """Heading alignment (1/s): adds k·(e − sin e) to the yaw rate, e the error between the
+    heading and the direction of travel (reversed when driving backward).  The point-ahead map
+    alone turns at (|u|/d)·sin e, which vanishes at e = π: right after a reverse switch the
+    robot would first drive the wrong way until a perturbation grows.  ≈ 0 for small e."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -213,6 +222,8 @@ class FleetController:
         safety = self._safety_reverse if self.reverse else self._safety_forward
         if est is not None:
             u = self._add_gaze(pose, u, est)
+        u = self._add_alignment(pose, u)
+        safety = self._braking_limit(pose, u, safety)
         obstacles = [] if est is None else [Obstacle(est.x_m, est.y_m, est.vx_mps, est.vy_mps)]
         safe = safe_unicycle_command((pose.x_m, pose.y_m, pose.theta_rad), u, peer_points, obstacles, safety)
         command = VelocityCommand(safe.linear_mps, safe.angular_radps)
@@ -240,6 +251,34 @@ class FleetController:
             vel = (0.0, 0.0) if est is None else (est.vx_mps, est.vy_mps)
             u = formation_velocity(inputs.robot_id, positions, s.formation, anchor, vel)
         return u
+
+    def _braking_limit(self, pose: Pose2D, u: tuple[float, float], safety: SafetyParams) -> SafetyParams:
+        """Cap |ω| so the base can still stop turning where the heading meets the travel
+        direction: ω² ≤ 2·α·|e| (α the base's angular deceleration, derated).  Without it the
+        point-ahead law asks for 3 rad/s until the last moment and the accel-limited base
+        overshoots by ~70° (measured), driving the wrong way for a second after every reverse
+        switch.  A tighter symmetric limit is still a linear constraint containing u = 0, so
+        the safety QP keeps its guarantees."""
+        alpha = self.settings.braking_accel_radps2
+        if alpha <= 0.0 or math.hypot(*u) < 1e-3:
+            return safety
+        want = math.atan2(u[1], u[0]) + (math.pi if self.reverse else 0.0)
+        e = abs(wrap_angle(want - pose.theta_rad))
+        cap = max(self.settings.min_turn_cap_radps, math.sqrt(2.0 * alpha * e))
+        if cap >= safety.max_angular_speed_radps:
+            return safety
+        return replace(safety, max_angular_speed_radps=cap)
+
+    def _add_alignment(self, pose: Pose2D, u: tuple[float, float]) -> tuple[float, float]:
+        """Turn the heading onto the direction of travel through the unstable half (see
+        :attr:`FleetSettings.align_gain`); a sideways point velocity d·w adds exactly w to ω."""
+        k = self.settings.align_gain
+        if k <= 0.0 or math.hypot(*u) < 1e-3:
+            return u
+        want = math.atan2(u[1], u[0]) + (math.pi if self.reverse else 0.0)
+        e = wrap_angle(want - pose.theta_rad)
+        side = self.point_ahead_m * k * (e - math.sin(e))
+        return u[0] - math.sin(pose.theta_rad) * side, u[1] + math.cos(pose.theta_rad) * side
 
     def _add_gaze(self, pose: Pose2D, u: tuple[float, float], est: EstimateView) -> tuple[float, float]:
         """Rotate the point ahead toward the target when the law asks for little motion.

@@ -46,6 +46,13 @@ class ObservationNoise:
     the disc, and its centroid, radius and depth are biased by up to the ball's radius."""
     timing_s: float = 0.02
     """Frame-to-pose timing uncertainty: while turning at ω the bearing is off by up to ω·this."""
+    camera_forward_m: float = 0.10
+    """The camera sits this far ahead of the robot centre (``CameraMount.forward_m``): the image
+    border is a bearing from the camera, not from the centre (from the centre it looks ~3°
+    narrower at 1 m, and cut discs got through)."""
+    border_margin_rad: float = 0.035
+    """Keep the disc this far inside the border: blur and the centroid of a disc just touching it
+    are already biased."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -82,7 +89,10 @@ def observation_in_world(
     wx, wy = pose.to_world(obs.x_m, obs.y_m)
     rng = math.hypot(obs.x_m, obs.y_m)
     sr = noise.range_std_m + noise.range_std_per_m2 * rng * rng
-    if abs(math.atan2(obs.y_m, obs.x_m)) + math.atan2(noise.target_radius_m, max(rng, 1e-3)) > noise.half_fov_rad:
+    cam_x = obs.x_m - noise.camera_forward_m
+    cam_rng = math.hypot(cam_x, obs.y_m)
+    reach = abs(math.atan2(obs.y_m, cam_x)) + math.atan2(noise.target_radius_m, max(cam_rng, 1e-3))
+    if reach > noise.half_fov_rad - noise.border_margin_rad:
         return None
     st = noise.bearing_std_rad * max(rng, 0.1) + abs(angular_radps) * noise.timing_s * rng
     phi = pose.theta_rad + math.atan2(obs.y_m, obs.x_m)
@@ -124,6 +134,12 @@ class FilterSettings:
     reset_after: int = 8
     stale_after_s: float = 3.0
     """No accepted update for this long: the estimate is withdrawn."""
+    forget_after_s: float = 10.0
+    """No accepted update for this long: the next observation starts the filter afresh.  Between
+    ``stale_after_s`` and this, an observation is an ordinary (gated) update of the coasted
+    state, so a gap of a few seconds keeps the learnt velocity and turn rate (re-initialising
+    with v = 0 put the ring 0.3–0.7 m off for seconds); a wrong coast is caught by the gate's
+    reset after ``reset_after`` rejections."""
     turn_rate_tau_s: float = 1.0
     """Time constant of the turn-rate estimate (0 = pure constant velocity)."""
     turn_min_speed_mps: float = 0.08
@@ -213,7 +229,7 @@ class TargetFilter:
         """Fuse one observation; returns whether it was used."""
         if not all(math.isfinite(v) for v in (obs.stamp_s, obs.x_m, obs.y_m, obs.var_xx_m2, obs.var_yy_m2)):
             return False
-        if not self.initialised or obs.stamp_s - self.last_update_s > self.settings.stale_after_s:
+        if not self.initialised or obs.stamp_s - self.last_update_s > self.settings.forget_after_s:
             self._initialise(obs)
             return True
         lag = self.t_s - obs.stamp_s
