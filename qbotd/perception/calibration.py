@@ -22,6 +22,10 @@ It starts as the ``[vision]`` settings' HSV/RGB box and is replaced by a learned
   :func:`learn_from_labels`.  The learned model then tells the ball apart from the rest of the
   current scene in the current light.
 
+Learning from labels also learns the *field rule* (``_field_model``): the dominant chromatic colour
+around the labelled balls is the field; if every labelled ball has enough of it around it, the
+pipeline rejects candidates without field colour around them (the ball lies on the field).
+
 The calibration file is TOML (``version = 1``); a bad file raises ``ConfigError`` naming the file,
 the key and what was expected, like every other config problem.
 """

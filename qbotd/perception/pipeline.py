@@ -7,7 +7,9 @@ Stages (seed §4.2 and beyond):
    connected components (``blobs``), or — for ``method = "hough"`` / ``"mog2"`` — circles or
    moving blobs (``alternatives``).
 3. *Refine* the best few at full resolution inside their bounding box: centroid from the blob's
-   moments, area, outline.
+   moments (moved down for a blob shortened from below), area, outline.  With a learned field
+   rule, candidates without field colour around them are rejected.  Nothing convincing at the
+   coarse scale: the search is repeated once at full resolution with hysteresis.
 4. *Corroborate* with depth: median depth of the blob's pixels (holes ignored), the sphere's centre
    range, and the size check (``blobs.depth_agreement``); without depth the checks are skipped and
    the confidence is lower.
