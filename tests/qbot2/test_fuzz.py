@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from qbotd.drivers.qbot2 import protocol as p
@@ -92,8 +92,21 @@ def corruptions(draw: st.DrawFn) -> bytes:
     return b"\xaa\x55" + bytes((draw(st.integers(0, 255)),))
 
 
+_ZEROS_29 = b"\xaaU\x1a\x01\x0f" + bytes(15) + b"\x04\x07" + bytes(7) + b"\x17"
+_GOOD_17 = b"\xaaU\x11\x01\x0f" + bytes(15) + b"\x1f"
+
+
 @SETTINGS
 @given(st.lists(st.tuples(corruptions(), basic_packets()), min_size=1, max_size=6), st.lists(st.integers(0, 2000), max_size=6))
+@example(  # found in CI: one false frame (LEN 0xe2, all zeros, checksum and structure valid) swallows three packets
+    pieces=[
+        (b"\xaa", _ZEROS_29),
+        (b"\xaaU\xe2" + _ZEROS_29[3:], _GOOD_17),
+        (_GOOD_17[:-1] + b"\x97", _GOOD_17),
+        (_GOOD_17[:-1] + b"\x90", _GOOD_17),
+    ],
+    cuts=[],
+)
 def test_packets_after_corrupted_ones_are_found(pieces: list[tuple[bytes, bytes]], cuts: list[int]) -> None:
     """Truncated/corrupted packets before good ones: every emitted frame is a real substring, and
     each good packet is found unless a false frame that passed checksum *and* structure overlapped it.
@@ -112,6 +125,10 @@ def test_packets_after_corrupted_ones_are_found(pieces: list[tuple[bytes, bytes]
     goods = [good for _, good in pieces]
     assert all(frame in stream for frame in found)
     false_frames = [f for f in found if f not in goods]
-    missing = [g for g in goods if g not in found]
-    # a good packet can only go missing if a false frame was accepted in its place
-    assert len(missing) <= len(false_frames)
+    false_spans = [
+        (i, i + len(f)) for f in false_frames for i in range(len(stream)) if stream.startswith(f, i)
+    ]
+    # a good packet can only go missing if a false frame that overlaps it was accepted instead
+    for (start, end), good in zip(spans, goods):
+        if good not in found:
+            assert any(a < end and start < b for a, b in false_spans), (good.hex(), [f.hex() for f in false_frames])
