@@ -286,9 +286,8 @@ def learn_from_labels(
     With at least three frames with a target, the threshold pair (strong likelihood ratio, weak
     level) is chosen from ``SELECTION_GRID`` by leave-one-out over the given frames: a model is
     learned from all frames but one and the pipeline (``settings``, no depth) run on the one left
-    out; the pair with the most hits (a false detection costs two) wins, on equal hits one
-    without a weak level, then the largest margin between the true candidate and the best wrong
-    one.  Only the labelled frames are used.
+    out; the pair with the most hits (a false detection costs two) and then the largest margin
+    between the true candidate and the best wrong one wins.  Only the labelled frames are used.
 
     Raises ``ValueError`` when no frame has a target box with pixels inside it.
     """
@@ -305,7 +304,7 @@ def learn_from_labels(
     choice: tuple[int, float, float] = (LUT_BITS, RATIO_THRESHOLD, 0.0)
     field = _field_model(frames)
     if sum(f.box is not None for f in frames) >= 3:
-        best: tuple[int, int, float] | None = None
+        best: tuple[int, float] | None = None
         for grid in SELECTION_GRID:
             target, background = totals[grid[0]]
             hits, margin = 0, 0.0
@@ -317,11 +316,8 @@ def learn_from_labels(
                 h, m = _fold_score(cal, f, settings)
                 hits += h
                 margin += m
-            # Occam: on equal hits the model without a weak level wins before the margin counts
-            # (five held-out frames rarely tell a weak level's gain from its risk).
-            key = (hits, 0 if grid[2] > 0 else 1, margin)
-            if best is None or key > best:
-                best, choice = key, grid
+            if best is None or (hits, margin) > best:
+                best, choice = (hits, margin), grid
     target, background = totals[choice[0]]
     scores = _scores(target, background, choice[0])
     cal = _calibration(scores, choice, base, source, int(target.sum()), field)
