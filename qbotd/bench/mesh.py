@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import signal
@@ -23,7 +24,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from qbotd.cli.common import positive_float, print_json
+from qbotd.cli.common import CliError, positive_float, print_json
 
 
 def register(sub: Any) -> None:
@@ -61,7 +62,9 @@ def mesh_command(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory(prefix="qbotd-bench-mesh-") as tmp:
         root = Path(tmp)
         ports = free_ports(2 * len(ids))
-        text = [f'[mesh]\nsecurity = "{args.security}"\nrate_hz = 20.0\n']
+        # The fleet check wants a ring wide enough for N robots; the mesh does not care.
+        radius_m = max(1.0, 0.2 * args.procs)
+        text = [f'[mesh]\nsecurity = "{args.security}"\nrate_hz = 20.0\n[encircle]\nradius_m = {radius_m}\n']
         for i, rid in enumerate(ids):
             text.append(f'[[robots]]\nid = "{rid}"\npub = "tcp://127.0.0.1:{ports[2 * i]}"\n'
                         f'router = "tcp://127.0.0.1:{ports[2 * i + 1]}"\n')
@@ -69,13 +72,14 @@ def mesh_command(args: argparse.Namespace) -> int:
         fleet.write_text("\n".join(text))
         if args.security == "curve":
             keys.generate(root / "keys", ids)
+        errs = [(root / f"{rid}.err").open("w") for rid in ids]  # files: a full pipe would stall a child
         procs = [
             subprocess.Popen(
                 [sys.executable, "-m", "qbotd.mesh.standalone", "--fleet", str(fleet), "--id", rid,
                  "--report-s", "1.0", "--latencies"],
-                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                stdout=subprocess.PIPE, stderr=err, text=True,
             )
-            for rid in ids
+            for rid, err in zip(ids, errs)
         ]
         try:
             time.sleep(args.duration + 3.0)  # ~3 s to start and connect; the first report is discarded
@@ -83,15 +87,30 @@ def mesh_command(args: argparse.Namespace) -> int:
             for p in procs:
                 p.send_signal(signal.SIGTERM)
             outputs = [p.communicate(timeout=20)[0] for p in procs]
+            for err in errs:
+                err.close()
+        broken = [(rid, p.returncode) for rid, p in zip(ids, procs) if p.returncode not in (0, -signal.SIGTERM)]
+        if broken:
+            rid, code = broken[0]
+            last = ((root / f"{rid}.err").read_text().strip().splitlines() or ["no output"])[-1]
+            raise CliError(f"bench mesh: {len(broken)} of {len(procs)} mesh processes failed ({rid} exit {code}: {last})")
     samples: list[float] = []
     dropped = 0
+    cpu_s = wall_s = 0.0
+    received = 0
     for out in outputs:
         reports = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
         statuses = [r for r in reports if r.get("event") == "status"]
         for r in statuses[2:]:  # skip start-up (slow joiners, connection set-up)
             samples.extend(r["latency_ms"])
             dropped += sum(r["dropped"].values())
+        if len(statuses) > 3:  # process CPU (all threads) per state received, over the same reports
+            cpu_s += statuses[-1]["cpu_s"] - statuses[1]["cpu_s"]
+            received += statuses[-1]["received"] - statuses[1]["received"]
+            wall_s += len(statuses) - 2
     samples.sort()
+    if not samples:
+        raise CliError(f"bench mesh: no state was received in {args.duration:g} s (peers never connected?)")
 
     def pct(q: float) -> float:
         return samples[min(len(samples) - 1, int(q * len(samples)))] if samples else float("nan")
@@ -100,13 +119,17 @@ def mesh_command(args: argparse.Namespace) -> int:
         "procs": args.procs, "rate_hz": 20.0, "security": args.security, "samples": len(samples),
         "latency_p50_ms": pct(0.5), "latency_p99_ms": pct(0.99), "latency_max_ms": samples[-1] if samples else None,
         "dropped": dropped, "machine": _machine(),
+        "cpu_us_per_state": 1e6 * cpu_s / received if received else None,
+        "cpu_cores": cpu_s / wall_s * len(outputs) if wall_s else None,
     }
     if args.json:
         print_json(result)
     else:
         print(f"mesh: {args.procs} processes at 20 Hz ({args.security}), {len(samples)} samples: "
               f"p50 {result['latency_p50_ms']:.3f} ms, p99 {result['latency_p99_ms']:.3f} ms, "
-              f"max {result['latency_max_ms']:.3f} ms, dropped {dropped}")
+              f"max {result['latency_max_ms']:.3f} ms, dropped {dropped}; "
+              f"CPU {result['cpu_us_per_state'] or math.nan:.0f} µs per state received, "
+              f"{result['cpu_cores'] or math.nan:.2f} cores for all processes; load {result['machine']['load_1min']:.1f}")
     return 0
 
 

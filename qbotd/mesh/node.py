@@ -162,6 +162,8 @@ class MeshNode:
         self._sub: zmq.asyncio.Socket | None = None
         self._router: zmq.asyncio.Socket | None = None
         self._dealers: dict[str, zmq.asyncio.Socket] = {}
+        self._sub_reader: tuple[asyncio.AbstractEventLoop, int] | None = None
+        """The SUB socket's FD while the event loop reads it (see ``_receive_states``)."""
         self._auth: Any = None
         self._pair: keyfiles.KeyPair | None = None
         self._public: dict[str, bytes] = {}
@@ -227,6 +229,7 @@ class MeshNode:
 
     async def stop(self) -> None:
         """Close every socket (linger 0), stop the authenticator, terminate an owned context."""
+        self._remove_sub_reader()
         for sock in [self._pub, self._sub, self._router, *self._dealers.values()]:
             if sock is not None:
                 sock.close(linger=0)
@@ -298,10 +301,43 @@ class MeshNode:
         return message
 
     async def _receive_states(self) -> None:
+        """Handle states straight from the event loop's reader callback on the SUB socket's FD.
+
+        No future per message (pyzmq's asyncio ``recv`` costs ~3× the handling itself): every
+        wake-up drains what is queued with non-blocking reads on a plain view of the socket.
+        The FD is edge-triggered (it signals a change of ``EVENTS``), so the drain runs until
+        ``EVENTS`` shows nothing more to read.  Runs until cancelled.
+        """
         assert self._sub is not None
-        while True:
-            frames = await self._sub.recv_multipart()
-            self.handle_state_frames(frames, self.now())
+        raw: zmq.Socket[bytes] = zmq.Socket.shadow(self._sub.underlying)
+        loop = asyncio.get_running_loop()
+
+        def drain() -> None:
+            while self._sub is not None:
+                try:
+                    if not int(raw.getsockopt(zmq.EVENTS)) & zmq.POLLIN:
+                        return
+                    frames = raw.recv_multipart(zmq.NOBLOCK)
+                except zmq.ZMQError:  # Again (nothing after all) or closing: wait for the next signal
+                    return
+                self.handle_state_frames(frames, loop.time())
+
+        fd = int(raw.getsockopt(zmq.FD))
+        loop.add_reader(fd, drain)
+        self._sub_reader = (loop, fd)
+        try:
+            drain()  # anything queued before the reader was registered signals no new edge
+            await loop.create_future()
+        finally:
+            self._remove_sub_reader()
+
+    def _remove_sub_reader(self) -> None:
+        """Stop reading the SUB socket (before it is closed: the plain view must not outlive it)."""
+        if self._sub_reader is not None:
+            loop, fd = self._sub_reader
+            self._sub_reader = None
+            if not loop.is_closed():
+                loop.remove_reader(fd)
 
     async def _sweep(self) -> None:
         interval = min(0.1, self.peers.timeout_s / 4)

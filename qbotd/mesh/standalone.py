@@ -85,6 +85,7 @@ async def main_async(args: argparse.Namespace) -> int:
                     "alive": [p.robot_id for p in node.peers.alive(node.now())],
                     "dropped": dict(node.inbox.dropped),
                     "received": node.stats.received,
+                    "cpu_s": time.process_time(),
                     "samples": len(lat),
                     "latency_ms": [x * 1000 for x in lat] if args.latencies else [],
                     "latency_p99_ms": lat[min(len(lat) - 1, int(0.99 * len(lat)))] * 1000 if lat else None,
