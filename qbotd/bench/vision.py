@@ -1,7 +1,7 @@
 """``qbotd bench vision``: time the full pipeline on 640×480 RGB-D frames against the baseline.
 
 Frames: deterministic synthetic Kinect frames from the fake world's renderer
-(``qbotd.perception.synthetic``, seed 0): target at 0.5–4 m, distractors, three light levels.
+(``qbotd.world.synthetic``, seed 0): target at 0.5–4 m, distractors, three light levels.
 The first pass over the frames (also the warm-up) measures accuracy against the exact ground
 truth: ``detection_rate`` (centroid within 3 px), ``centroid_error_px_median``,
 ``range_error_median`` (relative, frames with a depth reading).
@@ -38,7 +38,7 @@ def _run(args: argparse.Namespace) -> int:
     from qbotd.camera_model import CameraIntrinsics, CameraMount
     from qbotd.cli.common import CliError, print_json
     from qbotd.drivers.contracts import RgbdFrame
-    from qbotd.perception import synthetic
+    from qbotd.world import synthetic
     from qbotd.perception.baseline import baseline_detect
     from qbotd.perception.pipeline import VisionPipeline
     from qbotd.perception.settings import VisionSettings

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from qbotd.camera_model import CameraIntrinsics
-from qbotd.perception import synthetic
+from qbotd.world import synthetic
 from qbotd.perception.blobs import components
 from qbotd.perception.overlay import RED, draw_overlay
 from tests.perception.helpers import frame, make_pipeline

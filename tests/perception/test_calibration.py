@@ -10,7 +10,7 @@ import pytest
 
 from qbotd.camera_model import CameraIntrinsics, CameraMount
 from qbotd.config.loader import ConfigError
-from qbotd.perception import synthetic
+from qbotd.world import synthetic
 from qbotd.perception.calibration import (
     ColorCalibration,
     Recalibrator,

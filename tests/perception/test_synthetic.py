@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from qbotd.camera_model import CameraIntrinsics
-from qbotd.perception import synthetic
+from qbotd.world import synthetic
 from tests.perception.helpers import frame, make_pipeline
 
 
