@@ -58,7 +58,7 @@ def configure(
         cache_logger_on_first_use=True,
     )
     formatter = structlog.stdlib.ProcessorFormatter(
-        foreign_pre_chain=[*_shared_processors(), structlog.stdlib.ExtraAdder()],
+        foreign_pre_chain=[*_shared_processors(), structlog.stdlib.ExtraAdder(), _component_from_logger],
         processors=[
             structlog.stdlib.ProcessorFormatter.remove_processors_meta,
             structlog.processors.format_exc_info if use_json else _identity,
@@ -77,6 +77,14 @@ def configure(
 
 
 def _identity(_: Any, __: str, event_dict: Any) -> Any:
+    return event_dict
+
+
+def _component_from_logger(_: Any, __: str, event_dict: Any) -> Any:
+    """Lines from stdlib loggers (transitions, zmq, asyncio) name their logger as the component."""
+    record = event_dict.get("_record")
+    if record is not None:
+        event_dict.setdefault("component", record.name)
     return event_dict
 
 

@@ -40,6 +40,7 @@ def test_json_lines_carry_robot_and_component() -> None:
 def test_stdlib_loggers_go_through_the_same_pipeline() -> None:
     zmq_line = next(line for line in _lines() if line["event"] == "socket closed")
     assert zmq_line["robot_id"] == "qbot7"
+    assert zmq_line["component"] == "zmq"
     assert zmq_line["level"] == "warning"
 
 
