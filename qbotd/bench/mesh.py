@@ -144,11 +144,16 @@ def sim_command(args: argparse.Namespace) -> int:
     chosen = args.only or list(cases)
     out: dict[str, Any] = {"machine": _machine()}
     for name in chosen:
+        load = os.getloadavg()[0]
+        cpu0 = time.process_time()
         r = FleetSim(cases[name]).run()
+        cpu_s = time.process_time() - cpu0  # includes building the sim; shows what the wall clock lost to other jobs
         out[name] = {"realtime_factor": r.realtime_factor, "simulated_s": r.duration_s, "wall_s": r.wall_s,
+                     "cpu_s": cpu_s, "cpu_realtime_factor": r.duration_s / cpu_s, "load_1min": load,
                      "collisions": r.collisions}
         if not args.json:
-            print(f"{name:<12} {r.realtime_factor:7.2f}x real time ({r.duration_s:g} s simulated in {r.wall_s:.2f} s)")
+            print(f"{name:<12} {r.realtime_factor:7.2f}x real time ({r.duration_s:g} s simulated in {r.wall_s:.2f} s; "
+                  f"CPU {cpu_s:.2f} s = {r.duration_s / cpu_s:.2f}x; load {load:.1f})")
     if args.json:
         print_json(out)
     return 0

@@ -49,6 +49,8 @@ CLIFF_SENSOR_RADIUS_M = 0.15
 """Kobuki's three cliff sensors look down just inside the shell's front edge…"""
 CLIFF_SENSOR_BEARINGS = (("left", math.radians(45.0)), ("center", 0.0), ("right", math.radians(-45.0)))
 """…at 45° left, straight ahead and 45° right."""
+_BROAD_MIN_ROBOTS = 8
+"""Up to this many robots every pair gets the exact test (numpy's overhead costs more)."""
 _BROAD_MARGIN_M = 1e-6
 """Slack of the robot-pair broad phase over the hysteresis distance (rounding of the squared test)."""
 
@@ -453,8 +455,8 @@ class World:
         """
         items = [(name, robot) for name, robot in self._robots.items() if robot.present]
         n = len(items)
-        if n < 2:
-            return []
+        if n <= _BROAD_MIN_ROBOTS:
+            return [self._pair(a, b) for i, a in enumerate(items) for b in items[i + 1 :]]
         ii, jj = self._pair_index(n)
         xs = np.fromiter((r.drive.pose.x_m for _, r in items), np.float64, n)
         ys = np.fromiter((r.drive.pose.y_m for _, r in items), np.float64, n)
@@ -468,15 +470,15 @@ class World:
                 if key.startswith("robot:") and (other := index.get(key[6:])) is not None:
                     a, b = (k, other) if k < other else (other, k)
                     near[a * n - a * (a + 1) // 2 + (b - a - 1)] = True
-        out = []
         rows, cols = ii.tolist(), jj.tolist()
-        for p in np.flatnonzero(near).tolist():
-            na, a = items[rows[p]]
-            nb, b = items[cols[p]]
-            pa, pb = a.drive.pose, b.drive.pose
-            contact = disc_disc(pa.x_m, pa.y_m, a.drive.limits.robot_radius_m, pb.x_m, pb.y_m, b.drive.limits.robot_radius_m)
-            out.append((na, a, nb, b, contact))
-        return out
+        return [self._pair(items[rows[p]], items[cols[p]]) for p in np.flatnonzero(near).tolist()]
+
+    @staticmethod
+    def _pair(first: tuple[str, _Robot], second: tuple[str, _Robot]) -> tuple[str, _Robot, str, _Robot, Contact]:
+        (na, a), (nb, b) = first, second
+        pa, pb = a.drive.pose, b.drive.pose
+        contact = disc_disc(pa.x_m, pa.y_m, a.drive.limits.robot_radius_m, pb.x_m, pb.y_m, b.drive.limits.robot_radius_m)
+        return na, a, nb, b, contact
 
     def _pair_index(self, n: int) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
         """Row and column of every pair i < j of ``n`` robots, row-major (cached per ``n``)."""
