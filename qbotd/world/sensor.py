@@ -24,7 +24,7 @@ from qbotd.camera_model import CameraIntrinsics, CameraMount, optical_to_robot
 from qbotd.geometry import Pose2D
 from qbotd.perception.observation import ObstacleReport, Perception, TargetObservation
 from qbotd.perception.settings import VisionSettings
-from qbotd.world.projection import check_camera, pixel_ray, project_world_sphere, sphere_visibility
+from qbotd.world.projection import SphereProjection, check_camera, pixel_ray, project_world_sphere, sphere_visibility
 from qbotd.world.scene import CameraPose, Scene, Sphere
 
 F64 = npt.NDArray[np.float64]
@@ -138,6 +138,8 @@ class GeometricSensor:
     def _observe_sphere(self, scene: Scene, camera: CameraPose, target: Sphere, stamp_s: float) -> TargetObservation:
         nz = self.noise
         intr = self.intrinsics
+        if nz.min_visible_fraction > 0.0 and _clearly_outside_image(intr, project_world_sphere(intr, camera, target)):
+            return TargetObservation.missing(stamp_s, "target outside the field of view")
         vis = sphere_visibility(intr, camera, _near_sight_line(scene, camera, target), target)
         proj = vis.projection
         if proj is None:
@@ -351,6 +353,21 @@ class GeometricSensor:
             return np.zeros((0, dx.size)), np.zeros(0), np.zeros(0), np.zeros(0, dtype=bool)
         sp = np.asarray(spans, dtype=np.float64).reshape(-1, 3)
         return np.vstack(rows), sp[:, 0], sp[:, 1], sp[:, 2] > 0
+
+def _clearly_outside_image(intr: CameraIntrinsics, proj: SphereProjection | None) -> bool:
+    """The ball's whole image (an ellipse within ``semi_major_px`` of its centre, plus a pixel)
+    misses the image: none of ``sphere_visibility``'s samples (all inside the silhouette) can
+    fall on a pixel, so its in-image share would be 0 — decided without sampling."""
+    if proj is None:
+        return False
+    reach = proj.semi_major_px + 1.0
+    return (
+        proj.u_px + reach < -0.5
+        or proj.u_px - reach > intr.width_px - 0.5
+        or proj.v_px + reach < -0.5
+        or proj.v_px - reach > intr.height_px - 0.5
+    )
+
 
 def _near_sight_line(scene: Scene, camera: CameraPose, target: Sphere) -> Scene:
     """``scene`` without the robots (cylinders) that cannot come near the camera → ball sight
