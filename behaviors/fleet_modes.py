@@ -2,8 +2,10 @@
 
 One control step: extrapolate every peer's last published pose by its message age (stamps are on
 the fleet clock), compute the nominal single-integrator velocity of this robot's point ahead from
-the law (:mod:`behaviors.encircle` or :mod:`behaviors.formation`), add a small gaze term that turns
-the camera toward the estimated target, filter the result through the safety layer
+the law (:mod:`behaviors.encircle` or :mod:`behaviors.formation`), add yaw-rate terms as sideways
+point velocities (a small gaze toward the estimated target, the feed-forward of the commanded
+direction's turn rate, a push out of the unstable heading after a reverse switch), cap the yaw
+rate so the accel-limited base can stop on the heading, filter the result through the safety layer
 (:mod:`behaviors.barrier`: neighbours and the target as constraints, wheel limits inside the same
 QP) and map it to (v, ω).  Without a fresh shared estimate for ``estimate_grace_s`` the robot stops
 and asks for ``detection`` (encircle), or keeps the formation without an anchor (formation).
@@ -118,6 +120,9 @@ class FleetSettings:
     control period and command latency); 0 disables the cap."""
     min_turn_cap_radps: float = 0.8
     """The cap never goes below this (a ring turning with the target needs ~0.5 rad/s)."""
+    turn_ff_tau_s: float = 0.5
+    """Low-pass time constant of the commanded direction's turn rate (0 disables the feed-forward)."""
+    turn_ff_max_radps: float = 1.0
     align_gain: float = 1.0
     """Heading alignment (1/s): adds k·(e − sin e) to the yaw rate, e the error between the
     heading and the direction of travel (reversed when driving backward).  The point-ahead map
@@ -160,6 +165,8 @@ class FleetController:
         self._safety_forward = replace(settings.safety, point_ahead_m=d)
         self._safety_reverse = replace(settings.safety, point_ahead_m=-d)
         self._switched_s = -math.inf
+        self._dir_prev: tuple[float, float] | None = None
+        self._turn_ff = 0.0
 
     @property
     def point_ahead_m(self) -> float:
@@ -223,6 +230,7 @@ class FleetController:
         if est is not None:
             u = self._add_gaze(pose, u, est)
         u = self._add_alignment(pose, u)
+        u = self._add_turn_feedforward(inputs.now_s, pose, u)
         safety = self._braking_limit(pose, u, safety)
         obstacles = [] if est is None else [Obstacle(est.x_m, est.y_m, est.vx_mps, est.vy_mps)]
         safe = safe_unicycle_command((pose.x_m, pose.y_m, pose.theta_rad), u, peer_points, obstacles, safety)
@@ -252,6 +260,12 @@ class FleetController:
             u = formation_velocity(inputs.robot_id, positions, s.formation, anchor, vel)
         return u
 
+    def _turned(self, pose: Pose2D, u: tuple[float, float], w: float) -> tuple[float, float]:
+        """``u`` plus the sideways point velocity d·w that adds exactly ``w`` to ω (the point
+        ahead of a robot turning in place moves at d·ω across the heading)."""
+        side = self.point_ahead_m * w
+        return u[0] - math.sin(pose.theta_rad) * side, u[1] + math.cos(pose.theta_rad) * side
+
     def _braking_limit(self, pose: Pose2D, u: tuple[float, float], safety: SafetyParams) -> SafetyParams:
         """Cap |ω| so the base can still stop turning where the heading meets the travel
         direction: ω² ≤ 2·α·|e| (α the base's angular deceleration, derated).  Without it the
@@ -269,6 +283,26 @@ class FleetController:
             return safety
         return replace(safety, max_angular_speed_radps=cap)
 
+    def _add_turn_feedforward(self, now_s: float, pose: Pose2D, u: tuple[float, float]) -> tuple[float, float]:
+        """Add the turn rate of the commanded direction to ω (through a sideways point velocity
+        d·ω_ff).  The point ahead moves at v·e_θ + d·θ̇·e_⊥: on a ring that turns with the
+        target (0.5 rad/s in the demo) the centre otherwise falls d·θ̇/k_ρ ≈ 4 cm off."""
+        tau = self.settings.turn_ff_tau_s
+        speed = math.hypot(*u)
+        if tau <= 0.0 or speed < 0.05:
+            self._dir_prev = None
+            return u
+        direction = math.atan2(u[1], u[0])
+        if self._dir_prev is not None:
+            t_prev, d_prev = self._dir_prev
+            dt = now_s - t_prev
+            if 0.0 < dt < 0.5:
+                rate = wrap_angle(direction - d_prev) / dt
+                self._turn_ff += min(1.0, dt / tau) * (rate - self._turn_ff)
+        self._dir_prev = (now_s, direction)
+        w = max(-self.settings.turn_ff_max_radps, min(self.settings.turn_ff_max_radps, self._turn_ff))
+        return self._turned(pose, u, w)
+
     def _add_alignment(self, pose: Pose2D, u: tuple[float, float]) -> tuple[float, float]:
         """Turn the heading onto the direction of travel through the unstable half (see
         :attr:`FleetSettings.align_gain`); a sideways point velocity d·w adds exactly w to ω."""
@@ -277,8 +311,7 @@ class FleetController:
             return u
         want = math.atan2(u[1], u[0]) + (math.pi if self.reverse else 0.0)
         e = wrap_angle(want - pose.theta_rad)
-        side = self.point_ahead_m * k * (e - math.sin(e))
-        return u[0] - math.sin(pose.theta_rad) * side, u[1] + math.cos(pose.theta_rad) * side
+        return self._turned(pose, u, k * (e - math.sin(e)))
 
     def _add_gaze(self, pose: Pose2D, u: tuple[float, float], est: EstimateView) -> tuple[float, float]:
         """Rotate the point ahead toward the target when the law asks for little motion.
@@ -291,8 +324,7 @@ class FleetController:
         speed = math.hypot(*u)
         blend = max(0.0, 1.0 - speed / max(self.settings.encircle.max_speed_mps, 1e-6))
         w = self.settings.gaze_gain * blend * math.sin(bearing)
-        side = self.point_ahead_m * w
-        return u[0] - math.sin(pose.theta_rad) * side, u[1] + math.cos(pose.theta_rad) * side
+        return self._turned(pose, u, w)
 
 
 def settings_from_config(

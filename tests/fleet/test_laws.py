@@ -143,3 +143,82 @@ def test_formation_reaches_shape_around_anchor() -> None:
         assert pos[rid][1] == pytest.approx(anchor[1] + slots[k][1], abs=0.02)
     d = [math.dist(pos["a"], pos["b"]), math.dist(pos["b"], pos["c"]), math.dist(pos["a"], pos["c"])]
     assert d == pytest.approx([0.8, 0.8, 0.8], abs=0.03)
+
+
+# -- the camera-aware unicycle mapping (behaviors.fleet_modes) ---------------------------------
+
+from qbotd.behaviors.fleet_modes import EstimateView, FleetController, FleetInputs, FleetSettings  # noqa: E402
+from qbotd.geometry import Pose2D  # noqa: E402
+
+
+def _alone(controller: FleetController, theta: float) -> float:
+    """ω commanded to a robot alone at (2, 0) with heading ``theta``, a still target at the origin
+    (the law asks for full speed straight at the ring, direction π)."""
+    est = EstimateView(0.0, 0.0, 0.0, last_update_s=0.0)
+    out = controller.step(FleetInputs("qbot1", 0.0, Pose2D(2.0, 0.0, theta), [], est))
+    return out.command.angular_radps
+
+
+def test_yaw_rate_is_capped_so_the_base_can_stop_on_the_heading() -> None:
+    e = 0.3  # heading 0.3 rad off the direction of travel; 0.4 m/s leaves the wheels room to turn
+    slow = EncircleParams(max_speed_mps=0.4)
+    capped = _alone(FleetController("encircle", FleetSettings(slow, braking_accel_radps2=0.5, min_turn_cap_radps=0.3)), math.pi - e)
+    free = _alone(FleetController("encircle", FleetSettings(slow, braking_accel_radps2=0.0)), math.pi - e)
+    assert abs(free) > 1.0  # the point-ahead map alone: |u|·sin(e)/d (and the wheels)
+    assert abs(capped) <= math.sqrt(2.0 * 0.5 * e) + 0.01  # ω² ≤ 2·α·e (e of the final u): no overshoot
+    assert abs(capped) > 0.5
+    assert capped * free > 0.0  # same direction, just slower
+
+
+def test_reverse_heading_is_turned_out_of_the_unstable_equilibrium() -> None:
+    # Just switched to reverse while facing the direction of travel: the point behind moves with u,
+    # and the point-ahead map alone gives ω = 0 there (an unstable equilibrium).
+    settings = FleetSettings(look_when_older_s=1e9)  # no direction switch during the test
+    aligned = FleetController("encircle", settings)
+    aligned.reverse = True
+    plain = FleetController("encircle", FleetSettings(look_when_older_s=1e9, align_gain=0.0))
+    plain.reverse = True
+    assert abs(_alone(plain, math.pi)) < 1e-6
+    assert abs(_alone(aligned, math.pi)) > 1.0  # what the wheels allow next to v = 0.63 m/s
+
+
+def test_turn_rate_of_the_ring_is_fed_forward() -> None:
+    """A robot on the ring of a target moving on a circle: the commanded direction turns with the
+    target's velocity; after a few steps ω carries that rate even with no heading error."""
+    ctrl = FleetController("encircle", FleetSettings(gaze_gain=0.0))
+    plain = FleetController("encircle", FleetSettings(gaze_gain=0.0, turn_ff_tau_s=0.0))
+    w_ff = w_plain = 0.0
+    for k in range(60):
+        t = k * 0.02
+        a = 0.5 * t  # target velocity direction turning at 0.5 rad/s
+        vx, vy = -0.3 * math.sin(a), 0.3 * math.cos(a)
+        est = EstimateView(t, 0.0, 0.0, vx, vy, last_update_s=t)
+        pose = Pose2D(1.0 + 0.3 * t * 0.0, 0.0, math.atan2(vy, vx))  # heading along the travel
+        w_ff = ctrl.step(FleetInputs("qbot1", t, pose, [], est)).command.angular_radps
+        w_plain = plain.step(FleetInputs("qbot1", t, pose, [], est)).command.angular_radps
+    assert w_ff - w_plain == pytest.approx(0.5, abs=0.1)
+
+
+# -- the moving-ball scenario (issue 6's default), fast engine ---------------------------------
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_moving_ball_encirclement_accuracy(seed: int) -> None:
+    """3 robots, r_d = 1 m, ball circling at 0.3 m/s, vision noise: pinned at what the controller
+    and estimator reach (fast engine, seeds 0–4 after 20 s: radius RMS ≤ 0.14 m, spacing ≤ 20°,
+    estimate ≤ 0.055 m) minus a margin; before the camera-border/coast/yaw-cap changes seed 0
+    gave 0.31 m, 60° and 0.29 m."""
+    from qbotd.behaviors.fleet_modes import settings_from_config
+    from qbotd.config.fleet import load_fleet_config
+    from qbotd.config.robot import load_robot_config
+    from qbotd.sim.fleet import FleetSim, SimOptions
+
+    fleet, robot = load_fleet_config(None), load_robot_config(None)
+    settings = settings_from_config(fleet.encircle, fleet.formation, robot.limits.to_limits(), robot.control.max_linear_mps)
+    r = FleetSim(SimOptions(seed=seed, duration_s=32.0, settle_s=20.0), settings).run()
+    assert r.collisions == 0
+    assert r.min_separation_m >= 0.45
+    assert r.radius_error_rms_m < 0.18
+    assert r.spacing_error_max_deg < 25.0
+    assert r.target_estimate_error_rms_m < 0.07
