@@ -52,7 +52,7 @@ CLIFF_SENSOR_BEARINGS = (("left", math.radians(45.0)), ("center", 0.0), ("right"
 _BROAD_MIN_ROBOTS = 8
 """Up to this many robots every pair gets the exact test (numpy's overhead costs more)."""
 _BROAD_MARGIN_M = 1e-6
-"""Slack of the robot-pair broad phase over the hysteresis distance (rounding of the squared test)."""
+"""Slack of the broad phases over the hysteresis distance (rounding of the squared test)."""
 
 _Contacts = tuple[
     dict[str, list[tuple[str, str, Contact]]],
@@ -433,7 +433,7 @@ class World:
         """(key, kind, contact) against everything that does not move in response."""
         pose, radius = robot.drive.pose, robot.drive.limits.robot_radius_m
         out: list[tuple[str, str, Contact]] = []
-        if self._room is not None:
+        if self._room is not None and self._near_room_wall(robot):
             out.extend((key, "robot_wall", c) for key, c in disc_room(pose.x_m, pose.y_m, radius, self._room))
         if self._chamber is not None:
             out.append(("wall", "robot_wall", disc_chamber(pose.x_m, pose.y_m, radius, self._chamber)))
@@ -444,6 +444,17 @@ class World:
         for i, sphere in enumerate(self._distractors):
             out.append((f"distractor{i}", "robot_distractor", disc_disc(pose.x_m, pose.y_m, radius, sphere.x_m, sphere.y_m, sphere.radius_m)))
         return out
+
+    def _near_room_wall(self, robot: _Robot) -> bool:
+        """Whether any room wall is within the contact-release gap or in contact: otherwise its
+        four contacts would change nothing (no push, no contact to start or end)."""
+        room = self._room
+        assert room is not None
+        pose = robot.drive.pose
+        gap = min(pose.x_m - room.min_x_m, room.max_x_m - pose.x_m, pose.y_m - room.min_y_m, room.max_y_m - pose.y_m)
+        if gap - robot.drive.limits.robot_radius_m <= CONTACT_OFF_M + _BROAD_MARGIN_M:
+            return True
+        return any(key.startswith("wall_") for key in robot.contacts)
 
     def _pair_contacts(self) -> list[tuple[str, _Robot, str, _Robot, Contact]]:
         """Exact contacts of every robot pair that can matter this substep, in pair order.

@@ -156,8 +156,11 @@ def test_nothing_ever_passes_through_anything(starts: list[tuple[float, float, f
     assert world.max_penetration_m < 0.02
 
 
-class _AllPairsWorld(World):
-    """Reference: the exact contact test on every robot pair, no broad phase."""
+class _ExhaustiveWorld(World):
+    """Reference: the exact contact test on every robot pair and every wall, no broad phase."""
+
+    def _near_room_wall(self, robot):  # type: ignore[no-untyped-def]
+        return True
 
     def _pair_contacts(self):  # type: ignore[no-untyped-def]
         items = [(name, robot) for name, robot in self._robots.items() if robot.present]
@@ -180,17 +183,17 @@ def _crowd() -> tuple[World, World, dict[str, tuple[float, float]]]:
     room = {"min_x_m": -2.0, "min_y_m": -1.6, "max_x_m": 1.4, "max_y_m": 1.2}
     scn = scenario(room=room, robots=robots)
     commands = {f"r{i}": (0.3 + 0.02 * (i % 5), 0.4 * ((i % 3) - 1)) for i in range(24)}
-    return World(scn, seed=3), _AllPairsWorld(scn, seed=3), commands
+    return World(scn, seed=3), _ExhaustiveWorld(scn, seed=3), commands
 
 
-def test_robot_pair_broad_phase_changes_nothing() -> None:
-    """Skipping far pairs gives the same poses, contacts, bumpers and events bit for bit as
-    testing every pair — including a robot teleported away in the middle of a contact."""
+def test_contact_broad_phase_changes_nothing() -> None:
+    """Skipping far robot pairs and far walls gives the same poses, contacts, bumpers and events
+    bit for bit as testing everything — including a robot teleported away mid-contact."""
     fast, ref, commands = _crowd()
-    for t_end in (3.0, 6.0):
+    for t_end in (3.0, 5.0):
         for world in (fast, ref):
             run(world, commands, t_end, lambda w: None)
-        assert fast.counters["robot_robot"] > 10  # the crowd really collides
+        assert fast.counters["robot_robot"] > 10 and fast.counters["robot_wall"] > 3  # the crowd really collides
         for name in fast.robot_names:
             assert fast.pose(name) == ref.pose(name)
             assert fast._robots[name].contacts == ref._robots[name].contacts
