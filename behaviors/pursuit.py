@@ -69,12 +69,30 @@ class PursuitGains:
     max_reverse_mps: float = 0.0
     """Largest backing-away speed when the target comes closer than the stand-off (0 = never
     reverse: v is clamped at zero, the seed-faithful law)."""
+    range_filter: str = "kalman"
+    """How the target's line-of-sight speed is estimated: "kalman" (range + speed, noise-aware,
+    :meth:`PursuitLaw._filter_range`) or "lowpass" (frame-to-frame rate, weight ``rate_filter``)."""
+    target_accel_psd: float = 0.25
+    """Kalman process noise: spectral density of the target's line-of-sight acceleration, m²/s³."""
+    range_sigma_m: float = 0.003
+    range_sigma_per_m2: float = 0.0019
+    """Range noise model σ = range_sigma_m + range_sigma_per_m2·d² (Kinect v1 axial noise), m."""
+    brake_fraction: float = 0.8
+    """Share of the base's linear acceleration limit the speed law may plan to brake with
+    (:func:`closing_speed`); 0 = the plain proportional law K_v (d − d_goal)."""
 
     def __post_init__(self) -> None:
         for name in ("k_omega", "k_v", "standoff_m", "max_linear_mps", "search_rate_radps", "coast_s", "range_hold_s", "max_reverse_mps"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value}")
+        if self.range_filter not in ("kalman", "lowpass"):
+            raise ValueError(f"range_filter must be 'kalman' or 'lowpass', got {self.range_filter!r}")
+        for name in ("target_accel_psd", "range_sigma_m", "range_sigma_per_m2"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0.0):
+                raise ValueError(f"{name} must be a finite number > 0, got {getattr(self, name)}")
+        if not (0.0 <= self.brake_fraction <= 1.0):
+            raise ValueError(f"brake_fraction must be in [0, 1], got {self.brake_fraction}")
         if not (0.0 < self.rate_filter <= 1.0):
             raise ValueError(f"rate_filter must be in (0, 1], got {self.rate_filter}")
         if not (0.0 <= self.obstacle_stop_m <= self.obstacle_slow_m):
@@ -100,6 +118,24 @@ class PursuitGains:
 
 def _finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
+
+
+def closing_speed(error_m: float, k_v: float, brake_mps2: float) -> float:
+    """The speed to close a range error at: K_v·e near the goal, the braking curve beyond it.
+
+    The square-root law: v = K_v e for |e| ≤ a/K_v², v = sign(e)·√(2a(|e| − a/(2K_v²))) beyond
+    (value and slope continuous at the junction).  The proportional law alone asks for a
+    deceleration K_v·v, more than the base has (0.5 m/s²) once v > a/K_v; on the braking branch
+    the closing speed falls at exactly a as e shrinks, so a fast approach stops at the stand-off
+    instead of overshooting it.  ``brake_mps2`` ≤ 0 gives the plain K_v·e.
+    """
+    linear = k_v * error_m
+    if brake_mps2 <= 0.0 or k_v <= 0.0:
+        return linear
+    knee = brake_mps2 / (k_v * k_v)
+    if abs(error_m) <= knee:
+        return linear
+    return math.copysign(math.sqrt(2.0 * brake_mps2 * (abs(error_m) - 0.5 * knee)), error_m)
 
 
 def obstacle_speed_scale(nearest_m: float, stop_m: float, slow_m: float) -> float:
@@ -199,6 +235,10 @@ class PursuitLaw:
         self.last_range_s = math.nan
         self.range_rate_mps = 0.0
         self.target_speed_mps = 0.0
+        self._kf_x = (math.nan, 0.0)
+        self._kf_p = (0.0, 0.0, 0.0)
+        self.size_range_px_m = math.nan
+        """Range × apparent radius (m·px), learnt while depth reads: the blind-zone fallback."""
         self.last_command = STOP
         self._own_speed_sum = 0.0
         self._own_speed_n = 0
@@ -254,7 +294,8 @@ class PursuitLaw:
             ff = self.target_speed_mps if g.feedforward and self._measured else 0.0
             if g.max_reverse_mps == 0.0:
                 ff = max(0.0, ff)
-            linear = ff + g.k_v * (range_m - g.standoff_m)
+            brake = g.brake_fraction * limits.max_linear_accel_mps2
+            linear = ff + closing_speed(range_m - g.standoff_m, g.k_v, brake)
             if range_m <= g.standoff_m:
                 linear = min(linear, max(0.0, ff))
         if obstacles is not None:
@@ -269,11 +310,16 @@ class PursuitLaw:
     def _range(self, obs: TargetObservation, fresh: bool) -> float:
         """Measured range, or the prediction from the last one while it is recent; updates ḋ."""
         g = self.gains
-        if math.isfinite(obs.range_m) and obs.range_m > 0.0:
-            if fresh and math.isfinite(self.last_range_m):
+        range_m = self._sized_range(obs, fresh)
+        if math.isfinite(range_m) and range_m > 0.0:
+            if fresh and g.range_filter == "kalman":
+                if not (0.0 < obs.stamp_s - self.last_range_s < 0.5):
+                    self.range_rate_mps = self.target_speed_mps = 0.0
+                self._filter_range(range_m, obs.stamp_s, obs.bearing_rad)
+            elif fresh and math.isfinite(self.last_range_m):
                 dt = obs.stamp_s - self.last_range_s
                 if 0.0 < dt < 0.5:
-                    rate = (obs.range_m - self.last_range_m) / dt
+                    rate = (range_m - self.last_range_m) / dt
                     self.range_rate_mps += g.rate_filter * (rate - self.range_rate_mps)
                     # The target's own speed along the line of sight (> 0 receding): the range
                     # rate plus our mean forward speed over the same frame interval.
@@ -283,12 +329,56 @@ class PursuitLaw:
                 elif dt >= 0.5:
                     self.range_rate_mps = self.target_speed_mps = 0.0
             if fresh:
-                self.last_range_m, self.last_range_s = obs.range_m, obs.stamp_s
+                self.last_range_m, self.last_range_s = range_m, obs.stamp_s
                 self._own_speed_sum, self._own_speed_n = 0.0, 0
-            return obs.range_m
+            return range_m
         age = obs.stamp_s - self.last_range_s
         if math.isfinite(age) and 0.0 <= age <= g.range_hold_s:
             return self.last_range_m + self.range_rate_mps * age
+        return math.nan
+
+    def _filter_range(self, range_m: float, stamp_s: float, bearing_rad: float) -> None:
+        """One Kalman step of the state (d, s): range and the target's own speed along the line of
+        sight (> 0 receding).  Model ḋ = s − v̄ cos β (v̄ our mean odometry speed since the last
+        frame), ṡ = white acceleration of density ``target_accel_psd``; measurement d with the Kinect
+        v1 noise σ = σ0 + σ2 d² — so at 3.5 m (σ ≈ 26 mm, a frame-to-frame rate of ±1 m/s) the speed
+        estimate leans on the model and at 0.8 m (σ ≈ 4 mm) on the measurements."""
+        g = self.gains
+        dt = stamp_s - self.last_range_s
+        own = self._own_speed_sum / self._own_speed_n if self._own_speed_n else 0.0
+        sigma = g.range_sigma_m + g.range_sigma_per_m2 * range_m * range_m
+        if not (math.isfinite(self.last_range_m) and 0.0 < dt < 0.5):
+            self._kf_x = (range_m, 0.0)
+            self._kf_p = (sigma * sigma, 0.0, 0.5**2)
+            return
+        d, s = self._kf_x
+        p00, p01, p11 = self._kf_p
+        d += (s - own * math.cos(bearing_rad)) * dt
+        q = g.target_accel_psd
+        p00 += dt * (2.0 * p01 + dt * p11) + q * dt**3 / 3.0
+        p01 += dt * p11 + q * dt * dt / 2.0
+        p11 += q * dt
+        innovation_var = p00 + sigma * sigma
+        k0, k1 = p00 / innovation_var, p01 / innovation_var
+        innovation = range_m - d
+        self._kf_x = (d + k0 * innovation, s + k1 * innovation)
+        self._kf_p = ((1.0 - k0) * p00, (1.0 - k0) * p01, p11 - k1 * p01)
+        self.target_speed_mps = self._kf_x[1]
+        self.range_rate_mps = self.target_speed_mps - own * math.cos(bearing_rad)
+
+    def _sized_range(self, obs: TargetObservation, fresh: bool) -> float:
+        """The depth range, or — when depth has none (the Kinect reads nothing nearer than
+        ≈ 0.5 m) — the range from the blob's apparent size, d ≈ c / radius_px, with c = d·radius_px
+        learnt (low-pass) from the frames that had both.  Vision only, no assumed ball size."""
+        depth_ok = math.isfinite(obs.range_m) and obs.range_m > 0.0
+        radius_ok = math.isfinite(obs.radius_px) and obs.radius_px > 0.0
+        if depth_ok:
+            if radius_ok and fresh:
+                sample = obs.range_m * obs.radius_px
+                self.size_range_px_m = sample if math.isnan(self.size_range_px_m) else self.size_range_px_m + 0.1 * (sample - self.size_range_px_m)
+            return obs.range_m
+        if radius_ok and math.isfinite(self.size_range_px_m):
+            return self.size_range_px_m / obs.radius_px
         return math.nan
 
     def _lost(self, stamp_s: float) -> VelocityCommand:

@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
+
+import numpy as np
 
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
 from qbotd.behaviors.diffdrive import body_to_wheels
-from qbotd.behaviors.pursuit import PursuitGains, PursuitLaw, free_heading, obstacle_speed_scale
+from qbotd.behaviors.pursuit import PursuitGains, PursuitLaw, closing_speed, free_heading, obstacle_speed_scale
 from qbotd.behaviors.settings import ControlSettings
 from qbotd.drivers.contracts import DriverLimits
 from qbotd.perception.observation import ObstacleReport, TargetObservation
@@ -17,7 +20,7 @@ from qbotd.sim.pursuit import PursuitScenario, PursuitSetup, evaluate, run_pursu
 from qbotd.world.scene import Box
 
 LIMITS = DriverLimits()
-PLAIN = PursuitGains(feedforward=False)
+PLAIN = PursuitGains(feedforward=False, brake_fraction=0.0)  # the plain proportional law
 
 
 def seen(bearing: float, range_m: float, stamp: float = 0.0) -> TargetObservation:
@@ -197,3 +200,59 @@ def test_pursuit_goes_around_a_box_in_the_way() -> None:
     blocked = run_pursuit(still, PursuitSetup(gains=EVAL.gains, duration_s=10.0), boxes=(wide,))
     stop_gap = min(math.hypot(max(abs(x - wide.x_m) - 0.15, 0.0), max(abs(y) - 0.4, 0.0)) for x, y in blocked.robot_xy)
     assert stop_gap > LIMITS.robot_radius_m and blocked.time_to_reach_s is None  # stops short, safely
+
+
+def test_closing_speed_is_proportional_near_the_goal_and_brakes_at_a_beyond() -> None:
+    k, a = 1.2, 0.4
+    knee = a / k**2
+    assert closing_speed(0.5 * knee, k, a) == pytest.approx(k * 0.5 * knee)
+    assert closing_speed(-0.5 * knee, k, a) == pytest.approx(-k * 0.5 * knee)
+    h = 1e-6  # value and slope continuous at the knee
+    assert closing_speed(knee + h, k, a) == pytest.approx(k * knee, abs=1e-5)
+    assert (closing_speed(knee + 2 * h, k, a) - closing_speed(knee + h, k, a)) / h == pytest.approx(k, rel=1e-3)
+    # On the braking branch v² falls by 2a per metre: constant deceleration a along the curve.
+    for e1, e2 in ((0.5, 1.0), (1.0, 2.5)):
+        assert closing_speed(e2, k, a) ** 2 - closing_speed(e1, k, a) ** 2 == pytest.approx(2 * a * (e2 - e1))
+    assert closing_speed(2.0, k, a) < k * 2.0
+    assert closing_speed(2.0, k, 0.0) == pytest.approx(k * 2.0)  # brake 0: the plain law
+
+
+def test_kalman_speed_estimate_beats_the_frame_rate_low_pass_at_long_range() -> None:
+    # Ball receding at 0.3 m/s from 3 m (robot still) with the Kinect's σ ≈ 20 mm range noise.
+    errors: dict[str, list[float]] = {"kalman": [], "lowpass": []}
+    for kind in errors:
+        law = PursuitLaw(PursuitGains(range_filter=kind, feedforward=True, max_reverse_mps=0.5))
+        noise = np.random.default_rng(7)  # the same noise for both filters
+        for i in range(90):
+            d = 3.0 + 0.3 * i / 30
+            law.step(seen(0.0, d + (0.003 + 0.0019 * d * d) * float(noise.standard_normal()), i / 30), None, LIMITS, 1 / 30, 0.0)
+            if i >= 45:
+                errors[kind].append(law.target_speed_mps - 0.3)
+    rms = {kind: math.sqrt(float(np.mean(np.square(e)))) for kind, e in errors.items()}
+    assert rms["kalman"] < 0.1 < rms["lowpass"]
+
+
+def test_blind_zone_range_comes_from_the_blob_size() -> None:
+    # Depth reads while the ball is at 1.0 m (radius 70 px); then it comes to 0.5 m, where the Kinect
+    # has no depth: the range follows from the learnt range × radius, and the robot backs away.
+    law = PursuitLaw(PursuitGains(max_reverse_mps=0.5))
+    for i in range(10):
+        law.step(TargetObservation(True, i / 30, radius_px=70.0, bearing_rad=0.0, range_m=1.0), None, LIMITS, 1 / 30, 0.0)
+    cmd = law.step(TargetObservation(True, 5.0, radius_px=140.0, bearing_rad=0.0), None, LIMITS, 1 / 30, 0.0)
+    assert law.last_range_m == pytest.approx(0.5)
+    assert cmd.linear_mps < -0.2
+    blind = PursuitLaw(PursuitGains(max_reverse_mps=0.5))  # never had depth: nothing to scale by
+    assert blind.step(TargetObservation(True, 5.0, radius_px=140.0, bearing_rad=0.0), None, LIMITS, 1 / 30, 0.0).linear_mps == 0.0
+
+
+@pytest.mark.slow
+def test_close_passes_the_previous_law_lost_are_now_held() -> None:
+    # Seeds 100, 106, 133 of `qbotd pursuit --seed 100`: balls coming at the robot at 0.3–0.5 m/s.
+    # The proportional law with the frame-rate low-pass overshot into the stand-off band's lower
+    # edge (and the depth blind zone); the braking curve and the Kalman speed estimate hold them.
+    new = PursuitSetup(gains=EVAL.gains)
+    old = PursuitSetup(gains=replace(EVAL.gains, range_filter="lowpass", brake_fraction=0.0))
+    for seed in (100, 106, 133):
+        scenario = PursuitScenario.random(seed)
+        assert run_pursuit(scenario, new).success, seed
+        assert not run_pursuit(scenario, old).success, seed
