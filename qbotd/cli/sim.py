@@ -52,6 +52,9 @@ def register(sub: Any) -> None:
     p.add_argument("--fast", action="store_true",
                    help="the lightweight simulator (same fleet code, no daemon machinery): for many runs or robots")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
+    from qbotd.telemetry.build import add_telemetry_arguments
+
+    add_telemetry_arguments(p)
     p.set_defaults(handler=sim_command)
 
 
@@ -77,7 +80,6 @@ def _settings(args: argparse.Namespace) -> Any:
 
 def sim_command(args: argparse.Namespace) -> int:
     from qbotd.logsetup import configure
-    from qbotd.sim.fleet import FleetSim, SimOptions
 
     configure("sim", "warning", stream=sys.stderr)  # stdout is for the metrics
 
@@ -90,36 +92,72 @@ def sim_command(args: argparse.Namespace) -> int:
     for k in args.kill:
         if k.robot not in names:
             raise CliError(f"--kill {k.robot}: no such robot (qbot1..qbot{args.robots})", exit_code=2)
-    results = []
-    for run in range(args.runs):
-        opts = SimOptions(
-            behavior=args.behavior, robots=args.robots, duration_s=args.duration, settle_s=args.settle,
-            seed=args.seed + run, scenario=args.scenario, kills=tuple(args.kill), render=args.render,
-            vision_noise=not args.no_noise,
-        )
-        try:
-            if args.fast:
-                result = FleetSim(opts, settings).run()
-            else:
-                try:
-                    import looptime  # noqa: F401  (the daemon engine's fast-forwarding loop)
-                except ImportError:
-                    raise CliError("the daemon engine needs the looptime package (pip install looptime), or use --fast") from None
-                from qbotd.sim.daemons import run_daemons
+    recording = args.record is not None or args.foxglove is not None
+    if recording and (args.fast or args.runs > 1):
+        raise CliError("--record/--foxglove record one run of the daemon engine (drop --fast and --runs)", exit_code=2)
+    sink = None
+    if recording:
+        from qbotd.telemetry.build import sink_from_args
 
-                result = run_daemons(opts, _fleet(args))
-            results.append(result.as_dict())
-        except (KeyError, ValueError) as exc:
-            raise CliError(f"qbotd sim: {exc}") from None
-        if args.runs > 1 and not args.json:
-            r = results[-1]
-            print(f"seed {opts.seed}: collisions {r['collisions']}, min separation {r['min_separation_m']:.3f} m", file=sys.stderr)
+        sink = sink_from_args(args, robot_id="fleet", encircle_radius_m=_fleet(args).encircle.radius_m,
+                              metadata={"engine": "qbotd sim", "behavior": args.behavior, "seed": str(args.seed)})
+    try:
+        results = _runs(args, settings, sink)
+    finally:
+        if sink is not None:
+            sink.close()
     out = results[0] if args.runs == 1 else _aggregate(results)
+    if sink is not None:
+        from qbotd.telemetry.build import describe
+
+        out["telemetry"] = describe(sink)
     if args.json:
         print_json(out)
     else:
         _print_table(out)
+        if sink is not None:
+            print(f"recorded: {out['telemetry']}")
     return 0
+
+
+def _runs(args: argparse.Namespace, settings: Any, sink: Any) -> list[dict[str, Any]]:
+    """Run ``--runs`` simulations with consecutive seeds, with a progress bar on a TTY."""
+    from qbotd.sim.fleet import FleetSim, SimOptions
+    from qbotd.telemetry.progress import progress
+
+    results: list[dict[str, Any]] = []
+    single = args.runs == 1 and not args.fast
+    bar = progress(args.duration if single else args.runs, f"sim {args.behavior}", json_mode=args.json,
+                   unit="sim s" if single else "run")
+    shown = [0.0]
+
+    def on_sample(t_s: float) -> None:
+        bar.update(t_s - shown[0])
+        shown[0] = t_s
+
+    with bar:
+        for run in range(args.runs):
+            opts = SimOptions(
+                behavior=args.behavior, robots=args.robots, duration_s=args.duration, settle_s=args.settle,
+                seed=args.seed + run, scenario=args.scenario, kills=tuple(args.kill), render=args.render,
+                vision_noise=not args.no_noise,
+            )
+            try:
+                if args.fast:
+                    result = FleetSim(opts, settings).run()
+                else:
+                    from qbotd.sim.daemons import run_daemons
+
+                    result = run_daemons(opts, _fleet(args), sink, on_sample if single else None)
+                results.append(result.as_dict())
+            except (KeyError, ValueError) as exc:
+                raise CliError(f"qbotd sim: {exc}") from None
+            if args.runs > 1 and not args.json:
+                r = results[-1]
+                print(f"seed {opts.seed}: collisions {r['collisions']}, min separation {r['min_separation_m']:.3f} m", file=sys.stderr)
+            if not single:
+                bar.update(1)
+    return results
 
 
 def _aggregate(results: list[dict[str, Any]]) -> dict[str, Any]:

@@ -19,6 +19,7 @@ from __future__ import annotations
 import asyncio
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,6 +33,9 @@ from qbotd.config.robot import RobotConfig, load_robot_config
 from qbotd.drivers.contracts import RgbdFrame
 from qbotd.perception.observation import Perception
 from qbotd.sim.fleet import SimOptions, SimResult, build_scenario
+from qbotd.telemetry import sink as tm
+from qbotd.telemetry.scene3d import scene_payload
+from qbotd.telemetry.sink import TelemetrySink
 from qbotd.world.scene import CameraPose, Scene
 from qbotd.world.sensor import GeometricSensor, SensorNoise
 from qbotd.world.world import World
@@ -77,7 +81,12 @@ def robot_config(name: str, opts: SimOptions) -> RobotConfig:
     )
 
 
-async def _run(opts: SimOptions, base_fleet: FleetConfig) -> SimResult:
+async def _run(
+    opts: SimOptions,
+    base_fleet: FleetConfig,
+    sink: TelemetrySink | None = None,
+    on_sample: Callable[[float], None] | None = None,
+) -> SimResult:
     import zmq.asyncio
 
     from qbotd.daemon.app import Daemon, DaemonOptions
@@ -113,7 +122,7 @@ async def _run(opts: SimOptions, base_fleet: FleetConfig) -> SimResult:
         component, specs = fleet_extension(fleet, Path("."), auto_mode=auto, context=ctx)
         components.append(component)
         daemons.append(
-            Daemon(config, driver, components=[component], modes=specs, pipeline=pipeline,
+            Daemon(config, driver, sink=sink, components=[component], modes=specs, pipeline=pipeline,
                    options=DaemonOptions(vision_inline=True, serve_socket=False))
         )
     result = SimResult(opts.behavior, len(names), opts.duration_s, opts.settle_s, opts.seed)
@@ -125,6 +134,8 @@ async def _run(opts: SimOptions, base_fleet: FleetConfig) -> SimResult:
     tasks = [asyncio.create_task(d.run()) for d in daemons]
     start_wall = time.perf_counter()
     t0 = loop.time()
+    if sink is not None:
+        sink.record(tm.topic("world", "scene"), t0, scene_payload(world.scene()))
     try:
         while (t := loop.time() - t0) < opts.duration_s:
             await asyncio.sleep(1.0 / opts.sample_hz)
@@ -133,6 +144,10 @@ async def _run(opts: SimOptions, base_fleet: FleetConfig) -> SimResult:
                     task.result()
             world.advance_to(clock())
             tgt = world.target()
+            if sink is not None:
+                _record_truth(sink, loop.time(), world, names)
+            if on_sample is not None:
+                on_sample(t)
             pts = [(world.pose(n).x_m, world.pose(n).y_m) for n in names]
             for k, a in enumerate(pts):
                 result.min_target_distance_m = min(result.min_target_distance_m, math.hypot(a[0] - tgt.x_m, a[1] - tgt.y_m))
@@ -166,12 +181,31 @@ async def _run(opts: SimOptions, base_fleet: FleetConfig) -> SimResult:
     return result
 
 
-def run_daemons(opts: SimOptions, fleet: FleetConfig) -> SimResult:
-    """Run the simulation on a fresh fast-forwarding (looptime) event loop."""
+def _record_truth(sink: TelemetrySink, stamp_s: float, world: World, names: list[str]) -> None:
+    """The world's ground truth next to what the daemons record: the ball and every true pose."""
+    tgt = world.target()
+    sink.record(tm.topic("world", "target"), stamp_s, {"x_m": tgt.x_m, "y_m": tgt.y_m, "vx_mps": tgt.vx_mps, "vy_mps": tgt.vy_mps})
+    for name in names:
+        pose = world.pose(name)
+        sink.record(tm.topic("world", f"{name}_pose"), stamp_s, {**pose.as_dict(), "frame_id": "world"})
+
+
+def run_daemons(
+    opts: SimOptions,
+    fleet: FleetConfig,
+    sink: TelemetrySink | None = None,
+    on_sample: Callable[[float], None] | None = None,
+) -> SimResult:
+    """Run the simulation on a fresh fast-forwarding (looptime) event loop.
+
+    Every daemon publishes to ``sink`` (stamped in simulated seconds, as the loop's clock is), and
+    the world's ground truth is recorded under ``/world/…``; ``on_sample(t_s)`` is called at each
+    metrics sample (progress display).
+    """
     import looptime
 
     loop = looptime.new_event_loop(start=0.0, noop_cycles=5)
     try:
-        return loop.run_until_complete(_run(opts, fleet))
+        return loop.run_until_complete(_run(opts, fleet, sink, on_sample))
     finally:
         loop.close()
