@@ -202,4 +202,8 @@ def _print_summary(s: dict[str, Any], out: Path) -> None:
     print(f"  min separation        {s['min_separation_m']:.3f} m")
     print(f"  collisions            {s['collisions']}  {s['collision_kinds']}")
     print(f"  exit codes            {s['exit_codes']}")
-    print(f"  files                 {out}/summary.json, truth.csv, truth.png, paths.png" + (", plots/" if s["plots"] else ""))
+    print(f"  files                 {out}/summary.json, truth.csv, truth.png, paths.png")
+    for path in sorted((out / "recordings").glob("*.mcap")):
+        print(f"  recording             {path}")
+    for path in s["plots"]:
+        print(f"  plots                 {path}/")

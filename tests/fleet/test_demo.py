@@ -50,3 +50,8 @@ def test_demo_stops_everything_on_sigterm(tmp_path: Path) -> None:
     assert summary["interrupted"] is True
     assert summary["exit_codes"] == {"qbot1": 0, "qbot2": 0, "qbot3": 0, "world": 0}
     assert (out_dir / "truth.csv").read_text().count("\n") > 5
+    import cv2
+
+    paths = cv2.imread(str(out_dir / "paths.png"))
+    assert paths is not None and paths.shape[0] > 300
+    assert len({tuple(px) for px in paths.reshape(-1, 3)[::97]}) > 20  # lines in several colours, not blank
