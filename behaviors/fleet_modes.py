@@ -30,40 +30,10 @@ from qbotd.behaviors.commands import STOP, VelocityCommand
 from qbotd.behaviors.modes import ModeContext, ModeRequest, Step
 from qbotd.config.fleet import EncircleSection, FormationSection
 from qbotd.drivers.contracts import DriverLimits
+from qbotd.estimation.views import EstimateView, PeerView
 from qbotd.geometry import Pose2D, wrap_angle
 
 FleetKind = Literal["encircle", "formation"]
-
-
-@dataclass(frozen=True, slots=True)
-class PeerView:
-    """A peer's last published state (world frame) and its stamp on the fleet clock."""
-
-    robot_id: str
-    stamp_s: float
-    x_m: float
-    y_m: float
-    theta_rad: float
-    linear_mps: float = 0.0
-    angular_radps: float = 0.0
-    point_ahead_m: float = 0.0
-    """The signed distance of the point this peer's safety layer controls."""
-    mode: str = ""
-
-    def at(self, t_s: float, max_extrapolation_s: float = 0.5) -> tuple[float, float, float]:
-        """The pose carried forward to ``t_s`` with the published (v, ω) (capped horizon)."""
-        dt = min(max(0.0, t_s - self.stamp_s), max_extrapolation_s)
-        th = self.theta_rad + 0.5 * self.angular_radps * dt
-        return (
-            self.x_m + self.linear_mps * math.cos(th) * dt,
-            self.y_m + self.linear_mps * math.sin(th) * dt,
-            wrap_angle(self.theta_rad + self.angular_radps * dt),
-        )
-
-    def point_at(self, t_s: float) -> tuple[float, float]:
-        """The peer's controlled point carried forward to ``t_s``."""
-        x, y, th = self.at(t_s)
-        return point_ahead(x, y, th, self.point_ahead_m)
 
 
 def extrapolate(
@@ -82,19 +52,6 @@ def extrapolate(
     px = x + a[:, 6] * np.cos(th)
     py = y + a[:, 6] * np.sin(th)
     return list(zip(x.tolist(), y.tolist())), list(zip(px.tolist(), py.tolist()))
-
-
-@dataclass(frozen=True, slots=True)
-class EstimateView:
-    """The shared target estimate as the fleet modes need it."""
-
-    stamp_s: float
-    x_m: float
-    y_m: float
-    vx_mps: float = 0.0
-    vy_mps: float = 0.0
-    last_update_s: float = -math.inf
-    """When the last observation (anyone's) was fused, fleet clock."""
 
 
 @dataclass(frozen=True, slots=True)

@@ -2,7 +2,7 @@
 
 Pure glue between the mesh (decoded :class:`~qbotd.mesh.schema.State` messages), perception (this
 robot's :class:`~qbotd.perception.observation.TargetObservation`) and the fleet modes
-(:class:`~behaviors.fleet_modes.PeerView`, :class:`~behaviors.fleet_modes.EstimateView`).  The
+(:class:`~qbotd.estimation.views.PeerView`, :class:`~qbotd.estimation.views.EstimateView`).  The
 daemon's mesh component and ``qbotd sim`` both drive exactly this class.
 
 Each peer's own observation (``State.target``) is fused once — keyed by (peer, observation stamp),
@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 
-from qbotd.behaviors.fleet_modes import EstimateView, PeerView
+from qbotd.estimation.views import EstimateView, PeerView
 from qbotd.estimation.target import (
     FilterSettings,
     ObservationNoise,

@@ -147,7 +147,8 @@ def test_formation_reaches_shape_around_anchor() -> None:
 
 # -- the camera-aware unicycle mapping (behaviors.fleet_modes) ---------------------------------
 
-from qbotd.behaviors.fleet_modes import EstimateView, FleetController, FleetInputs, FleetSettings  # noqa: E402
+from qbotd.behaviors.fleet_modes import FleetController, FleetInputs, FleetSettings  # noqa: E402
+from qbotd.estimation.views import EstimateView  # noqa: E402
 from qbotd.geometry import Pose2D  # noqa: E402
 
 

@@ -18,7 +18,7 @@ PURE_FORBIDDEN = ("asyncio", "zmq", "socket", "serial", "qbotd.daemon", "qbotd.m
 
 RULES: dict[str, tuple[str, ...]] = {
     "qbotd/perception": (*PURE_FORBIDDEN, "qbotd.world", "qbotd.estimation", "qbotd.behaviors", "qbotd.drivers.fake", "qbotd.drivers.qbot2"),
-    "qbotd/estimation": (*PURE_FORBIDDEN, "qbotd.world", "qbotd.drivers.fake", "qbotd.drivers.qbot2"),
+    "qbotd/estimation": (*PURE_FORBIDDEN, "qbotd.world", "qbotd.behaviors", "qbotd.drivers.fake", "qbotd.drivers.qbot2"),
     "behaviors": (*PURE_FORBIDDEN, "qbotd.world", "qbotd.drivers.fake", "qbotd.drivers.qbot2"),
     "drivers": ("qbotd.perception.pipeline", "qbotd.estimation", "qbotd.behaviors.modes", "qbotd.daemon", "qbotd.mesh", "qbotd.cli", "qbotd.sim", "qbotd.telemetry"),
 }
