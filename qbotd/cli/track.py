@@ -31,6 +31,12 @@ def register(sub: Any) -> None:
     p.add_argument("--no-zoh-compensation", action="store_true", help="evaluate the law at t instead of the period's midpoint")
     p.add_argument("--reference", action="store_true", help="also integrate the continuous-time loop with solve_ivp")
     p.add_argument("--plot", default=None, metavar="OUT.png", help="write path and speed figures (seed Figs 3–10)")
+    p.add_argument(
+        "--attraction",
+        action="store_true",
+        help="instead of one run: start the linear and nonlinear laws from the 26 initial errors of the box "
+        "(±1 m, ±1 m, ±π/2) and report which converge (final error < 1 cm)",
+    )
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     add_config_options(p)
     p.set_defaults(handler=run)
@@ -63,6 +69,8 @@ def run(args: argparse.Namespace) -> int:
         )
     except ValueError as exc:
         raise CliError(str(exc), exit_code=2) from None
+    if args.attraction:
+        return _attraction(track, args)
     result = run_discrete(track)
     reference = run_continuous(track) if args.reference else None
     report = metrics(track, result, reference)
@@ -72,6 +80,21 @@ def run(args: argparse.Namespace) -> int:
         print_json(report)
     else:
         _print_text(report)
+    return 0
+
+
+def _attraction(track: Any, args: argparse.Namespace) -> int:
+    from qbotd.sim.track import region_of_attraction
+
+    report = region_of_attraction(track, continuous=args.reference)
+    if args.json:
+        print_json(report)
+        return 0
+    print(f"{report['trajectory']}: {report['starts']} initial errors in (±1 m, ±1 m, ±π/2), {report['loop']}, {report['duration_s']:g} s")
+    for name, group in report["controllers"].items():
+        print(f"  {name:9s} converged from {group['converged']}/{report['starts']}")
+        for e1, e2, e3, final in group["failed"]:
+            print(f"    not from e = ({e1:+.1f} m, {e2:+.1f} m, {e3:+.2f} rad): final error {final:.3f} m")
     return 0
 
 

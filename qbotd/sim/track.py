@@ -196,6 +196,57 @@ def decay_rate(t_s: FloatArray, error: FloatArray, t0_s: float, t1_s: float) -> 
     return float(-slope)
 
 
+def start_with_error(trajectory: Trajectory, e1_m: float, e2_m: float, e3_rad: float) -> Pose2D:
+    """The robot pose whose robot-frame tracking error to the reference at t = 0 is (e1, e2, e3)."""
+    ref = trajectory.at(0.0)
+    th = ref.theta_rad - e3_rad
+    c, s = math.cos(th), math.sin(th)
+    return Pose2D(ref.x_m - (c * e1_m - s * e2_m), ref.y_m - (s * e1_m + c * e2_m), th)
+
+
+ERROR_GRID: tuple[tuple[float, float, float], ...] = tuple(
+    (e1, e2, e3)
+    for e1 in (-1.0, 0.0, 1.0)
+    for e2 in (-1.0, 0.0, 1.0)
+    for e3 in (-math.pi / 2, 0.0, math.pi / 2)
+    if (e1, e2, e3) != (0.0, 0.0, 0.0)
+)
+"""The 26 non-zero corners, edge and face centres of the box (±1 m, ±1 m, ±π/2)."""
+
+
+def region_of_attraction(
+    config: TrackConfig,
+    controllers: tuple[str, ...] = ("linear", "nonlinear"),
+    errors: tuple[tuple[float, float, float], ...] = ERROR_GRID,
+    continuous: bool = False,
+) -> dict[str, Any]:
+    """Which initial errors (e1, e2, e3) each law converges from on ``config``'s reference.
+
+    Every start runs ``config`` (duration, limits, rate) with the robot placed at that error; a run
+    converged when its final position error is below 1 cm (``CONVERGED_M``).  ``continuous``: use
+    the ``solve_ivp`` loop (no discretisation) instead of the daemon's discrete loop.
+    """
+    report: dict[str, Any] = {
+        "trajectory": config.trajectory.name,
+        "duration_s": config.duration_s,
+        "accel_limits": config.accel_limits,
+        "wheel_limit_mps": config.limits.max_wheel_speed_mps,
+        "loop": "solve_ivp" if continuous else f"discrete {config.rate_hz:g} Hz",
+        "starts": len(errors),
+        "controllers": {},
+    }
+    for name in controllers:
+        failed: list[list[float]] = []
+        for e in errors:
+            run_config = replace(config, controller=name, start=start_with_error(config.trajectory, *e))
+            run = run_continuous(run_config) if continuous else run_discrete(run_config)
+            final = float(run.error_m[-1])
+            if not final < CONVERGED_M:
+                failed.append([*e, final])
+        report["controllers"][name] = {"converged": len(errors) - len(failed), "failed": failed}
+    return report
+
+
 def metrics(config: TrackConfig, run: TrackRun, reference: TrackRun | None = None) -> dict[str, Any]:
     """The JSON report of one run (see docs/control.md for every key)."""
     err = run.error_m

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -26,17 +27,23 @@ from qbotd.behaviors.tracking import (
 from qbotd.behaviors.trajectories import Circle, FigureEight, ReferenceState, Trajectory
 from qbotd.drivers.contracts import DriverLimits
 from qbotd.geometry import Pose2D
-from qbotd.sim.track import TrackConfig, convergence_time, decay_rate, metrics, run_continuous, run_discrete
+from qbotd.sim.track import (
+    ERROR_GRID,
+    TrackConfig,
+    convergence_time,
+    decay_rate,
+    metrics,
+    region_of_attraction,
+    run_continuous,
+    run_discrete,
+    start_with_error,
+)
 
 SEED_REFS: list[Trajectory] = [Circle(), FigureEight()]
 FREE = DriverLimits(max_wheel_speed_mps=100.0, max_angular_speed_radps=1000.0)
 
 
-def pose_with_error(traj: Trajectory, e1: float, e2: float, e3: float) -> Pose2D:
-    """The robot pose whose robot-frame error to the reference at t = 0 is (e1, e2, e3)."""
-    ref = traj.at(0.0)
-    th = ref.theta_rad - e3
-    return Pose2D(ref.x_m - (math.cos(th) * e1 - math.sin(th) * e2), ref.y_m - (math.sin(th) * e1 + math.cos(th) * e2), th)
+pose_with_error = start_with_error
 
 
 @pytest.mark.parametrize("traj", SEED_REFS, ids=["circle", "figure8"])
@@ -228,3 +235,39 @@ def test_non_finite_input_gives_stop() -> None:
 def test_infeasible_parameters_are_rejected_by_name(build: object, word: str) -> None:
     with pytest.raises(ValueError, match=word):
         build()  # type: ignore[operator]
+
+
+TIGHT = Circle(radius_m=0.1, gamma_radps=3.0)
+"""v_d = 0.3 m/s, ω_d = 3 rad/s (peak wheel 0.645 m/s: feasible): ω_d > a, so the linear design's
+k2 = (a² − ω_d²)/v_d = −26.7 m⁻¹·s⁻¹ — its poles are still the designed ones, but only locally."""
+
+
+@pytest.mark.parametrize("base", ["unsaturated", "real"])
+def test_nonlinear_converges_from_large_errors_where_the_linear_law_is_only_local(base: str) -> None:
+    # The 26 initial errors of the box (±1 m, ±1 m, ±π/2) on the tight circle: the nonlinear law
+    # (Lyapunov: V̇ ≤ 0 everywhere) converges from all; the linear law from a minority unsaturated and
+    # not from all on the real base — it settles on a limit cycle ≈ 0.07–0.27 m off the reference.
+    if base == "real":
+        config = TrackConfig(TIGHT, duration_s=60.0)
+    else:
+        config = TrackConfig(TIGHT, duration_s=60.0, limits=FREE, accel_limits=False)
+    report = region_of_attraction(config)
+    nonlinear, linear = report["controllers"]["nonlinear"], report["controllers"]["linear"]
+    assert nonlinear["converged"] == len(ERROR_GRID) == 26 and not nonlinear["failed"]
+    assert linear["converged"] <= (8 if base == "unsaturated" else 20)
+    assert all(final > 0.05 for *_, final in linear["failed"])  # stuck, not just slow
+    # Locally the linear law is fine on the same reference: errors of a few cm decay (its region
+    # of attraction here is that small: from 3 cm lateral or −5 cm along it already cycles).
+    for e in ((0.05, 0.0, 0.0), (0.0, 0.02, 0.0), (0.0, -0.03, 0.0), (0.0, 0.0, 0.1)):
+        run = run_discrete(replace(config, controller="linear", start=start_with_error(TIGHT, *e)))
+        assert run.error_m[-1] < 1e-3, e
+
+
+@pytest.mark.slow
+def test_linear_law_limit_cycle_is_not_a_discretisation_artefact() -> None:
+    # solve_ivp, no saturation: from 0.1 m lateral error the linear law's error stops shrinking at
+    # ≈ 6.6 cm for good (the second half of the run); the nonlinear law converges.
+    config = TrackConfig(TIGHT, duration_s=40.0, limits=FREE, accel_limits=False, start=start_with_error(TIGHT, 0.0, 0.1, 0.0))
+    linear = run_continuous(replace(config, controller="linear"))
+    assert float(np.min(linear.error_m[len(linear.error_m) // 2 :])) > 0.05
+    assert run_continuous(replace(config, controller="nonlinear")).error_m[-1] < 1e-4
