@@ -4,14 +4,18 @@ Per camera observation of the target (bearing β = −atan(ξx/f), range d):
 
 * heading:  ω = K_ω·β  (= −K_ω atan(ξx/f), seed eq. 1).  (A bearing-rate feed-forward was tried
   and dropped: with 40 ms of vision latency it destabilised the loop);
-* speed:    v = v_ff + K_v (d − d_goal), clamped to [−v_rev, v_max]; never forward because of the
-  error term once d < d_goal, so the robot does not drive into the target.  v_ff is the target's
-  own speed along the line of sight, estimated per frame as ḋ + v̄ cos β (ḋ the range rate
-  between frames, v̄ the robot's mean odometry speed over the same interval) and low-pass
-  filtered; it is used only when the caller passes the odometry speed.  Without it a target
-  that runs away at speed s would be followed at d_goal + s/K_v, outside any useful tolerance.  With ``max_reverse_mps`` = 0 (the
-  default, the seed's law) v_ff ≥ 0 and v ≥ 0: the robot never backs up, so it cannot hold the
-  stand-off against a target that comes at it; with v_rev > 0 it backs away at up to v_rev;
+* speed:    v = v_ff + c(d − d_goal), clamped to [−v_rev, v_max]; never forward because of the
+  error term once d < d_goal, so the robot does not drive into the target.  c is the square-root
+  law :func:`closing_speed`: K_v e near the goal, the braking curve √(2a·…) beyond it, so the
+  deceleration it asks for never exceeds a share of the base's acceleration limit (the plain
+  K_v e overshot on targets coming at the robot).  v_ff is the target's own speed along the line
+  of sight, from a Kalman filter on (range, speed) with ḋ = s − v̄ cos β (v̄ the robot's mean
+  odometry speed since the last frame) and the Kinect's range noise; it is used only when the
+  caller passes the odometry speed.  Without it a target that runs away at speed s would be
+  followed at d_goal + s/K_v.  With ``max_reverse_mps`` = 0 (the seed's law) v_ff ≥ 0 and
+  v ≥ 0: the robot never backs up, so it cannot hold the stand-off against a target that comes
+  at it; with v_rev > 0 it backs away at up to v_rev.  In the depth camera's blind zone
+  (< 0.5 m) the range comes from the blob's apparent size, scaled by what depth read before;
 * turning has priority at the wheels: v ≤ v_max_wheel − |ω| b/2, so the target stays in view;
 * obstacles (``ObstacleReport``): forward speed scales linearly from 1 at ``obstacle_slow_m`` to
   0 at ``obstacle_stop_m``; when the sector toward the target is blocked inside the slow-down range,
