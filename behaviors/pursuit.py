@@ -117,6 +117,8 @@ class PursuitGains:
             feedforward=settings.pursuit_feedforward,
             max_reverse_mps=settings.pursuit_max_reverse_mps,
             rate_filter=settings.pursuit_rate_filter,
+            range_filter=settings.pursuit_range_filter,
+            brake_fraction=settings.pursuit_brake_fraction,
         )
 
 

@@ -40,5 +40,10 @@ class ControlSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, k
     pursuit_max_reverse_mps: Annotated[float, msgspec.Meta(ge=0.0, le=0.7)] = 0.5
     """Pursuit may back away from a target closer than the stand-off at up to this speed, m/s
     (0 = never reverse: v = K_v (d − d_goal) clamped at zero)."""
+    pursuit_range_filter: Literal["kalman", "lowpass"] = "kalman"
+    """How the pursuit estimates range and the target's line-of-sight speed: a Kalman filter with
+    the Kinect noise model and odometry (default), or the older low-pass of frame differences."""
+    pursuit_brake_fraction: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 0.8
+    """Fraction of the base's acceleration limit the pursuit's braking curve plans with."""
     pursuit_rate_filter: Annotated[float, msgspec.Meta(gt=0.0, le=1.0)] = 0.3
     """Weight of each new range-rate sample in the pursuit feed-forward's low-pass filter."""

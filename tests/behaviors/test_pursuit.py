@@ -256,3 +256,13 @@ def test_close_passes_the_previous_law_lost_are_now_held() -> None:
         scenario = PursuitScenario.random(seed)
         assert run_pursuit(scenario, new).success, seed
         assert not run_pursuit(scenario, old).success, seed
+
+
+def test_pursuit_filter_and_braking_come_from_the_config() -> None:
+    from qbotd.config import load_robot_config, parse_override
+
+    cfg = load_robot_config(
+        None, [parse_override("control.pursuit_range_filter=lowpass"), parse_override("control.pursuit_brake_fraction=0.5")]
+    )
+    gains = PursuitGains.from_settings(cfg.control)
+    assert (gains.range_filter, gains.brake_fraction) == ("lowpass", 0.5)
