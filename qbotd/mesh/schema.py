@@ -126,7 +126,7 @@ def _drop_reason_for(payload: bytes) -> DropReason:
     """Tell a wrong-version message from a malformed one (only on the failure path)."""
     try:
         generic = msgspec.msgpack.decode(payload)
-    except msgspec.DecodeError:
+    except (msgspec.DecodeError, RecursionError):  # deep nesting fits in a few kB
         return "malformed"
     if (
         isinstance(generic, list)
@@ -172,7 +172,7 @@ class Inbox:
             return None
         try:
             message = _decoder.decode(payload)
-        except (msgspec.DecodeError, msgspec.ValidationError):
+        except (msgspec.DecodeError, msgspec.ValidationError, RecursionError):
             self.dropped[_drop_reason_for(payload)] += 1
             return None
         if message.version != VERSION:

@@ -117,7 +117,7 @@ class WorldServer:
         """Answer one request payload (never raises)."""
         try:
             request = wire.decode_request(payload)
-        except (msgspec.DecodeError, msgspec.ValidationError) as exc:
+        except (msgspec.DecodeError, msgspec.ValidationError, RecursionError) as exc:
             self.malformed += 1
             version = wire.request_version(payload)
             rid = wire.request_id(payload)

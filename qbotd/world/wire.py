@@ -127,7 +127,8 @@ def encode(message: Request | Reply) -> bytes:
 
 
 def decode_request(data: bytes) -> Request:
-    """Decode a request; raises ``msgspec.DecodeError`` / ``ValidationError`` on bad input."""
+    """Decode a request; raises ``msgspec.DecodeError`` / ``ValidationError`` (or ``RecursionError``
+    for deeply nested input) on bad input."""
     return _request_decoder.decode(data)
 
 
@@ -139,7 +140,7 @@ def request_version(data: bytes) -> int | None:
     """The ``v`` field of a request that failed to decode, if it has one (for a precise error)."""
     try:
         raw = msgspec.msgpack.decode(data)
-    except msgspec.DecodeError:
+    except (msgspec.DecodeError, RecursionError):
         return None
     version = raw.get("v") if isinstance(raw, dict) else None
     return version if isinstance(version, int) else None
@@ -149,7 +150,7 @@ def request_id(data: bytes) -> int:
     """The ``id`` of an undecodable request (0 if none), so the error reply can be matched."""
     try:
         raw = msgspec.msgpack.decode(data)
-    except msgspec.DecodeError:
+    except (msgspec.DecodeError, RecursionError):
         return 0
     rid = raw.get("id") if isinstance(raw, dict) else None
     return rid if isinstance(rid, int) else 0
