@@ -57,6 +57,7 @@ class FleetKnowledge:
         self._fused: dict[str, float] = {}
         self.fused_own = 0
         self.fused_peer = 0
+        self.ignored_future = 0
 
     def observe(self, pose: Pose2D, obs: TargetObservation, angular_radps: float = 0.0) -> WorldObservation | None:
         """Fuse this robot's own observation (taken at ``pose`` while turning at
@@ -70,7 +71,10 @@ class FleetKnowledge:
         return world
 
     def on_state(self, state: State, received_s: float) -> None:
-        """Record a peer's state (already validated by the inbox) and fuse its observation."""
+        """Record a peer's state (already validated by the inbox) and fuse its observation.
+
+        ``received_s`` is the fleet clock at arrival; an observation stamped more than the
+        filter's ``max_lag_s`` after it is counted in ``ignored_future`` and not fused."""
         if state.robot_id == self.robot_id:
             return
         self.peers[state.robot_id] = (state, received_s)
@@ -82,6 +86,11 @@ class FleetKnowledge:
             )
         t = state.target
         if t is None or state.frame != "world":
+            return
+        if t.stamp_s > received_s + self.filter.settings.max_lag_s:
+            # Ahead of our clock: fused, it would move the filter there and make every real
+            # observation too late to use (and, recorded, block this peer's later ones).
+            self.ignored_future += 1
             return
         if self._fused.get(state.robot_id, -math.inf) >= t.stamp_s:
             return
