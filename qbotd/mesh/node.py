@@ -285,11 +285,12 @@ class MeshNode:
         if len(frames) != 2 or frames[0] != STATE_TOPIC:
             self.inbox.dropped["malformed"] += 1
             return None
-        message = self.inbox.accept(frames[1], expect=State)
-        if not isinstance(message, State):
+        decoded = self.inbox.decode(frames[1])
+        if isinstance(decoded, State) and decoded.robot_id not in {m.id for m in self.fleet.robots}:
+            self.inbox.dropped["unexpected"] += 1  # before the inbox keeps a sequence per sender id
             return None
-        if message.robot_id not in {m.id for m in self.fleet.robots}:
-            self.inbox.dropped["unexpected"] += 1
+        message = self.inbox.accept_decoded(decoded, expect=State) if decoded is not None else None
+        if not isinstance(message, State):
             return None
         self.stats.received += 1
         event = self.peers.heard(message, now_s)
