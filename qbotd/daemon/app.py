@@ -433,10 +433,12 @@ class Daemon:
 
     def _on_safety(self, state: SafetyState) -> None:
         """Driver callback (loop thread): latch and wake the safety task at once."""
-        was = self.safety.triggered
+        was = set(self.safety.active())
         self.safety = state
         self._safety_key = tuple(state.active())
-        if state.triggered and not was and self._safety_event is not None:
+        # Any newly active sensor is an event, also one rising while another is still active
+        # (a cliff while the bumper is pressed must fault, not stay "stopped").
+        if set(self._safety_key) - was and self._safety_event is not None:
             self._safety_event.set()
 
     async def _safety_task(self) -> None:

@@ -1,0 +1,41 @@
+"""Review regressions: safety and camera faults that must stop the robot (fake driver, looptime)."""
+
+from __future__ import annotations
+
+import asyncio
+from pathlib import Path
+
+import pytest
+
+from daemon_harness import robot_config, start_daemon, write_scenario
+from test_daemon_world import WALL  # a wall 0.6 m ahead of the robot
+
+WALL_THEN_CLIFF = WALL + """
+    [[events]]
+    t_s = 6.0
+    robot = "qbot1"
+    kind = "cliff"
+    side = "left"
+    duration_s = 3.0
+"""
+
+
+@pytest.mark.looptime
+async def test_cliff_rising_while_bumper_pressed_faults(tmp_path: Path) -> None:
+    """A cliff that fires while a bumper is already pressed is a new safety event: fault, not stopped."""
+    h = await start_daemon(robot_config(write_scenario(tmp_path, WALL_THEN_CLIFF), ("modes.initial_mode", "manual")))
+    await h.wait_mode("manual", 10)
+    while h.daemon.mode == "manual":
+        h.daemon._cmd_drive({"linear_mps": 0.3, "angular_radps": 0.0})
+        await asyncio.sleep(0.1)
+        assert asyncio.get_running_loop().time() < 5.5
+    assert h.daemon.mode == "stopped"
+    assert h.world.time_s < 6.0 and any(n.startswith("bumper") for n in h.daemon.safety.active())
+    events = h.daemon.counters.safety_events
+    await h.wait_for(lambda: "cliff_left" in h.daemon.safety.active(), 5, step_s=0.005)
+    assert any(n.startswith("bumper") for n in h.daemon.safety.active())  # still against the wall
+    await h.wait_mode("fault", 1)
+    assert h.daemon.machine is not None and "cliff_left" in h.daemon.machine.fault_reason
+    assert h.daemon.counters.safety_events == events + 1
+    await h.stop()
+
