@@ -15,6 +15,7 @@ stop the server.  ``stop()`` closes the socket with linger 0.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import math
 from typing import Any
 
@@ -22,6 +23,7 @@ import msgspec
 import zmq
 import zmq.asyncio
 
+from qbotd.drivers.contracts import DriverLimits
 from qbotd.logsetup import get_logger
 from qbotd.world import wire
 from qbotd.world.world import World
@@ -142,6 +144,7 @@ class WorldServer:
         rid = request.id
         if isinstance(request, wire.Hello):
             if request.limits is not None:
+                _usable(request.limits)
                 world.set_limits(request.robot, request.limits)
             return wire.Welcome(
                 id=rid,
@@ -213,3 +216,11 @@ def _finite(world: World, robot: str, *values: float) -> None:
     if not all(math.isfinite(v) for v in values):
         world.stop(robot)
         raise ValueError(f"command values must be finite, got {values}; {robot} stopped")
+
+
+def _usable(limits: DriverLimits) -> None:
+    """Every limit must be finite and positive: the physics divides by the wheel base and the top
+    speed, and the watchdog compares against the timeout."""
+    bad = {k: v for k, v in dataclasses.asdict(limits).items() if not (math.isfinite(v) and v > 0.0)}
+    if bad:
+        raise ValueError(f"hello: limits must be finite and positive, got {bad}")

@@ -3,6 +3,12 @@ the decoders (mesh inbox, world server) instead of being dropped and counted."""
 
 from __future__ import annotations
 
+import dataclasses
+import math
+
+import pytest
+
+from qbotd.drivers.contracts import DriverLimits
 from qbotd.mesh.schema import Inbox
 from qbotd.world import wire
 from qbotd.world.server import WorldServer
@@ -24,3 +30,18 @@ def test_deeply_nested_payload_is_dropped_not_raised() -> None:
     inbox = Inbox("qbot1")
     assert inbox.accept(DEEP) is None
     assert inbox.dropped["malformed"] == 1
+
+
+@pytest.mark.parametrize("field", ["wheel_base_m", "max_wheel_speed_mps", "command_timeout_s"])
+@pytest.mark.parametrize("value", [0.0, -1.0, math.nan, math.inf])
+def test_hello_with_unusable_limits_is_refused_and_the_world_keeps_running(field: str, value: float) -> None:
+    """Zero, negative or non-finite limits reached the physics (a division by the wheel base
+    or the top speed raised ZeroDivisionError out of the server on the next step)."""
+    server = WorldServer(World.from_file("demo"), "tcp://127.0.0.1:0", lockstep=True)
+    limits = dataclasses.replace(DriverLimits(), **{field: value})
+    reply = server.handle(wire.encode(wire.Hello(robot="qbot1", limits=limits)))
+    assert isinstance(reply, wire.Error) and reply.code == "bad_request"
+    assert isinstance(server.handle(wire.encode(wire.VelocityCommand(robot="qbot1", linear_mps=0.3, angular_radps=0.5))), wire.Ok)
+    assert isinstance(server.handle(wire.encode(wire.Step(dt_s=1.0))), wire.Ok)
+    pose = server.world.pose("qbot1")
+    assert math.isfinite(pose.x_m) and math.isfinite(pose.theta_rad) and pose.theta_rad != 0.0
