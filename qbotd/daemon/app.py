@@ -380,7 +380,12 @@ class Daemon:
             if self.safety.triggered and initial not in SAFE_MODES:
                 # A sensor went active after the checks: hold still (the safety task stopped the wheels).
                 initial = "stopped" if all(n.startswith("bumper") for n in self.safety.active()) else FAULT
-            await self.machine.apply(initial, "startup passed" if initial != FAULT else f"safety: {', '.join(self.safety.active())}")
+            cause = "startup passed" if initial != FAULT else f"safety: {', '.join(self.safety.active())}"
+            if self.camera_stalled and initial not in (FAULT, "stopped", "manual"):
+                # The stall was reported while still in startup (ignored there): do not search blind.
+                # The cause matches _camera_stall's, so frames resuming leave the fault.
+                initial, cause = FAULT, "fault: camera stalled during startup"
+            await self.machine.apply(initial, cause)
             self.ready = True
             for listener in self.on_ready:
                 listener(initial)

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import asyncio
 from pathlib import Path
+from typing import Any
 
 import pytest
 
-from daemon_harness import robot_config, start_daemon, write_scenario
+from qbotd.daemon.app import DaemonOptions
+
+from daemon_harness import REPO, robot_config, start_daemon, write_scenario
 from test_daemon_world import WALL  # a wall 0.6 m ahead of the robot
 
 WALL_THEN_CLIFF = WALL + """
@@ -39,3 +42,30 @@ async def test_cliff_rising_while_bumper_pressed_faults(tmp_path: Path) -> None:
     assert h.daemon.counters.safety_events == events + 1
     await h.stop()
 
+
+@pytest.mark.looptime
+async def test_camera_stall_during_startup_does_not_start_the_search() -> None:
+    """A camera that dies inside the start-up frame-rate window (after enough frames) is a camera fault."""
+    config = robot_config(REPO / "config" / "scenarios" / "single.toml")
+    h = await start_daemon(config, options=DaemonOptions(vision_inline=True, serve_socket=False, startup_rate_window_s=1.5))
+    cam: Any = h.driver.camera
+    original = cam.read_frame
+    loop = asyncio.get_running_loop()
+    first: list[float] = []
+    unplugged = asyncio.Event()
+
+    async def dying() -> Any:
+        if first and loop.time() > first[0] + 0.6:
+            await unplugged.wait()  # the Kinect stops answering
+        frame = await original()
+        first.append(loop.time())
+        return frame
+
+    cam.read_frame = dying
+    await h.wait_for(lambda: h.daemon.ready, 10, step_s=0.01)
+    assert h.daemon.camera_stalled
+    await asyncio.sleep(1.0)
+    assert h.daemon.mode == "fault"
+    assert "camera" in h.daemon.status()["fault"]
+    assert h.wheel_speeds() == pytest.approx((0.0, 0.0), abs=1e-3)
+    await h.stop()
