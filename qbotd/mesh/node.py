@@ -365,17 +365,18 @@ class MeshNode:
         if len(frames) != 2:
             self.command_inbox.dropped["malformed"] += 1
             return None
-        message = self.command_inbox.accept(frames[1].bytes, expect=Command)
-        if not isinstance(message, Command):
-            return None
-        if self.curve:
+        decoded = self.command_inbox.decode(frames[1].bytes)
+        if self.curve and isinstance(decoded, Command):  # before the inbox records the claimed sender's seq
             try:
                 user = str(frames[1].get("User-Id"))
             except zmq.ZMQError:
                 user = ""
-            if user != message.sender:
+            if user != decoded.sender:
                 self.command_inbox.dropped["unexpected"] += 1
-                return Ack(VERSION, self.robot_id, message.seq, False, "sender does not match key")
+                return Ack(VERSION, self.robot_id, decoded.seq, False, "sender does not match key")
+        message = self.command_inbox.accept_decoded(decoded, expect=Command) if decoded is not None else None
+        if not isinstance(message, Command):
+            return None
         self.stats.commands += 1
         if message.kind == "ping":
             return Ack(VERSION, self.robot_id, message.seq, True, "pong")
