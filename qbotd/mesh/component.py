@@ -195,6 +195,8 @@ class FleetComponent:
         daemon = self.daemon
         if not self._resume or daemon is None or self.knowledge is None or daemon.mode in FLEET_MODES:
             return
+        if daemon.mode == "fault":  # a fault is lifted by the operator or its own recovery, never by the fleet
+            return
         if self.knowledge.estimate(self.now()) is None or daemon.check_mode(self._resume) is not None:
             return
         mode, self._resume = self._resume, ""
