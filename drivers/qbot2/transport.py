@@ -142,8 +142,9 @@ class SerialLink:
         task, self._task = self._task, None
         if task is not None:
             task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await task
+            await asyncio.wait({task})  # the task's own cancellation stays inside; ours propagates
+            if not task.cancelled():
+                task.result()  # a reconnect loop that failed says so, as before
         await self._close_transport()
         self._set_status(LinkStatus.CLOSED)
 
