@@ -165,8 +165,12 @@ def test_sigterm_stops_the_wheels_in_a_shared_world(short_tmp: Path) -> None:
         try:
             moving = wait_status(sock, lambda s: abs(s["command"]["angular_radps"]) > 0.5, 10)
             assert moving["mode"] == "manual"
+            deadline = time.monotonic() + 5.0  # the wheels ramp up at the acceleration limit
             wheels = asyncio.run(world_state(endpoint))
-            assert abs(wheels[1][0]) > 0.05, wheels  # commanded left wheel is turning
+            while abs(wheels[1][0]) <= 0.05 and time.monotonic() < deadline:
+                time.sleep(0.05)
+                wheels = asyncio.run(world_state(endpoint))
+            assert abs(wheels[1][0]) > 0.05, wheels  # the left wheel is turning
             proc.send_signal(signal.SIGTERM)
             t0 = time.monotonic()
             assert proc.wait(10) == 0
