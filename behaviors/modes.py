@@ -25,6 +25,7 @@ from qbotd.behaviors.pursuit import PursuitGains, PursuitLaw
 from qbotd.behaviors.settings import ControlSettings
 from qbotd.behaviors.turn import turn_in_place
 from qbotd.drivers.contracts import DriverLimits, SafetyState
+from qbotd.estimation.views import EstimateView
 from qbotd.geometry import Pose2D, wrap_angle
 from qbotd.perception.observation import ObstacleReport, TargetObservation
 
@@ -43,19 +44,6 @@ class Step:
 
     command: VelocityCommand = STOP
     request: ModeRequest | None = None
-
-
-@dataclass(frozen=True, slots=True)
-class TargetEstimate:
-    """A fused target estimate in the shared world frame (from the fleet's estimator), SI units."""
-
-    x_m: float
-    y_m: float
-    stamp_s: float
-    vx_mps: float = 0.0
-    vy_mps: float = 0.0
-    std_m: float = math.inf
-    sources: int = 1
 
 
 @dataclass(frozen=True, slots=True)
@@ -130,7 +118,8 @@ class ModeContext:
     measured_linear_mps: float | None = None
     """The base's measured forward speed (odometry), for the pursuit law's feed-forward."""
     last_seen: Sighting | None = None
-    estimate: TargetEstimate | None = None
+    estimate: EstimateView | None = None
+    """The fleet's fused target estimate, re-stamped on the loop clock; ``None`` without a fleet."""
     manual: ManualCommand | None = None
     safety: SafetyState = field(default_factory=SafetyState)
     extras: Mapping[str, object] = field(default_factory=dict)

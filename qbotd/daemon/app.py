@@ -31,7 +31,7 @@ from typing import Any, Protocol
 
 from qbotd.behaviors.commands import STOP, VelocityCommand
 from qbotd.behaviors.diffdrive import limit_command
-from qbotd.behaviors.modes import ManualCommand, ModeContext, TargetEstimate, TargetMemory
+from qbotd.behaviors.modes import ManualCommand, ModeContext, TargetMemory
 from qbotd.config.loader import ConfigError
 from qbotd.config.robot import RobotConfig
 from qbotd.daemon.capture import CameraCapture
@@ -41,6 +41,7 @@ from qbotd.daemon.machine import FAULT, PREVIOUS, STARTUP, ModeEnv, ModeMachine,
 from qbotd.daemon.status import build_status, obstacles_dict, target_dict
 from qbotd.daemon.vision_task import PerceptionPipeline, Processed, VisionWorker
 from qbotd.drivers.contracts import BatteryState, Driver, Odometry, RgbdFrame, SafetyState
+from qbotd.estimation.views import EstimateView
 from qbotd.logsetup import get_logger
 from qbotd.telemetry import sink as tm
 from qbotd.telemetry.sink import NullSink, TelemetrySink
@@ -157,7 +158,7 @@ class Daemon:
         self.last_command = STOP
         self.last_wheels = (0.0, 0.0)
         self.counters = _Counters()
-        self.estimate_source: Callable[[], TargetEstimate | None] | None = None
+        self.estimate_source: Callable[[], EstimateView | None] | None = None
         """Set by the fleet component: the fused target estimate behaviors see as ``ctx.estimate``."""
         self.context_sources: dict[str, Callable[[], object]] = {}
         """Extra behavior inputs: ``ctx.extras[key] = source()`` every tick (e.g. ``"peers"``)."""

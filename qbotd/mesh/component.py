@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import math
 from collections import deque
 from collections.abc import Callable
@@ -34,10 +35,10 @@ from qbotd.behaviors.fleet_modes import (
     FleetSnapshot,
     settings_from_config,
 )
-from qbotd.behaviors.modes import TargetEstimate
 from qbotd.config.fleet import FleetConfig
 from qbotd.drivers.contracts import Odometry
 from qbotd.estimation.fleet import FleetKnowledge, report_of_estimate
+from qbotd.estimation.views import EstimateView
 from qbotd.logsetup import get_logger
 from qbotd.mesh.node import LocalState, MeshNode
 from qbotd.mesh.schema import VERSION, Ack, Command
@@ -171,14 +172,15 @@ class FleetComponent:
         pose = daemon.odometry.pose if daemon.odometry is not None else None
         return FleetSnapshot(now, pose, tuple(self.knowledge.peer_views(now)), self.knowledge.estimate_view(now))
 
-    def _estimate_for_daemon(self) -> TargetEstimate | None:
+    def _estimate_for_daemon(self) -> EstimateView | None:
         if self.knowledge is None:
             return None
-        est = self.knowledge.estimate(self.now())
-        if est is None:
+        now = self.now()
+        view = self.knowledge.estimate_view(now)
+        if view is None:
             return None
         loop_now = asyncio.get_running_loop().time()  # behaviors compare stamps with the loop clock
-        return TargetEstimate(est.x_m, est.y_m, loop_now, est.vx_mps, est.vy_mps, est.std_m, est.updates)
+        return dataclasses.replace(view, stamp_s=loop_now, last_update_s=loop_now - (now - view.last_update_s))
 
     # -- modes --------------------------------------------------------------------------------
     def _on_mode(self, mode: str, previous: str, cause: str) -> None:

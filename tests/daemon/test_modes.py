@@ -14,11 +14,11 @@ from qbotd.behaviors.modes import (
     ManualCommand,
     ModeContext,
     Sighting,
-    TargetEstimate,
     TargetMemory,
 )
 from qbotd.behaviors.settings import ControlSettings
 from qbotd.drivers.contracts import DriverLimits, SafetyState
+from qbotd.estimation.views import EstimateView
 from qbotd.geometry import Pose2D
 from qbotd.perception.observation import TargetObservation
 
@@ -115,11 +115,11 @@ def test_follow_hands_back_to_detection_after_target_lost_s() -> None:
 def test_follow_uses_a_fresh_fused_estimate_when_it_does_not_see_the_target() -> None:
     follow = FollowBehavior(ControlSettings(), LIMITS, target_lost_s=2.0)
     last = Sighting(0.0, 0.0, 2.0)
-    estimate = TargetEstimate(x_m=0.0, y_m=3.0, stamp_s=9.9)  # to the robot's left
+    estimate = EstimateView(x_m=0.0, y_m=3.0, stamp_s=9.9)  # to the robot's left
     step = follow.step(ModeContext(10.0, LIMITS, target=missing(10.0), last_seen=last, pose=Pose2D(), estimate=estimate))
     assert step.request is None
     assert step.command.angular_radps > 0.0
-    stale = TargetEstimate(x_m=0.0, y_m=3.0, stamp_s=5.0)
+    stale = EstimateView(x_m=0.0, y_m=3.0, stamp_s=5.0)
     step = FollowBehavior(ControlSettings(), LIMITS, target_lost_s=2.0).step(
         ModeContext(10.0, LIMITS, target=missing(10.0), last_seen=last, pose=Pose2D(), estimate=stale)
     )
