@@ -311,7 +311,7 @@ def evidence_peaks(
     points = cv2.findNonZero(keep)
     if points is None:
         return []
-    points = points.reshape(-1, 2)
+    points = np.asarray(points, np.intp).reshape(-1, 2)
     xs, ys = points[:, 0] + edge, points[:, 1] + edge
     values = contrast[ys, xs]
     order = np.argsort(-values, kind="stable")[:limit]
