@@ -69,6 +69,23 @@ def encircle_velocity(
     return saturate_norm((ux, uy), p.max_speed_mps)
 
 
+def hold_range_velocity(own: Vec2, target: Vec2, target_velocity: Vec2, p: EncircleParams) -> Vec2:
+    """The radial part of the ring law alone: ρ̇ = v_t·e_ρ − k_ρ (ρ − r_d) along e_ρ, m/s.
+
+    No spacing and no tangential feed-forward, so a robot driving it moves only toward or away
+    from the target and can keep its camera on it (the fleet's acquisition phase).  The target's
+    tangential motion is left to turning.
+    """
+    dx, dy = own[0] - target[0], own[1] - target[1]
+    rho = math.hypot(dx, dy)
+    if rho < 1e-9:
+        return 0.0, 0.0
+    ex, ey = dx / rho, dy / rho
+    radial = target_velocity[0] * ex + target_velocity[1] * ey - p.radial_gain * (rho - p.radius_m)
+    radial = max(-p.max_speed_mps, min(p.max_speed_mps, radial))
+    return radial * ex, radial * ey
+
+
 def saturate_norm(u: Vec2, max_norm: float) -> Vec2:
     """Scale ``u`` down to ``max_norm`` keeping its direction."""
     n = math.hypot(u[0], u[1])

@@ -7,7 +7,9 @@ point velocities (a small gaze toward the estimated target, the feed-forward of 
 direction's turn rate, a push out of the unstable heading after a reverse switch), cap the yaw
 rate so the accel-limited base can stop on the heading, filter the result through the safety layer
 (:mod:`behaviors.barrier`: neighbours and the target as constraints, wheel limits inside the same
-QP) and map it to (v, ω).  Without a fresh shared estimate for ``estimate_grace_s`` the robot stops
+QP) and map it to (v, ω).  While the shared estimate is young (``acquire_s``) encircle holds
+range facing the target instead, so every camera feeds the filter before the ring forms.
+Without a fresh shared estimate for ``estimate_grace_s`` the robot stops
 and asks for ``detection`` (encircle), or keeps the formation without an anchor (formation).
 
 No I/O and no clock reads: the caller passes the time, the pose, the peers and the estimate.
@@ -23,7 +25,7 @@ from typing import Literal
 
 
 from qbotd.behaviors.barrier import Obstacle, SafetyParams, point_ahead, safe_unicycle_command
-from qbotd.behaviors.encircle import EncircleParams, encircle_velocity
+from qbotd.behaviors.encircle import EncircleParams, encircle_velocity, hold_range_velocity
 from qbotd.behaviors.formation import FormationParams, formation_velocity
 from qbotd.behaviors.commands import STOP, VelocityCommand
 from qbotd.behaviors.modes import ModeContext, ModeRequest, Step
@@ -59,6 +61,14 @@ class FleetSettings:
     costs ~0.15 m of ring error) — only until the shared estimate has tracked the target this
     long without a restart (the coordinated-turn filter has learnt its velocity and turn rate);
     from then on the fleet coasts between sightings.  0 = never reverse, inf = always may."""
+    acquire_s: float = 6.0
+    """While the shared estimate is younger than this (since the filter's last start), every
+    robot holds its range to the target *facing it* instead of running the ring law, so all the
+    cameras feed the filter while it learns the target's velocity and turn rate; the ring forms
+    after.  Driving to ring slots on a filter with 1–2 s of data left the ball out of every
+    camera for 3–5 s and the robots drove into it (3 of 60 seeds).  0 = straight to the ring."""
+    acquire_gaze_gain: float = 1.2
+    """Turn toward the target while acquiring (1/s on sin(bearing)), at any speed."""
     look_when_older_s: float = 0.0
     """Turn around to look only when nobody has seen the target for this long."""
     reverse_above_deg: float = 110.0
@@ -177,12 +187,18 @@ class FleetController:
             return FleetOutput(STOP)
         pose = inputs.pose
         peer_centres, peer_points = extrapolate(inputs.peers, inputs.now_s)
-        u = self._nominal(inputs, pose, est, peer_centres)
+        acquiring = self.kind == "encircle" and est is not None and inputs.now_s - est.started_s < s.acquire_s
+        if acquiring:
+            assert est is not None
+            u = hold_range_velocity((pose.x_m, pose.y_m), (est.x_m, est.y_m), (est.vx_mps, est.vy_mps), s.encircle)
+        else:
+            u = self._nominal(inputs, pose, est, peer_centres)
         self._choose_direction(inputs.now_s, pose, u, est, peer_points)
         safety = self._safety_reverse if self.reverse else self._safety_forward
         if est is not None:
-            u = self._add_gaze(pose, u, est)
-        u = self._add_alignment(pose, u)
+            u = self._add_gaze(pose, u, est, s.acquire_gaze_gain if acquiring else None)
+        if not acquiring:  # the gaze sets the heading; the travel is radial, along it
+            u = self._add_alignment(pose, u)
         u = self._add_turn_feedforward(inputs.now_s, pose, u)
         safety = self._braking_limit(pose, u, safety)
         obstacles = [] if est is None else [Obstacle(est.x_m, est.y_m, est.vx_mps, est.vy_mps)]
@@ -266,17 +282,23 @@ class FleetController:
         e = wrap_angle(want - pose.theta_rad)
         return self._turned(pose, u, k * (e - math.sin(e)))
 
-    def _add_gaze(self, pose: Pose2D, u: tuple[float, float], est: EstimateView) -> tuple[float, float]:
-        """Rotate the point ahead toward the target when the law asks for little motion.
+    def _add_gaze(
+        self, pose: Pose2D, u: tuple[float, float], est: EstimateView, full_gain: float | None = None
+    ) -> tuple[float, float]:
+        """Rotate the camera toward the target: at ``gaze_gain`` blended out as the law asks for
+        more motion, or at ``full_gain`` whatever the speed (acquiring).
 
         A turn in place at rate ω moves the point ahead at d·ω sideways, so the term is a
         velocity like any other and goes through the same safety filter.
         """
         bx, by = pose.to_body(est.x_m, est.y_m)
         bearing = math.atan2(by, bx)
-        speed = math.hypot(*u)
-        blend = max(0.0, 1.0 - speed / max(self.settings.encircle.max_speed_mps, 1e-6))
-        w = self.settings.gaze_gain * blend * math.sin(bearing)
+        if full_gain is None:
+            speed = math.hypot(*u)
+            blend = max(0.0, 1.0 - speed / max(self.settings.encircle.max_speed_mps, 1e-6))
+            w = self.settings.gaze_gain * blend * math.sin(bearing)
+        else:
+            w = full_gain * math.sin(bearing)
         return self._turned(pose, u, w)
 
 

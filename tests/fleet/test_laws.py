@@ -148,7 +148,7 @@ def test_formation_reaches_shape_around_anchor() -> None:
 # -- the camera-aware unicycle mapping (behaviors.fleet_modes) ---------------------------------
 
 from qbotd.behaviors.fleet_modes import FleetController, FleetInputs, FleetSettings  # noqa: E402
-from qbotd.estimation.views import EstimateView  # noqa: E402
+from qbotd.estimation.views import EstimateView, PeerView  # noqa: E402
 from qbotd.geometry import Pose2D  # noqa: E402
 
 
@@ -200,6 +200,48 @@ def test_reverses_to_look_only_while_the_estimate_is_young() -> None:
     assert not reversed_after_step(started_s=5.0)
 
 
+def _configured_settings() -> FleetSettings:
+    """What ``qbotd sim`` and the daemons run: the default fleet.toml and robot.toml."""
+    from qbotd.behaviors.fleet_modes import settings_from_config
+    from qbotd.config.fleet import load_fleet_config
+    from qbotd.config.robot import load_robot_config
+
+    fleet, robot = load_fleet_config(None), load_robot_config(None)
+    return settings_from_config(fleet.encircle, fleet.formation, robot.limits.to_limits(), robot.control.max_linear_mps)
+
+
+def test_while_acquiring_the_robot_holds_range_facing_the_target() -> None:
+    """On the ring with the target 90° to its left and a peer 92° behind it: with a young
+    estimate the robot stays put and turns its camera to the target (the ring law waits); with a
+    mature one the spacing law drives it along the ring, away from the peer."""
+    peer = PeerView("qbot2", 20.0, math.cos(-1.6), math.sin(-1.6), math.pi / 2, 0.0, 0.0, 0.08)
+
+    def command(started_s: float) -> tuple[float, float]:
+        ctrl = FleetController("encircle", FleetSettings())
+        est = EstimateView(20.0, 0.0, 0.0, last_update_s=20.0, started_s=started_s)
+        out = ctrl.step(FleetInputs("qbot1", 20.0, Pose2D(1.0, 0.0, math.pi / 2), [peer], est))
+        return out.command.linear_mps, out.command.angular_radps
+
+    v, w = command(started_s=18.0)
+    assert abs(v) < 0.02 and w > 0.5
+    v_ring, _ = command(started_s=0.0)
+    assert v_ring > 0.2
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [10, 29, 45])
+def test_acquiring_first_keeps_the_robots_off_the_moving_ball(seed: int) -> None:
+    """Seeds on which robots sent straight to the ring drove into the circling ball in the first
+    10 s (with ``acquire_s = 0`` each has a contact): the filter had 1–2 s of one robot's data and
+    nobody saw the ball for 3–5 s.  Acquiring first, every camera stays on it."""
+    from qbotd.sim.fleet import FleetSim, SimOptions
+
+    r = FleetSim(SimOptions(seed=seed, duration_s=32.0, settle_s=20.0), _configured_settings()).run()
+    assert r.collision_kinds.get("robot_target", 0) == 0
+    assert r.min_target_distance_m > 0.45
+    assert r.target_estimate_error_rms_m < 0.05
+
+
 def test_turn_rate_of_the_ring_is_fed_forward() -> None:
     """A robot on the ring of a target moving on a circle: the commanded direction turns with the
     target's velocity; after a few steps ω carries that rate even with no heading error."""
@@ -225,16 +267,11 @@ def test_turn_rate_of_the_ring_is_fed_forward() -> None:
 def test_moving_ball_encirclement_accuracy(seed: int) -> None:
     """3 robots, r_d = 1 m, ball circling at 0.3 m/s, vision noise: pinned at what the controller
     and estimator reach (fast engine, 32 s, settled after 20 s; seeds 0–2 give radius RMS
-    0.028–0.033 m, spacing ≤ 3.8°, estimate ≤ 0.022 m) with a margin; with reverse switches all
+    0.030–0.033 m, spacing ≤ 4.8°, estimate ≤ 0.020 m) with a margin; with reverse switches all
     run long, the ring was 0.12–0.14 m / 10–26°."""
-    from qbotd.behaviors.fleet_modes import settings_from_config
-    from qbotd.config.fleet import load_fleet_config
-    from qbotd.config.robot import load_robot_config
     from qbotd.sim.fleet import FleetSim, SimOptions
 
-    fleet, robot = load_fleet_config(None), load_robot_config(None)
-    settings = settings_from_config(fleet.encircle, fleet.formation, robot.limits.to_limits(), robot.control.max_linear_mps)
-    r = FleetSim(SimOptions(seed=seed, duration_s=32.0, settle_s=20.0), settings).run()
+    r = FleetSim(SimOptions(seed=seed, duration_s=32.0, settle_s=20.0), _configured_settings()).run()
     assert r.collisions == 0
     assert r.min_separation_m >= 0.45
     assert r.radius_error_rms_m < 0.06
