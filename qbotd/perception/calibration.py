@@ -25,7 +25,10 @@ It starts as the ``[vision]`` settings' HSV/RGB box and is replaced by a learned
 
 Learning from labels also learns the *field rule* (``_field_model``): the dominant chromatic colour
 around the labelled balls is the field; if every labelled ball has enough of it around it, the
-pipeline rejects candidates without field colour around them (the ball lies on the field).
+pipeline rejects candidates without field colour around them (the ball lies on the field).  And
+the *glare rule* (``_glare_model``): if no labelled ball has clipped white (a lamp, its flare, a
+sunlit wall) around it, the pipeline rejects candidates that have (lens flare and glare sit next
+to a light source; in this venue and light the ball does not).
 
 The calibration file is TOML (``version = 1``); a bad file raises ``ConfigError`` naming the file,
 the key and what was expected, like every other config problem.
@@ -48,7 +51,7 @@ import numpy.typing as npt
 
 from qbotd.camera_model import CameraIntrinsics, CameraMount
 from qbotd.config.loader import ConfigError, convert, read_toml
-from qbotd.perception.blobs import evidence_candidates, evidence_contrast
+from qbotd.perception.blobs import Candidate, evidence_candidates, evidence_contrast
 from qbotd.perception.color import (
     SCORE_OFFSET,
     SCORE_PER_OCTAVE,
@@ -98,11 +101,15 @@ class ColorCalibration(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
     field_min_fraction: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 0.0
     """The ball lies on the field: a candidate whose surroundings (``field_context``'s ring) hold
     less than this share of field colour (the HSV box above) is rejected; 0 = no field rule."""
+    glare_rule: bool = False
+    """No calibration ball had clipped white around it (``glare_pixels``): a candidate with at
+    least ``GLARE_MIN_PIXELS`` of it there is rejected (lens flare, glare next to a lamp)."""
     evidence_min_contrast: Annotated[float, msgspec.Meta(ge=0.0, le=16.0)] = 0.0
     """Octaves of centre-surround colour evidence a peak needs to become a candidate of the
     full-resolution fallback (``blobs.evidence_candidates``, with ``[vision] evidence_blobs``):
-    the strongest peak away from the ball in the calibration frames, each scored by a table
-    learned without it; 0 = not learned (no evidence candidates)."""
+    the strongest peak away from the ball in the calibration frames that the field rule (when
+    learned) would keep, each frame scored by a table learned without it; 0 = not learned (no
+    evidence candidates)."""
     source: str = "settings"
     target_pixels: Annotated[int, msgspec.Meta(ge=0)] = 0
     created: str = ""
@@ -137,6 +144,8 @@ def load_calibration(path: Path) -> ColorCalibration:
 
 
 def _toml_value(value: object) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
     if isinstance(value, str):
         return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
     if isinstance(value, tuple):
@@ -332,7 +341,10 @@ def learn_from_labels(
                 best, choice = (hits, margin), grid
     target, background = totals[choice[0]]
     scores = _scores(target, background, choice[0])
-    cal = _calibration(scores, choice, base, source, int(target.sum()), field)
+    # The glare rule is learned after the threshold choice and left out of its leave-one-out:
+    # there it let looser thresholds win the folds (it removes their glare detections) that do
+    # worse on unseen frames (random splits, seeds 0–19: median detection 0.832 instead of 0.855).
+    cal = _calibration(scores, choice, base, source, int(target.sum()), {**field, **_glare_model(frames)})
     if sum(f.box is not None for f in frames) >= 3:
         threshold = _evidence_threshold(counts[choice[0]], target, background, choice[0], field)
         cal = msgspec.structs.replace(cal, evidence_min_contrast=threshold)
@@ -343,8 +355,9 @@ def learn_from_labels(
 
 EVIDENCE_MIN_OCTAVES = 1.0
 """The evidence threshold is never below one octave of centre-surround contrast."""
-EVIDENCE_CHECK = 8
-"""Off-ball peaks per calibration frame checked against the field rule, strongest first."""
+EVIDENCE_CHECK = 32
+"""Off-ball peaks per calibration frame checked against the field rule, strongest first (most
+peaks on a carpet are carpet: field-coloured, see ``field_coloured``)."""
 
 
 def _evidence_threshold(
@@ -356,8 +369,9 @@ def _evidence_threshold(
 ) -> float:
     """``ColorCalibration.evidence_min_contrast``: the strongest evidence peak outside twice each
     labelled box (anywhere in a frame without a target) that the field rule (if learned) would
-    let through, each frame scored by the table learned from the other frames — as an unseen
-    frame will be — rounded up to 0.05 octave."""
+    let through — field around it, and not field-coloured itself (``field_coloured``: the
+    pipeline drops those peaks too) — each frame scored by the table learned from the other
+    frames — as an unseen frame will be — rounded up to 0.05 octave."""
     maxima = [EVIDENCE_MIN_OCTAVES]
     for f in frames:
         rest_t, rest_b = target - f.target, background - f.background
@@ -368,8 +382,12 @@ def _evidence_threshold(
             contrast[~_ellipse_masks(f.rgb.shape[:2], f.box)[1]] = np.iinfo(np.int16).min
         strongest = EVIDENCE_MIN_OCTAVES
         for c, value in evidence_candidates(contrast, strongest, EVIDENCE_CHECK):
-            if not field or field_share(
-                f.rgb, c.u_px, c.v_px, c.radius_px, field["field_hsv_lower"], field["field_hsv_upper"]
+            if "field_min_fraction" not in field:
+                strongest = value
+                break
+            lower, upper = field["field_hsv_lower"], field["field_hsv_upper"]
+            if not field_coloured(f.rgb, c, lower, upper) and field_share(
+                f.rgb, c.u_px, c.v_px, c.radius_px, lower, upper
             ) >= field["field_min_fraction"]:
                 strongest = value
                 break
@@ -452,6 +470,81 @@ def _field_model(frames: list[_FrameCounts]) -> FieldModel:
     if min(shares) < FIELD_ON_SHARE:
         return {}
     return {"field_hsv_lower": lower, "field_hsv_upper": upper, "field_min_fraction": round(FIELD_KEEP * min(shares), 3)}
+
+
+FIELD_COLOURED = 0.5
+"""An evidence blob at least half of whose pixels are field colour is field (``field_coloured``)."""
+
+
+def field_coloured(
+    rgb: npt.NDArray[np.uint8], c: Candidate, lower: tuple[int, int, int], upper: tuple[int, int, int]
+) -> bool:
+    """Whether at least ``FIELD_COLOURED`` of the candidate's own pixels (its ``component`` in its
+    box) are in the field's HSV box: a patch of the field itself, not a ball on it.  The colour
+    evidence of a far ball blended into the carpet peaks where its pixels are greenish yellow;
+    most other evidence peaks on a carpet are patches of the carpet (hue of the field, measured:
+    55–65 against 23–47 for the balls' peaks in the bright venue).  False without a component."""
+    import cv2
+
+    if c.component is None:
+        return False
+    x, y, w, h = c.bbox
+    own = c.component > 0
+    if own.shape != (h, w) or not own.any():
+        return False
+    hsv = cv2.cvtColor(np.ascontiguousarray(rgb[y : y + h, x : x + w]), cv2.COLOR_RGB2HSV)
+    inside = np.asarray(cv2.inRange(hsv, lower, upper), np.uint8) > 0
+    return float(inside[own].mean()) >= FIELD_COLOURED
+
+
+CLIPPED_LEVEL = 245
+"""A pixel with every channel at least this is clipped white: a light source or its glare."""
+GLARE_INNER = 1.2
+GLARE_OUTER = 4.0
+GLARE_OUTER_MIN_PX = 16.0
+"""The glare ring around a ball of radius r: from 1.2 r (past the ball's own specular highlight)
+to max(4 r, r + 16 px) (a lamp's flare reaches a few ball radii)."""
+GLARE_MIN_PIXELS = 5
+"""With the glare rule, a candidate with at least this many clipped pixels in its ring is
+rejected (a few pixels are JPEG noise, not a lamp; 1 and 20 measured the same)."""
+
+
+def glare_pixels(rgb: npt.NDArray[np.uint8], u_px: float, v_px: float, radius_px: float) -> int:
+    """Clipped-white pixels (``CLIPPED_LEVEL``) in the ring from ``GLARE_INNER`` radii to
+    max(``GLARE_OUTER`` radii, radius + ``GLARE_OUTER_MIN_PX``) around (u, v)."""
+    import cv2
+
+    outer = max(GLARE_OUTER * radius_px, radius_px + GLARE_OUTER_MIN_PX)
+    x0, y0 = max(0, int(u_px - outer)), max(0, int(v_px - outer))
+    x1, y1 = min(rgb.shape[1], int(u_px + outer) + 1), min(rgb.shape[0], int(v_px + outer) + 1)
+    if x1 <= x0 or y1 <= y0:
+        return 0
+    crop = np.ascontiguousarray(rgb[y0:y1, x0:x1])
+    clipped = np.asarray(cv2.inRange(crop, (CLIPPED_LEVEL,) * 3, (255,) * 3), np.uint8) > 0
+    if not clipped.any():
+        return 0
+    vv, uu = np.ogrid[y0:y1, x0:x1]
+    d2 = (uu - u_px) ** 2 + (vv - v_px) ** 2
+    ring = (d2 >= (GLARE_INNER * radius_px) ** 2) & (d2 <= outer * outer)
+    return int(np.count_nonzero(clipped & ring))
+
+
+GLARE_MIN_BALLS = 3
+"""The glare rule needs at least this many labelled balls (one clean ball says little)."""
+
+
+def _glare_model(frames: list[_FrameCounts]) -> dict[str, bool]:
+    """``{"glare_rule": True}`` if at least ``GLARE_MIN_BALLS`` labelled balls and none of them
+    has clipped white around it (``glare_pixels`` < ``GLARE_MIN_PIXELS``), else ``{}``.  RoboCup
+    frames: on in the bright venue, off in the dark one (many of its balls have clipped pixels
+    around them), in every calibration split measured (docs/vision.md)."""
+    balls = [(f.rgb, f.box) for f in frames if f.box is not None]
+    if len(balls) < GLARE_MIN_BALLS:
+        return {}
+    for rgb, (cx, cy, w, h) in balls:
+        if glare_pixels(rgb, cx, cy, max(w, h) / 2.0) >= GLARE_MIN_PIXELS:
+            return {}
+    return {"glare_rule": True}
 
 
 def _hsv_box(

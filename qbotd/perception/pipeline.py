@@ -37,7 +37,14 @@ from qbotd.camera_model import CameraIntrinsics, CameraMount, optical_to_robot, 
 from qbotd.drivers.contracts import RgbdFrame
 from qbotd.perception import blobs
 from qbotd.perception.blobs import Candidate
-from qbotd.perception.calibration import ColorCalibration, field_share, load_calibration
+from qbotd.perception.calibration import (
+    GLARE_MIN_PIXELS,
+    ColorCalibration,
+    field_coloured,
+    field_share,
+    glare_pixels,
+    load_calibration,
+)
 from qbotd.perception.color import ColorModel
 from qbotd.perception.errors import FrameError
 from qbotd.perception.frames import check_depth, check_rgb
@@ -160,7 +167,7 @@ class VisionPipeline:
             evidence = self.color_evidence(rgb) if self.settings.evidence_blobs and threshold > 0 else None
             proposals = _color_proposals(self, rgb, ds, grow=True, evidence=evidence)
             if evidence is not None:
-                proposals = _with_evidence(evidence, threshold, proposals)
+                proposals = _with_evidence(evidence, threshold, proposals, rgb, self.calibration)
         else:
             proposals = self._proposer(self, _shrink(rgb, ds), ds)
         checked = self._check_best(rgb, proposals, depth, intr, veto or [])
@@ -277,10 +284,19 @@ class VisionPipeline:
     def _check(
         self, rgb: npt.NDArray[np.uint8], c: Candidate, depth: npt.NDArray[np.uint16] | None, intr: CameraIntrinsics
     ) -> Candidate:
-        """Shape, depth and field-context checks of one candidate.  With a field rule, a blob
-        cut by the image border that is only rejected for its box-like shape is judged as a cut
-        ball when the field surrounds it (the field vouches, as depth does in ``_corroborate``)."""
-        c = self._corroborate(_at_border(c, rgb.shape), depth, intr)
+        """Shape, depth and context checks (glare, field) of one candidate."""
+        c = self._check_field(rgb, self._corroborate(_at_border(c, rgb.shape), depth, intr))
+        if c.reason or not self._model.calibration.glare_rule or self.settings.method == "largest":
+            return c
+        glare = glare_pixels(rgb, c.u_px, c.v_px, c.radius_px)
+        if glare >= GLARE_MIN_PIXELS:
+            return replace(c, reason=f"next to glare: {glare} clipped-white pixels around it (calibration balls: none)")
+        return c
+
+    def _check_field(self, rgb: npt.NDArray[np.uint8], c: Candidate) -> Candidate:
+        """The field rule (if learned) on a corroborated candidate.  A blob cut by the image
+        border that is only rejected for its box-like shape is judged as a cut ball when the
+        field surrounds it (the field vouches, as depth does in ``_corroborate``)."""
         cal = self._model.calibration
         if cal.field_min_fraction <= 0.0 or self.settings.method == "largest":
             return c
@@ -526,15 +542,24 @@ def _color_proposals(
 
 
 def _with_evidence(
-    scores: npt.NDArray[np.uint8], threshold: float, proposals: list[Candidate]
+    scores: npt.NDArray[np.uint8],
+    threshold: float,
+    proposals: list[Candidate],
+    rgb: npt.NDArray[np.uint8],
+    cal: ColorCalibration,
 ) -> list[Candidate]:
     """``proposals`` interleaved with the peaks of the colour evidence ``scores`` of at least
     ``threshold`` octaves (``blobs.evidence_candidates``) that are roundish
-    (``blobs.EVIDENCE_MIN_ASPECT``) and lie outside every proposal's (and earlier peak's) box, so
-    both sources get checked (``_check_best`` looks at the first few only)."""
+    (``blobs.EVIDENCE_MIN_ASPECT``), not field-coloured themselves when a field rule is learned
+    (``calibration.field_coloured``: a patch of carpet, not a ball on it) and lie outside every
+    proposal's (and earlier peak's) box, so both sources get checked (``_check_best`` looks at
+    the first few only)."""
     boxes = [c.bbox for c in proposals]
     extra: list[Candidate] = []
+    field_rule = cal.field_min_fraction > 0.0
     for e, _ in blobs.evidence_candidates(blobs.evidence_contrast(scores), threshold):
+        if field_rule and field_coloured(rgb, e, cal.field_hsv_lower, cal.field_hsv_upper):
+            continue
         if e.aspect >= blobs.EVIDENCE_MIN_ASPECT and not any(
             x <= e.u_px < x + w and y <= e.v_px < y + h for x, y, w, h in boxes
         ):

@@ -1,4 +1,5 @@
-"""Context rules learned at calibration: the ball lies on the field; a ball shortened from below.
+"""Context rules learned at calibration: the ball lies on the field; it is not next to glare; a
+ball shortened from below.
 
 Scenes are drawn with OpenCV (a green field below a white wall, yellow discs, seeded noise), so
 the geometry is exact and each rule can be shown to change the outcome.
@@ -83,6 +84,65 @@ def test_no_field_rule_when_the_calibration_balls_are_not_surrounded_by_one_colo
         cv2.circle(img, (u, v), 12, BALL_RGB, -1)
         samples.append((img, (float(u), float(v), 25.0, 25.0)))
     assert learn_from_labels(samples).field_min_fraction == 0.0
+
+
+LAMP_RGB = (255, 255, 255)
+
+
+def with_lamp(img: npt.NDArray[np.uint8], u: int, v: int, r: int) -> npt.NDArray[np.uint8]:
+    """``img`` with a clipped-white disc (a lamp, drawn after the noise so it stays clipped)."""
+    import cv2
+
+    out = img.copy()
+    cv2.circle(out, (u, v), r, LAMP_RGB, -1)
+    return out
+
+
+def test_glare_rule_is_learned_and_rejects_a_ball_coloured_disc_next_to_a_lamp() -> None:
+    cal = calibration()
+    assert cal.glare_rule  # no calibration ball has clipped white around it (the wall is 225)
+    # A ball-coloured disc beside a lamp (its flare), bigger than the ball elsewhere on the field.
+    img = with_lamp(scene([(200, 330, 16), (450, 350, 11)], seed=12), 200 + 40, 330, 8)
+    pipe = make_pipeline()
+    pipe.apply_calibration(cal)
+    det = pipe.process_detailed(frame(img))
+    t = det.perception.target
+    assert t.detected and abs(t.u_px - 450) < 2 and abs(t.v_px - 350) < 2
+    flare = [c for c in det.candidates if abs(c.u_px - 200) < 3]
+    assert flare and flare[0].reason.startswith("next to glare")
+    # Without the rule the bigger disc wins.
+    plain = make_pipeline()
+    plain.apply_calibration(ColorCalibration(**{**_fields(cal), "glare_rule": False}))
+    t = plain.process(frame(img)).target
+    assert t.detected and abs(t.u_px - 200) < 2
+    # A lamp far from the ball (beyond max(4 r, r + 16 px)) does not matter.
+    far = with_lamp(scene([(450, 350, 11)], seed=13), 450 + 80, 350, 8)
+    assert pipe.process(frame(far)).target.detected
+
+
+def test_no_glare_rule_when_a_calibration_ball_has_clipped_white_around_it(tmp_path: object) -> None:
+    from pathlib import Path
+
+    from qbotd.perception.calibration import load_calibration, save_calibration
+
+    balls = [(200, 300, 14), (420, 330, 12), (320, 260, 10), (120, 400, 16), (520, 280, 11)]
+    samples = []
+    for i, (u, v, r) in enumerate(balls):
+        img = scene([(u, v, r)], seed=40 + i)
+        if i == 2:  # one ball beside a lamp is enough: glare and the ball meet in this venue
+            img = with_lamp(img, u + 2 * r + 6, v, 5)
+        samples.append((img, (float(u), float(v), 2.0 * r + 1, 2.0 * r + 1)))
+    assert not learn_from_labels(samples).glare_rule
+    # Two clean balls are too few to learn it from.
+    clean = [
+        (scene([(u, v, r)], seed=50 + i), (float(u), float(v), 2.0 * r + 1, 2.0 * r + 1))
+        for i, (u, v, r) in enumerate(balls[:2])
+    ]
+    assert not learn_from_labels(clean).glare_rule
+    # The rule survives the calibration file.
+    path = Path(str(tmp_path)) / "cal.toml"
+    save_calibration(calibration(), path)
+    assert load_calibration(path).glare_rule
 
 
 def test_centre_of_a_ball_shaded_from_below_moves_towards_the_true_centre() -> None:

@@ -13,6 +13,7 @@ import numpy.typing as npt
 from qbotd.perception import blobs
 from qbotd.perception.calibration import learn_from_labels, load_calibration, save_calibration
 from tests.perception.helpers import frame, make_pipeline
+from tests.perception.test_context import BALL_RGB as BALL_RGB_NOISELESS
 from tests.perception.test_context import calibration, scene
 
 SMALL_BALL = (330, 380, 3)
@@ -93,6 +94,32 @@ def test_evidence_candidates_are_round_blobs_at_the_peak() -> None:
     assert c.aspect >= blobs.EVIDENCE_MIN_ASPECT and c.component is not None
     assert c.component.shape == (c.bbox[3], c.bbox[2])
     assert make_pipeline().color_evidence(blurred_small_ball()) is None  # box models: no evidence
+
+
+def test_field_coloured_evidence_blobs_are_field_not_a_ball_on_it() -> None:
+    """With a field rule an evidence blob whose own pixels are mostly field colour is dropped
+    (and does not raise the learned threshold); the blurred small ball's blob is not."""
+    from qbotd.perception.blobs import Candidate
+    from qbotd.perception.calibration import field_coloured
+
+    cal = calibration()
+    assert cal.field_min_fraction > 0.0
+    lo, hi = cal.field_hsv_lower, cal.field_hsv_upper
+    img = blurred_small_ball()
+    pipe = make_pipeline()
+    pipe.apply_calibration(cal)
+    scores = pipe.color_evidence(img)
+    assert scores is not None
+    ball, _ = blobs.evidence_candidates(blobs.evidence_contrast(scores), cal.evidence_min_contrast)[0]
+    assert not field_coloured(img, ball, lo, hi)
+    # The same blob shape on plain field, and one that is half ball, half field.
+    comp = np.full((7, 7), 255, np.uint8)
+    on_field = Candidate(100.5, 400.5, 49.0, (97, 397, 7, 7), component=comp)
+    assert field_coloured(img, on_field, lo, hi)
+    half = img.copy()
+    half[397:404, 97:101] = BALL_RGB_NOISELESS
+    assert not field_coloured(half, on_field, lo, hi)  # 4 of 7 columns are ball colour
+    assert not field_coloured(img, Candidate(100.5, 400.5, 49.0, (97, 397, 7, 7)), lo, hi)  # no pixels: no verdict
 
 
 def test_the_threshold_survives_the_calibration_file(tmp_path: object) -> None:

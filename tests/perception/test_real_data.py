@@ -51,14 +51,46 @@ def test_robocup_dark_subset_meets_targets(robocup_result: dict[str, object]) ->
 def test_robocup_bright_subset_and_overall(robocup_result: dict[str, object]) -> None:
     bright = robocup_result["subsets"]["20190606/r2"]  # type: ignore[index]
     assert bright["images"] == 43 and bright["with_target"] == 37
-    assert bright["detection_rate"] >= 0.68  # reached 0.757 (28 of 37; 0.730 without evidence blobs)
+    assert bright["detection_rate"] >= 0.78  # reached 0.811 (30 of 37; 0.757 before field-coloured peaks were dropped)
     assert bright["false_detection_rate"] <= 0.03  # reached 0 of 43
-    assert bright["centroid_error_px_median"] <= 2.0  # reached 1.68 px
-    # Over both: the issue's false-detection and centroid targets are met and asserted as such;
-    # detection reached 0.888 (95 of 107), short of the 0.90 target (docs/vision.md says why).
-    assert robocup_result["detection_rate"] >= 0.85  # type: ignore[operator]  # reached 0.888
+    assert bright["centroid_error_px_median"] <= 2.0  # reached 1.71 px
+    # Over both: the issue's three targets are met and asserted as such (detection reached
+    # 0.907, 97 of 107; on random calibration splits the median is lower, see docs/vision.md).
+    assert robocup_result["detection_rate"] >= 0.90  # type: ignore[operator]  # reached 0.907
     assert robocup_result["false_detection_rate"] <= 0.05  # type: ignore[operator]
     assert robocup_result["centroid_error_px_median"] <= 3.0  # type: ignore[operator]
+
+
+@pytest.mark.slow
+def test_glare_rule_turns_false_detections_beside_the_lamps_into_hits() -> None:
+    """Bright venue, random split seed 9: no calibration ball has clipped white around it, so the
+    glare rule is learned; in two cam3 frames the detection beside the hall's glare was false
+    without it, and with it the ball wins."""
+    import msgspec
+
+    from qbotd.perception.calibration import learn_from_labels
+    from qbotd.perception.evaluation import image_intrinsics, in_box
+
+    labels = read_labels(ROBOCUP / "ball_boxes_pixels.csv")
+    calib, rest = sample_calibration(labels, 5, 9)
+    cal = learn_from_labels([(read_rgb(ROBOCUP / lab.image), lab.box) for lab in calib["20190606/r2"]])
+    assert cal.glare_rule
+    pipes = {}
+    for rule in (False, True):
+        pipes[rule] = VisionPipeline(VisionSettings(), image_intrinsics(608, 800), CameraMount())
+        pipes[rule].apply_calibration(msgspec.structs.replace(cal, glare_rule=rule))
+    for name in ("cam3_20190606_204534.jpg", "cam3_20190606_204536.jpg"):
+        lab = next(lab for lab in rest if lab.image.endswith(name))
+        assert lab.box is not None
+        rgb = read_rgb(ROBOCUP / lab.image)
+        found = {}
+        for rule, pipe in pipes.items():
+            det = pipe.process_detailed(RgbdFrame(rgb, np.zeros((0, 0), np.uint16), 0.0, 0, pipe.intrinsics))
+            found[rule] = det
+        without, with_rule = found[False].perception.target, found[True].perception.target
+        assert without.detected and not in_box(without.u_px, without.v_px, lab.box)
+        assert with_rule.detected and in_box(with_rule.u_px, with_rule.v_px, lab.box)
+        assert any(c.reason.startswith("next to glare") for c in found[True].candidates)
 
 
 @pytest.mark.slow
