@@ -105,7 +105,10 @@ def test_rotation_keeps_every_file_under_the_cap(make_recording: MakeRecording) 
     cap = 1024 * 1024
     path, stats, rec = make_recording(robots=1, duration_s=4.0, image_hz=5.0, frame_hz=5.0, image_format="png", max_bytes=cap)
     parts = rec.paths()
-    assert len(parts) >= 3 and parts[0] == path and parts[1].name == "run-001.mcap"
+    # Usually 3+ parts; on a loaded machine the writer falls behind, images are replaced in their
+    # latest-value slot (``dropped_images``) and fewer bytes need fewer parts — but always 2+.
+    assert len(parts) >= 2 and parts[0] == path
+    assert [p.name for p in parts[1:]] == [f"run-{k:03d}.mcap" for k in range(1, len(parts))]
     total_poses = 0
     last = -1
     for part in parts:
