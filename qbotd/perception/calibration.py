@@ -28,7 +28,11 @@ around the labelled balls is the field; if every labelled ball has enough of it 
 pipeline rejects candidates without field colour around them (the ball lies on the field).  And
 the *glare rule* (``_glare_model``): if no labelled ball has clipped white (a lamp, its flare, a
 sunlit wall) around it, the pipeline rejects candidates that have (lens flare and glare sit next
-to a light source; in this venue and light the ball does not).
+to a light source; in this venue and light the ball does not).  And the *ceiling rule*
+(``_ceiling_row``): if every wrong candidate the pipeline accepts in the calibration frames
+(each scored by a table learned without it) lies above every labelled ball, the image above
+the lowest of them is the ceiling (lamps, their flare, the stands), and candidates there are
+rejected.
 
 The calibration file is TOML (``version = 1``); a bad file raises ``ConfigError`` naming the file,
 the key and what was expected, like every other config problem.
@@ -65,6 +69,7 @@ from qbotd.perception.settings import Hue, UInt8, VisionSettings
 if TYPE_CHECKING:
     from qbotd.drivers.contracts import RgbdFrame
     from qbotd.perception.observation import TargetObservation
+    from qbotd.perception.pipeline import Detection
 
 Box = tuple[float, float, float, float]
 """A labelled target: centre u, centre v, width, height — full-resolution pixels."""
@@ -104,6 +109,10 @@ class ColorCalibration(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
     glare_rule: bool = False
     """No calibration ball had clipped white around it (``glare_pixels``): a candidate with at
     least ``GLARE_MIN_PIXELS`` of it there is rejected (lens flare, glare next to a lamp)."""
+    ceiling_row_fraction: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 0.0
+    """Candidates whose centre lies above this row (a fraction of the image height, from the
+    top) are rejected: the calibration frames' wrong candidates all lay above it and every
+    labelled ball below (``_ceiling_row``); 0 = no ceiling rule."""
     evidence_min_contrast: Annotated[float, msgspec.Meta(ge=0.0, le=16.0)] = 0.0
     """Octaves of centre-surround colour evidence a peak needs to become a candidate of the
     full-resolution fallback (``blobs.evidence_candidates``, with ``[vision] evidence_blobs``):
@@ -261,19 +270,26 @@ def _calibration(
     )
 
 
-def _fold_score(cal: ColorCalibration, frame: _FrameCounts, settings: VisionSettings) -> tuple[int, float]:
-    """(hit − 2·false, margin) of the pipeline with ``cal`` on one held-out labelled frame; the
-    margin is the confidence of the best candidate in the box minus that of the best one outside."""
+def _held_out(cal: ColorCalibration, frame: _FrameCounts, settings: VisionSettings) -> Detection:
+    """The pipeline (``settings``, no depth) with ``cal`` on one held-out labelled frame."""
     from qbotd.camera_model import CameraMount
     from qbotd.drivers.contracts import RgbdFrame
-    from qbotd.perception.evaluation import image_intrinsics, in_box
+    from qbotd.perception.evaluation import image_intrinsics
     from qbotd.perception.pipeline import VisionPipeline
 
     h, w = frame.rgb.shape[:2]
     intr = image_intrinsics(w, h)
     pipe = VisionPipeline(settings, intr, CameraMount())
     pipe.apply_calibration(cal)
-    det = pipe.process_detailed(RgbdFrame(frame.rgb, np.zeros((0, 0), np.uint16), 0.0, 0, intr))
+    return pipe.process_detailed(RgbdFrame(frame.rgb, np.zeros((0, 0), np.uint16), 0.0, 0, intr))
+
+
+def _fold_score(cal: ColorCalibration, frame: _FrameCounts, settings: VisionSettings) -> tuple[int, float]:
+    """(hit − 2·false, margin) of the pipeline with ``cal`` on one held-out labelled frame; the
+    margin is the confidence of the best candidate in the box minus that of the best one outside."""
+    from qbotd.perception.evaluation import in_box
+
+    det = _held_out(cal, frame, settings)
     t = det.perception.target
     inside = [c.confidence for c in det.candidates if not c.reason and frame.box and in_box(c.u_px, c.v_px, frame.box)]
     outside = [c.confidence for c in det.candidates if not c.reason and not (frame.box and in_box(c.u_px, c.v_px, frame.box))]
@@ -348,6 +364,15 @@ def learn_from_labels(
     if sum(f.box is not None for f in frames) >= 3:
         threshold = _evidence_threshold(counts[choice[0]], target, background, choice[0], field)
         cal = msgspec.structs.replace(cal, evidence_min_contrast=threshold)
+        held_out = [
+            (f, msgspec.structs.replace(
+                _calibration(_scores(target - f.target, background - f.background, choice[0]), choice, base, "held out", 0, field),
+                evidence_min_contrast=threshold,
+            ))
+            for f in counts[choice[0]]
+            if (target - f.target).sum() > 0
+        ]
+        cal = msgspec.structs.replace(cal, ceiling_row_fraction=_ceiling_row(held_out, settings))
     hsv = [f.hsv for f in frames if f.hsv is not None]
     lower, upper = _hsv_box(np.vstack(hsv), scores, cal.lut_threshold, choice[0])
     return msgspec.structs.replace(cal, hsv_lower=lower, hsv_upper=upper)
@@ -527,6 +552,36 @@ def glare_pixels(rgb: npt.NDArray[np.uint8], u_px: float, v_px: float, radius_px
     d2 = (uu - u_px) ** 2 + (vv - v_px) ** 2
     ring = (d2 >= (GLARE_INNER * radius_px) ** 2) & (d2 <= outer * outer)
     return int(np.count_nonzero(clipped & ring))
+
+
+def _ceiling_row(held_out: list[tuple[_FrameCounts, ColorCalibration]], settings: VisionSettings) -> float:
+    """``ColorCalibration.ceiling_row_fraction``: the pipeline runs on each labelled frame with
+    its ``held_out`` calibration (the chosen thresholds, a table learned from the other frames:
+    as an unseen frame will be); the candidates it accepts away from the ball (outside twice the
+    box; in a frame without a ball, all of them) are wrong ones.
+    If there are any and all of them end (centre row + radius) above the top of every labelled
+    ball, the lowest of their bottoms, as a fraction of the image height, is the ceiling; else
+    0 (no rule).  Dark RoboCup venue: the calibration frames' wrong candidates are ceiling lamps
+    and lens flare in the top fifth of the image, the balls on the field below."""
+    from qbotd.perception.evaluation import in_box
+
+    bottoms: list[float] = []
+    tops: list[float] = []
+    for f, cal in held_out:
+        near: Box = (0.0, 0.0, 0.0, 0.0)  # a frame without a ball: every accepted candidate is wrong
+        if f.box is not None:
+            cx, cy, bw, bh = f.box
+            tops.append((cy - max(bw, bh) / 2.0) / f.rgb.shape[0])
+            near = (cx, cy, 2.0 * bw, 2.0 * bh)
+        det = _held_out(cal, f, settings)
+        bottoms.extend(
+            (c.v_px + c.radius_px) / f.rgb.shape[0]
+            for c in det.candidates
+            if not c.reason and not (f.box is not None and in_box(c.u_px, c.v_px, near))
+        )
+    if not bottoms or not tops or max(bottoms) >= min(tops):
+        return 0.0
+    return round(float(max(bottoms)), 4)
 
 
 GLARE_MIN_BALLS = 3

@@ -284,9 +284,16 @@ class VisionPipeline:
     def _check(
         self, rgb: npt.NDArray[np.uint8], c: Candidate, depth: npt.NDArray[np.uint16] | None, intr: CameraIntrinsics
     ) -> Candidate:
-        """Shape, depth and context checks (glare, field) of one candidate."""
+        """Shape, depth and context checks (field, ceiling, glare) of one candidate."""
         c = self._check_field(rgb, self._corroborate(_at_border(c, rgb.shape), depth, intr))
-        if c.reason or not self._model.calibration.glare_rule or self.settings.method == "largest":
+        cal = self._model.calibration
+        if c.reason or self.settings.method == "largest":
+            return c
+        ceiling = cal.ceiling_row_fraction * rgb.shape[0]
+        if c.v_px < ceiling:
+            return replace(c, reason=f"above the field: row {c.v_px:.0f} is above row {ceiling:.0f}, where the "
+                           "calibration frames' wrong candidates end (their balls all lie below)")
+        if not cal.glare_rule:
             return c
         glare = glare_pixels(rgb, c.u_px, c.v_px, c.radius_px)
         if glare >= GLARE_MIN_PIXELS:

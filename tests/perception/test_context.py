@@ -1,5 +1,5 @@
-"""Context rules learned at calibration: the ball lies on the field; it is not next to glare; a
-ball shortened from below.
+"""Context rules learned at calibration: the ball lies on the field; it is not next to glare; it
+is below the ceiling; a ball shortened from below.
 
 Scenes are drawn with OpenCV (a green field below a white wall, yellow discs, seeded noise), so
 the geometry is exact and each rule can be shown to change the outcome.
@@ -143,6 +143,60 @@ def test_no_glare_rule_when_a_calibration_ball_has_clipped_white_around_it(tmp_p
     path = Path(str(tmp_path)) / "cal.toml"
     save_calibration(calibration(), path)
     assert load_calibration(path).glare_rule
+
+
+def shadowed_scene(ball: tuple[int, int, int], seed: int, haze: tuple[int, int, int] | None = None) -> npt.NDArray[np.uint8]:
+    """A ball in a black robot's shadow (so no field rule is learned), optionally with a
+    ball-coloured blob elsewhere (a lamp's haze high up, or something on the floor)."""
+    import cv2
+
+    u, v, r = ball
+    img = scene([], seed=seed)
+    cv2.circle(img, (u, v), 4 * r, (10, 10, 10), -1)
+    cv2.circle(img, (u, v), r, BALL_RGB, -1)
+    if haze is not None:
+        cv2.circle(img, haze[:2], haze[2], BALL_RGB, -1)
+    return img
+
+
+CEILING_BALLS = [(200, 300, 12), (420, 330, 12), (320, 280, 10), (150, 380, 14), (500, 350, 11)]
+
+
+def test_ceiling_rule_is_learned_from_wrong_candidates_above_every_calibration_ball(tmp_path: object) -> None:
+    from pathlib import Path
+
+    from qbotd.perception.calibration import load_calibration, save_calibration
+
+    samples = []
+    for i, ball in enumerate(CEILING_BALLS):
+        haze = (100 + 100 * i, 60, 9)  # on the wall, far above every ball
+        samples.append((shadowed_scene(ball, 60 + i, haze), (float(ball[0]), float(ball[1]), 2.0 * ball[2] + 1, 2.0 * ball[2] + 1)))
+    cal = learn_from_labels(samples, source="test")
+    assert cal.field_min_fraction == 0.0  # the field rule cannot say it: the balls sit in shadow
+    assert 60.0 / 480 < cal.ceiling_row_fraction < 268.0 / 480  # below the haze centres, above every ball
+    path = Path(str(tmp_path)) / "cal.toml"
+    save_calibration(cal, path)
+    assert load_calibration(path).ceiling_row_fraction == cal.ceiling_row_fraction
+    pipe = make_pipeline()
+    pipe.apply_calibration(cal)
+    high = pipe.process_detailed(frame(shadowed_scene((300, 320, 12), 70, (450, 50, 14))))
+    t = high.perception.target
+    assert t.detected and abs(t.u_px - 300) < 2  # the bigger haze blob would win on size
+    assert any(c.reason.startswith("above the field") and abs(c.u_px - 450) < 3 for c in high.candidates)
+    plain = make_pipeline()
+    plain.apply_calibration(ColorCalibration(**{**_fields(cal), "ceiling_row_fraction": 0.0}))
+    t = plain.process(frame(shadowed_scene((300, 320, 12), 70, (450, 50, 14)))).target
+    assert t.detected and abs(t.u_px - 450) < 2
+
+
+def test_no_ceiling_rule_when_a_wrong_candidate_lies_as_low_as_a_ball() -> None:
+    samples = []
+    for i, ball in enumerate(CEILING_BALLS):
+        haze = (100 + 100 * i, 60 if i else 420, 9)  # one of them on the floor, below the balls
+        samples.append((shadowed_scene(ball, 80 + i, haze), (float(ball[0]), float(ball[1]), 2.0 * ball[2] + 1, 2.0 * ball[2] + 1)))
+    assert learn_from_labels(samples, source="test").ceiling_row_fraction == 0.0
+    # Nor without any wrong candidate (the drawn field scenes: the field rule rejects the rest).
+    assert calibration().ceiling_row_fraction == 0.0
 
 
 def test_centre_of_a_ball_shaded_from_below_moves_towards_the_true_centre() -> None:

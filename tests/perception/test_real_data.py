@@ -42,9 +42,9 @@ def test_calibration_protocol_is_first_five_with_a_ball() -> None:
 def test_robocup_dark_subset_meets_targets(robocup_result: dict[str, object]) -> None:
     dark = robocup_result["subsets"]["20230709/r5"]  # type: ignore[index]
     assert dark["images"] == 70
-    assert dark["detection_rate"] >= 0.93  # reached 0.957 (67 of 70)
-    assert dark["false_detection_rate"] <= 0.05  # the issue's target; reached 0.043 (3 of 70)
-    assert dark["centroid_error_px_median"] <= 2.8  # reached 2.42 px
+    assert dark["detection_rate"] >= 0.97  # reached 1.0 (70 of 70; 67 before the ceiling rule)
+    assert dark["false_detection_rate"] <= 0.02  # reached 0 (3 of 70 before the ceiling rule)
+    assert dark["centroid_error_px_median"] <= 2.8  # reached 2.38 px
 
 
 @pytest.mark.slow
@@ -54,10 +54,10 @@ def test_robocup_bright_subset_and_overall(robocup_result: dict[str, object]) ->
     assert bright["detection_rate"] >= 0.78  # reached 0.811 (30 of 37; 0.757 before field-coloured peaks were dropped)
     assert bright["false_detection_rate"] <= 0.03  # reached 0 of 43
     assert bright["centroid_error_px_median"] <= 2.0  # reached 1.71 px
-    # Over both: the issue's three targets are met and asserted as such (detection reached
-    # 0.907, 97 of 107; on random calibration splits the median is lower, see docs/vision.md).
-    assert robocup_result["detection_rate"] >= 0.90  # type: ignore[operator]  # reached 0.907
-    assert robocup_result["false_detection_rate"] <= 0.05  # type: ignore[operator]
+    # Over both: the issue's three targets are met (detection reached 0.935, 100 of 107, false
+    # 0; on random calibration splits the median is lower, see docs/vision.md).
+    assert robocup_result["detection_rate"] >= 0.92  # type: ignore[operator]  # reached 0.935
+    assert robocup_result["false_detection_rate"] <= 0.02  # type: ignore[operator]  # reached 0
     assert robocup_result["centroid_error_px_median"] <= 3.0  # type: ignore[operator]
 
 
@@ -91,6 +91,34 @@ def test_glare_rule_turns_false_detections_beside_the_lamps_into_hits() -> None:
         assert without.detected and not in_box(without.u_px, without.v_px, lab.box)
         assert with_rule.detected and in_box(with_rule.u_px, with_rule.v_px, lab.box)
         assert any(c.reason.startswith("next to glare") for c in found[True].candidates)
+
+
+@pytest.mark.slow
+def test_ceiling_rule_rejects_the_lens_flare_above_the_dark_venues_field() -> None:
+    """Dark venue, headline split: the wrong candidates the calibration frames show are all above
+    their balls (ceiling lamps), so the ceiling rule is learned; the haze beside a lamp that won
+    in cam0_20230709_105326 is rejected by it and the ball wins."""
+    import msgspec
+
+    from qbotd.perception.calibration import learn_from_labels
+    from qbotd.perception.evaluation import image_intrinsics, in_box
+
+    labels = read_labels(ROBOCUP / "ball_boxes_pixels.csv")
+    calib, rest = split_calibration(labels, 5)
+    cal = learn_from_labels([(read_rgb(ROBOCUP / lab.image), lab.box) for lab in calib["20230709/r5"]])
+    assert 0.1 < cal.ceiling_row_fraction < 0.25  # the top fifth of the 800 px image
+    lab = next(lab for lab in rest if lab.image.endswith("cam0_20230709_105326.jpg"))
+    assert lab.box is not None
+    rgb = read_rgb(ROBOCUP / lab.image)
+    found = {}
+    for fraction in (0.0, cal.ceiling_row_fraction):
+        pipe = VisionPipeline(VisionSettings(), image_intrinsics(608, 800), CameraMount())
+        pipe.apply_calibration(msgspec.structs.replace(cal, ceiling_row_fraction=fraction))
+        found[fraction] = pipe.process_detailed(RgbdFrame(rgb, np.zeros((0, 0), np.uint16), 0.0, 0, pipe.intrinsics))
+    without, with_rule = found[0.0].perception.target, found[cal.ceiling_row_fraction].perception.target
+    assert without.detected and without.v_px < 100 and not in_box(without.u_px, without.v_px, lab.box)
+    assert with_rule.detected and in_box(with_rule.u_px, with_rule.v_px, lab.box)
+    assert any(c.reason.startswith("above the field") for c in found[cal.ceiling_row_fraction].candidates)
 
 
 @pytest.mark.slow
