@@ -28,7 +28,7 @@ class EncircleParams:
     radius_m: float = 1.0
     angular_speed_radps: float = 0.0
     radial_gain: float = 1.0
-    spacing_gain: float = 0.8
+    spacing_gain: float = 2.5
     max_speed_mps: float = 0.45
 
 

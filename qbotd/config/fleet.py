@@ -76,7 +76,7 @@ class EncircleSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=T
     radius_m: Annotated[float, msgspec.Meta(gt=0.2, le=10.0)] = 1.0
     angular_speed_radps: Annotated[float, msgspec.Meta(ge=-1.0, le=1.0)] = 0.0
     radial_gain: Positive = 1.0
-    spacing_gain: Positive = 0.8
+    spacing_gain: Positive = 2.5
     safety_distance_m: Annotated[float, msgspec.Meta(gt=0.0, le=5.0)] = 0.45
     target_clearance_m: Annotated[float, msgspec.Meta(gt=0.0, le=5.0)] = 0.45
 

@@ -267,7 +267,7 @@ def test_turn_rate_of_the_ring_is_fed_forward() -> None:
 def test_moving_ball_encirclement_accuracy(seed: int) -> None:
     """3 robots, r_d = 1 m, ball circling at 0.3 m/s, vision noise: pinned at what the controller
     and estimator reach (fast engine, 32 s, settled after 20 s; seeds 0–2 give radius RMS
-    0.030–0.033 m, spacing ≤ 4.8°, estimate ≤ 0.020 m) with a margin; with reverse switches all
+    0.032–0.033 m, spacing ≤ 3.4°, estimate ≤ 0.023 m) with a margin; with reverse switches all
     run long, the ring was 0.12–0.14 m / 10–26°."""
     from qbotd.sim.fleet import FleetSim, SimOptions
 
