@@ -65,7 +65,10 @@ def demo_command(args: argparse.Namespace) -> int:
         say(f"demo: world + {len(robots)} daemons on loopback, logs in {out}/")
         fp.start_world()
         fp.wait_world(20.0)
-        (out / "recordings").mkdir(exist_ok=True)
+        if not args.no_record:
+            replaced = _clear_recordings(out / "recordings", robots)
+            if replaced:
+                say(f"demo: replacing {replaced} recording file(s) of an earlier demo in {out / 'recordings'}/")
         for rid in robots:
             fp.start_robot(rid, () if args.no_record else ("--record", str(out / "recordings" / f"{rid}.mcap")))
         t_last = -math.inf
@@ -124,6 +127,20 @@ def _summary(rows: list[tuple[float, float, float, float]], settle: float, final
         "exit_codes": codes,
         "interrupted": interrupted,
     }
+
+
+def _clear_recordings(folder: Path, robots: Sequence[str]) -> int:
+    """Remove what an earlier demo recorded into ``folder`` for these robots (``qbot1.mcap`` and
+    its rotated parts ``qbot1-001.mcap`` …): the recorder refuses to overwrite a recording, so a
+    second ``make demo`` would otherwise stop at once.  Other files are left alone."""
+    folder.mkdir(parents=True, exist_ok=True)
+    removed = 0
+    for rid in robots:
+        for path in [folder / f"{rid}.mcap", *folder.glob(f"{rid}-[0-9][0-9][0-9].mcap")]:
+            if path.is_file():
+                path.unlink()
+                removed += 1
+    return removed
 
 
 def _write_truth(out: Path, rows: list[tuple[float, float, float, float]]) -> None:

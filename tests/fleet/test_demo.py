@@ -55,3 +55,24 @@ def test_demo_stops_everything_on_sigterm(tmp_path: Path) -> None:
     paths = cv2.imread(str(out_dir / "paths.png"))
     assert paths is not None and paths.shape[0] > 300
     assert len({tuple(px) for px in paths.reshape(-1, 3)[::97]}) > 20  # lines in several colours, not blank
+
+
+def test_a_second_demo_replaces_the_first_ones_recordings(tmp_path: Path) -> None:
+    """``make demo`` twice: the recorder refuses to overwrite a recording, so the demo clears
+    the recordings it made before (the robots' own files only) instead of stopping at once."""
+    out_dir = tmp_path / "demo"
+    recordings = out_dir / "recordings"
+    recordings.mkdir(parents=True)
+    (recordings / "qbot1.mcap").write_bytes(b"an earlier demo")
+    (recordings / "qbot2-001.mcap").write_bytes(b"an earlier demo, second part")
+    (recordings / "notes.txt").write_text("not the demo's")
+    proc = subprocess.run(
+        [sys.executable, "-m", "qbotd", "demo", "--out", str(out_dir), "--duration", "4", "--settle", "1"],
+        capture_output=True, text=True, timeout=240,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "replacing 2 recording file(s)" in proc.stderr
+    for rid in ("qbot1", "qbot2", "qbot3"):
+        assert (recordings / f"{rid}.mcap").read_bytes()[:5] == b"\x89MCAP"
+    assert not (recordings / "qbot2-001.mcap").exists()
+    assert (recordings / "notes.txt").read_text() == "not the demo's"
