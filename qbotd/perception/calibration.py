@@ -40,6 +40,7 @@ the key and what was expected, like every other config problem.
 
 from __future__ import annotations
 
+import base64
 import datetime as _dt
 import math
 import zlib
@@ -119,6 +120,11 @@ class ColorCalibration(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
     the strongest peak away from the ball in the calibration frames that the field rule (when
     learned) would keep, each frame scored by a table learned without it; 0 = not learned (no
     evidence candidates)."""
+    target_counts: str = ""
+    background_counts: str = ""
+    """The learned table's colour histograms (base64 of zlib-compressed float32 pixel counts,
+    (2**lut_bits)**3 each, index (r, g, b)): what self-training (``[vision] self_training``)
+    mixes recent confirmed detections into; "" = not stored (no self-training)."""
     source: str = "settings"
     target_pixels: Annotated[int, msgspec.Meta(ge=0)] = 0
     created: str = ""
@@ -144,7 +150,31 @@ def _check_lut(cal: ColorCalibration, source: str) -> ColorCalibration:
                 f"{source}: lut: expected base64 zlib data of {(1 << cal.lut_bits) ** 3} scores "
                 f"(written by qbotd vision calibrate): {exc}"
             ) from None
+        for key in ("target_counts", "background_counts"):
+            try:
+                if getattr(cal, key):
+                    decode_counts(getattr(cal, key), cal.lut_bits)
+            except (ValueError, zlib.error, UnicodeEncodeError) as exc:
+                raise ConfigError(
+                    f"{source}: {key}: expected base64 zlib data of {(1 << cal.lut_bits) ** 3} float32 "
+                    f"counts (written by qbotd vision calibrate): {exc}"
+                ) from None
     return cal
+
+
+def encode_counts(counts: npt.NDArray[np.float64]) -> str:
+    """A colour histogram for the calibration file (float32: exact for counts below 2**24)."""
+    raw = np.ascontiguousarray(counts, np.float32).tobytes()
+    return base64.b64encode(zlib.compress(raw, 9)).decode("ascii")
+
+
+def decode_counts(text: str, bits: int) -> npt.NDArray[np.float64]:
+    """Inverse of :func:`encode_counts`: (2**bits)**3 counts, index (r, g, b) flattened."""
+    raw = zlib.decompress(base64.b64decode(text.encode("ascii"), validate=True))
+    counts = np.frombuffer(raw, dtype=np.float32)
+    if counts.size != (1 << bits) ** 3:
+        raise ValueError(f"expected {(1 << bits) ** 3} counts for lut_bits = {bits}, got {counts.size}")
+    return counts.astype(np.float64)
 
 
 def load_calibration(path: Path) -> ColorCalibration:
@@ -220,10 +250,19 @@ def _counts(rgb: npt.NDArray[np.uint8], box: Box | None, bits: int) -> _FrameCou
     )
 
 
-def _scores(
+def counts_of(
+    rgb: npt.NDArray[np.uint8], box: Box, bits: int
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """(target, background) colour histograms of one frame with a target in ``box``, sampled as
+    ``learn_from_labels`` samples its labelled frames (inner ellipse; outside twice the box)."""
+    f = _counts(rgb, box, bits)
+    return f.target, f.background
+
+
+def score_table(
     target: npt.NDArray[np.float64], background: npt.NDArray[np.float64], bits: int
 ) -> npt.NDArray[np.uint8]:
-    """The smoothed log-likelihood-ratio table (see module doc)."""
+    """The smoothed log-likelihood-ratio table (see module doc) of two colour histograms."""
     from scipy import ndimage
 
     levels = 1 << bits
@@ -349,24 +388,25 @@ def learn_from_labels(
                 rest_t, rest_b = target - f.target, background - f.background
                 if rest_t.sum() == 0:
                     continue
-                cal = _calibration(_scores(rest_t, rest_b, grid[0]), grid, base, source, 0, field)
+                cal = _calibration(score_table(rest_t, rest_b, grid[0]), grid, base, source, 0, field)
                 h, m = _fold_score(cal, f, settings)
                 hits += h
                 margin += m
             if best is None or (hits, margin) > best:
                 best, choice = (hits, margin), grid
     target, background = totals[choice[0]]
-    scores = _scores(target, background, choice[0])
+    scores = score_table(target, background, choice[0])
     # The glare rule is learned after the threshold choice and left out of its leave-one-out:
     # there it let looser thresholds win the folds (it removes their glare detections) that do
     # worse on unseen frames (random splits, seeds 0–19: median detection 0.832 instead of 0.855).
     cal = _calibration(scores, choice, base, source, int(target.sum()), {**field, **_glare_model(frames)})
+    cal = msgspec.structs.replace(cal, target_counts=encode_counts(target), background_counts=encode_counts(background))
     if sum(f.box is not None for f in frames) >= 3:
         threshold = _evidence_threshold(counts[choice[0]], target, background, choice[0], field)
         cal = msgspec.structs.replace(cal, evidence_min_contrast=threshold)
         held_out = [
             (f, msgspec.structs.replace(
-                _calibration(_scores(target - f.target, background - f.background, choice[0]), choice, base, "held out", 0, field),
+                _calibration(score_table(target - f.target, background - f.background, choice[0]), choice, base, "held out", 0, field),
                 evidence_min_contrast=threshold,
             ))
             for f in counts[choice[0]]
@@ -402,7 +442,7 @@ def _evidence_threshold(
         rest_t, rest_b = target - f.target, background - f.background
         if rest_t.sum() == 0:
             continue
-        contrast = evidence_contrast(evidence_image(f.rgb, score_table_hist(_scores(rest_t, rest_b, bits))))
+        contrast = evidence_contrast(evidence_image(f.rgb, score_table_hist(score_table(rest_t, rest_b, bits))))
         if f.box is not None:
             contrast[~_ellipse_masks(f.rgb.shape[:2], f.box)[1]] = np.iinfo(np.int16).min
         strongest = EVIDENCE_MIN_OCTAVES

@@ -50,6 +50,7 @@ from qbotd.perception.errors import FrameError
 from qbotd.perception.frames import check_depth, check_rgb
 from qbotd.perception.observation import Perception, TargetObservation
 from qbotd.perception.obstacles import ObstacleDetector
+from qbotd.perception.selftrain import SelfTraining
 from qbotd.perception.settings import VisionSettings
 
 REFINE_TOP = 3
@@ -93,6 +94,7 @@ class VisionPipeline:
         if settings.calibration_file:
             cal = load_calibration(Path(settings.calibration_file))
         self._model = ColorModel(cal)
+        self._self_training = self._new_self_training(cal)
         self._obstacles: dict[CameraIntrinsics, ObstacleDetector] = {}
         self._proposer = _make_proposer(settings)
 
@@ -101,8 +103,17 @@ class VisionPipeline:
         return self._model.calibration
 
     def apply_calibration(self, cal: ColorCalibration) -> None:
-        """Use ``cal`` from the next frame on (the daemon calls this after recalibration)."""
+        """Use ``cal`` from the next frame on (the daemon calls this after recalibration); what
+        self-training learned from earlier frames is dropped."""
         self._model = ColorModel(cal)
+        self._self_training = self._new_self_training(cal)
+
+    def _new_self_training(self, cal: ColorCalibration) -> SelfTraining | None:
+        s = self.settings
+        if not s.self_training or s.method != "scored":
+            return None
+        st = SelfTraining(cal, s.self_training_weight)
+        return st if st.active else None
 
     def process(self, frame: RgbdFrame) -> Perception:
         """Target and obstacles of one frame; ``FrameError`` if the frame itself is unusable."""
@@ -131,6 +142,11 @@ class VisionPipeline:
             best_rejected = replace(best, reason=f"low confidence {best.confidence:.2f} < {s.min_confidence:.2f}")
             checked = [best_rejected if c is best else c for c in checked]
             best = None
+        if self._self_training is not None and best is not None and ds > 1:
+            # A confirmed coarse detection: fold it into the colour model (from the next frame on).
+            adapted = self._self_training.fold(rgb, best, frame.stamp_s)
+            if adapted is not None:
+                self._model = ColorModel(adapted)
         exclude = best.bbox if best is not None else None
         obstacles = self._obstacle_detector(intr).detect(depth, frame.stamp_s, exclude)
         elapsed_ms = (time.perf_counter() - started) * 1000.0

@@ -37,6 +37,13 @@ class VisionSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw
     """In the full-resolution fallback, also propose the peaks of the learned colour evidence's
     centre-surround contrast (small far balls whose pixels barely reach the colour threshold);
     needs a calibration that learned ``evidence_min_contrast``."""
+    self_training: bool = True
+    """Mix recent confirmed detections (and their frames' background) into a learned colour
+    model, causally and with a bounded weight (``perception.selftrain``); needs a calibration
+    that stored its colour histograms (``qbotd vision calibrate`` and the recalibration mode
+    write them)."""
+    self_training_weight: Annotated[float, msgspec.Meta(gt=0.0, le=1.0)] = 0.15
+    """The online histograms' largest share of the mixture."""
     min_confidence: Fraction = 0.15
     """Below this the best candidate is reported as rejected, not detected."""
     size_tolerance: Annotated[float, msgspec.Meta(gt=0.0, le=1.0)] = 0.5
