@@ -32,6 +32,10 @@ class PerceptionPipeline(Protocol):
 
     def apply_calibration(self, cal: Any) -> None: ...
 
+    def maintain(self) -> bool:
+        """Deferred per-frame work (e.g. a self-training fold), run after the perception is out."""
+        ...
+
 
 @dataclass(slots=True)
 class Processed:
@@ -122,6 +126,7 @@ class VisionWorker:
             processed = Processed(perception, captured.arrival_s, done, restamp(perception, captured.arrival_s))
             self.perceptions.put(processed)
             self._on_perception(processed, captured.frame)
+            await self.call(pipeline.maintain)
             if self._after_frame is not None:
                 await self._after_frame(captured.frame, processed)
 

@@ -95,6 +95,7 @@ class VisionPipeline:
             cal = load_calibration(Path(settings.calibration_file))
         self._model = ColorModel(cal)
         self._self_training = self._new_self_training(cal)
+        self._pending_fold: tuple[npt.NDArray[np.uint8], Candidate, float] | None = None
         self._obstacles: dict[CameraIntrinsics, ObstacleDetector] = {}
         self._proposer = _make_proposer(settings)
 
@@ -107,6 +108,21 @@ class VisionPipeline:
         self-training learned from earlier frames is dropped."""
         self._model = ColorModel(cal)
         self._self_training = self._new_self_training(cal)
+        self._pending_fold = None
+
+    def maintain(self) -> bool:
+        """Do the work the last frame left for later: a self-training fold (rebuilding the
+        colour table costs ~5 ms, once a second at most).  The daemon's vision task calls this
+        after it has published that frame's perception, so the fold adds no frame latency;
+        if nobody does, the next :meth:`process` does it first.  True if the model changed."""
+        pending, self._pending_fold = self._pending_fold, None
+        if pending is None or self._self_training is None:
+            return False
+        adapted = self._self_training.fold(*pending)
+        if adapted is None:
+            return False
+        self._model = ColorModel(adapted)
+        return True
 
     def _new_self_training(self, cal: ColorCalibration) -> SelfTraining | None:
         s = self.settings
@@ -120,6 +136,7 @@ class VisionPipeline:
         return self.process_detailed(frame).perception
 
     def process_detailed(self, frame: RgbdFrame) -> Detection:
+        self.maintain()
         started = time.perf_counter()
         rgb = check_rgb(frame.rgb)
         depth = check_depth(frame.depth_mm, rgb.shape)
@@ -142,11 +159,10 @@ class VisionPipeline:
             best_rejected = replace(best, reason=f"low confidence {best.confidence:.2f} < {s.min_confidence:.2f}")
             checked = [best_rejected if c is best else c for c in checked]
             best = None
-        if self._self_training is not None and best is not None and ds > 1:
-            # A confirmed coarse detection: fold it into the colour model (from the next frame on).
-            adapted = self._self_training.fold(rgb, best, frame.stamp_s)
-            if adapted is not None:
-                self._model = ColorModel(adapted)
+        if self._self_training is not None and best is not None and ds > 1 and self._self_training.wants(best, frame.stamp_s):
+            # A confirmed coarse detection: folded into the colour model by maintain(), before the
+            # next frame (a copy: a driver may reuse its frame buffers).
+            self._pending_fold = (rgb.copy(), best, frame.stamp_s)
         exclude = best.bbox if best is not None else None
         obstacles = self._obstacle_detector(intr).detect(depth, frame.stamp_s, exclude)
         elapsed_ms = (time.perf_counter() - started) * 1000.0

@@ -66,6 +66,16 @@ class SelfTraining:
         """Whether the calibration can be self-trained (a learned table with its histograms)."""
         return self._target is not None
 
+    def wants(self, best: Candidate, stamp_s: float) -> bool:
+        """Whether :meth:`fold` would take this detection (cheap: the gates of the module doc)."""
+        return (
+            self._target is not None
+            and best.confidence >= FOLD_MIN_CONFIDENCE
+            and best.radius_px >= FOLD_MIN_RADIUS_PX
+            and not best.at_border
+            and stamp_s - self._last_stamp_s >= FOLD_INTERVAL_S
+        )
+
     def fold(self, rgb: npt.NDArray[np.uint8], best: Candidate, stamp_s: float) -> ColorCalibration | None:
         """Fold a coarse-search detection ``best`` of the frame ``rgb`` in; the rebuilt
         calibration, or None if it was not folded (gates in the module doc)."""
@@ -76,9 +86,7 @@ class SelfTraining:
             or self._online_background is None
         ):
             return None
-        if best.confidence < FOLD_MIN_CONFIDENCE or best.radius_px < FOLD_MIN_RADIUS_PX or best.at_border:
-            return None
-        if stamp_s - self._last_stamp_s < FOLD_INTERVAL_S:
+        if not self.wants(best, stamp_s):
             return None
         self._last_stamp_s = stamp_s
         d = 2.0 * best.radius_px

@@ -64,6 +64,9 @@ class GeometricPipeline:
     def apply_calibration(self, cal: Any) -> None:
         return None
 
+    def maintain(self) -> bool:
+        return False
+
 
 def inproc_fleet(names: list[str], base: FleetConfig) -> FleetConfig:
     """``base``'s laws with one inproc endpoint pair per robot, plain mode (in-process only)."""

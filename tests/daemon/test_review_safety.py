@@ -90,6 +90,9 @@ class _HangingPipeline:
     def apply_calibration(self, cal: Any) -> None:
         self.inner.apply_calibration(cal)
 
+    def maintain(self) -> bool:
+        return bool(self.inner.maintain())
+
 
 async def test_hung_vision_thread_faults_and_stops_then_recovers() -> None:
     """Frames keep arriving but the pipeline holds one: after ``vision_stall_s`` the daemon faults

@@ -119,3 +119,22 @@ def test_the_pipeline_self_trains_on_confident_frames_and_forgets_on_recalibrati
     for i in range(3):
         assert small.process(frame(scene([(300, 320, 4)], seed=130 + i), seq=i)).target.detected
     assert small.calibration.lut == cal.lut
+
+
+def test_the_fold_waits_for_maintain_or_the_next_frame() -> None:
+    """The ~5 ms table rebuild is not part of the frame that triggered it: the daemon's vision
+    task calls ``maintain()`` once the perception is out; without it the next frame does it
+    first, so the model each frame sees is the same either way."""
+    cal = calibration()
+    ball = (300, 320, 14)
+    frames = [frame(dimmed(scene([ball], seed=140 + i), ball, 0.8), seq=i) for i in range(2)]
+    maintained, lazy = make_pipeline(), make_pipeline()
+    for pipe in (maintained, lazy):
+        pipe.apply_calibration(cal)
+        assert pipe.process(frames[0]).target.detected
+        assert pipe.calibration.lut == cal.lut  # folded later, not inside this frame
+    assert maintained.maintain() and not maintained.maintain()  # once
+    assert maintained.calibration.lut != cal.lut
+    lazy.process(frames[1])  # did the pending fold first
+    assert lazy.calibration.lut == maintained.calibration.lut
+    assert not make_pipeline().maintain()  # nothing pending
