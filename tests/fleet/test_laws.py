@@ -19,7 +19,13 @@ from qbotd.behaviors.barrier import (
     solve_qp_2d,
     to_unicycle,
 )
-from qbotd.behaviors.encircle import EncircleParams, encircle_velocity, ring_gaps, spacing_errors_rad
+from qbotd.behaviors.encircle import (
+    EncircleParams,
+    encircle_velocity,
+    hold_range_velocity,
+    ring_gaps,
+    spacing_errors_rad,
+)
 from qbotd.behaviors.formation import FormationParams, formation_velocity, offsets
 from qbotd.world.kinematics import body_to_wheels
 
@@ -198,6 +204,17 @@ def test_reverses_to_look_only_while_the_estimate_is_young() -> None:
 
     assert reversed_after_step(started_s=19.0)
     assert not reversed_after_step(started_s=5.0)
+
+
+def test_hold_range_is_the_radial_part_of_the_ring_law_only() -> None:
+    p = EncircleParams(radius_m=1.0, radial_gain=1.0, max_speed_mps=0.45)
+    # 1.3 m out on +x, the target moving sideways (+y) and away (+x): no tangential term at all,
+    # the radial feed-forward plus k_rho (r_d - rho).
+    ux, uy = hold_range_velocity((1.3, 0.0), (0.0, 0.0), (0.1, 0.3), p)
+    assert uy == 0.0 and ux == pytest.approx(0.1 - 0.3)
+    ux, uy = hold_range_velocity((0.0, 3.0), (0.0, 0.0), (0.0, 0.0), p)  # far: saturated, inward
+    assert ux == 0.0 and uy == pytest.approx(-0.45)
+    assert hold_range_velocity((0.0, 0.0), (0.0, 0.0), (0.2, 0.0), p) == (0.0, 0.0)  # on top: no direction
 
 
 def _configured_settings() -> FleetSettings:
