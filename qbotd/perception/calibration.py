@@ -599,9 +599,11 @@ def _ceiling_row(held_out: list[tuple[_FrameCounts, ColorCalibration]], settings
     its ``held_out`` calibration (the chosen thresholds, a table learned from the other frames:
     as an unseen frame will be); the candidates it accepts away from the ball (outside twice the
     box; in a frame without a ball, all of them) are wrong ones.
-    If there are any and all of them end (centre row + radius) above the top of every labelled
-    ball, the lowest of their bottoms, as a fraction of the image height, is the ceiling; else
-    0 (no rule).  Dark RoboCup venue: the calibration frames' wrong candidates are ceiling lamps
+    Of those that end (centre row + radius) above the top of every labelled ball, the lowest
+    bottom, as a fraction of the image height, is the ceiling; 0 (no rule) if there is none.
+    Wrong candidates lower than that (the audience at the field's edge) are ignored: until
+    2026-12-19 any of them switched the rule off (dark venue: learned in 11 of 21 splits,
+    now 17).  Dark RoboCup venue: the calibration frames' wrong candidates are ceiling lamps
     and lens flare in the top fifth of the image, the balls on the field below."""
     from qbotd.perception.evaluation import in_box
 
@@ -619,9 +621,12 @@ def _ceiling_row(held_out: list[tuple[_FrameCounts, ColorCalibration]], settings
             for c in det.candidates
             if not c.reason and not (f.box is not None and in_box(c.u_px, c.v_px, near))
         )
-    if not bottoms or not tops or max(bottoms) >= min(tops):
+    # Wrong candidates as low as a ball (people at the field's edge, a robot part) say nothing
+    # about the ceiling; those above every labelled ball do.
+    above = [b for b in bottoms if tops and b < min(tops)]
+    if not above:
         return 0.0
-    return round(float(max(bottoms)), 4)
+    return round(float(max(above)), 4)
 
 
 GLARE_MIN_BALLS = 3

@@ -189,10 +189,25 @@ def test_ceiling_rule_is_learned_from_wrong_candidates_above_every_calibration_b
     assert t.detected and abs(t.u_px - 450) < 2
 
 
-def test_no_ceiling_rule_when_a_wrong_candidate_lies_as_low_as_a_ball() -> None:
+def test_a_wrong_candidate_as_low_as_a_ball_does_not_stop_the_ceiling_learned_above_the_balls() -> None:
     samples = []
     for i, ball in enumerate(CEILING_BALLS):
         haze = (100 + 100 * i, 60 if i else 420, 9)  # one of them on the floor, below the balls
+        samples.append((shadowed_scene(ball, 80 + i, haze), (float(ball[0]), float(ball[1]), 2.0 * ball[2] + 1, 2.0 * ball[2] + 1)))
+    cal = learn_from_labels(samples, source="test")
+    # Learned from the four hazes on the wall (they end at row 69), the floor one ignored: the
+    # ceiling stays above every calibration ball (the highest one's top is row 270).
+    assert 60.0 / 480 < cal.ceiling_row_fraction < 270.0 / 480
+    pipe = make_pipeline()
+    pipe.apply_calibration(cal)
+    t = pipe.process(frame(shadowed_scene((300, 320, 12), 90, (450, 50, 14)))).target
+    assert t.detected and abs(t.u_px - 300) < 2
+
+
+def test_no_ceiling_rule_when_every_wrong_candidate_lies_as_low_as_a_ball() -> None:
+    samples = []
+    for i, ball in enumerate(CEILING_BALLS):
+        haze = (100 + 100 * i, 420, 9)  # all on the floor, below the balls' tops
         samples.append((shadowed_scene(ball, 80 + i, haze), (float(ball[0]), float(ball[1]), 2.0 * ball[2] + 1, 2.0 * ball[2] + 1)))
     assert learn_from_labels(samples, source="test").ceiling_row_fraction == 0.0
     # Nor without any wrong candidate (the drawn field scenes: the field rule rejects the rest).

@@ -13,9 +13,9 @@ import pytest
 from qbotd.drivers.contracts import RgbdFrame
 
 from qbotd.camera_model import CameraIntrinsics, CameraMount
-from qbotd.perception.evaluation import evaluate, read_labels, sample_calibration, split_calibration
+from qbotd.perception.evaluation import Label, evaluate, read_labels, sample_calibration, split_calibration
 from qbotd.perception.frames import read_depth_mm, read_rgb
-from qbotd.perception.pipeline import VisionPipeline
+from qbotd.perception.pipeline import Detection, VisionPipeline
 from qbotd.perception.settings import VisionSettings
 from tests.perception.helpers import KINECT, ROBOCUP, needs_data
 
@@ -93,21 +93,16 @@ def test_glare_rule_turns_false_detections_beside_the_lamps_into_hits() -> None:
         assert any(c.reason.startswith("next to glare") for c in found[True].candidates)
 
 
-@pytest.mark.slow
-def test_ceiling_rule_rejects_the_lens_flare_above_the_dark_venues_field() -> None:
-    """Dark venue, headline split: the wrong candidates the calibration frames show are all above
-    their balls (ceiling lamps), so the ceiling rule is learned; the haze beside a lamp that won
-    in cam0_20230709_105326 is rejected by it and the ball wins."""
+def _dark_ceiling_case(calib: dict[str, list[Label]], rest: list[Label], image: str) -> tuple[float, Label, dict[float, Detection]]:
+    """The dark venue's calibration from ``calib``, and the pipeline's detection on the evaluation
+    frame ``image`` without the ceiling rule (key 0.0) and with the learned one (its row)."""
     import msgspec
 
     from qbotd.perception.calibration import learn_from_labels
-    from qbotd.perception.evaluation import image_intrinsics, in_box
+    from qbotd.perception.evaluation import image_intrinsics
 
-    labels = read_labels(ROBOCUP / "ball_boxes_pixels.csv")
-    calib, rest = split_calibration(labels, 5)
     cal = learn_from_labels([(read_rgb(ROBOCUP / lab.image), lab.box) for lab in calib["20230709/r5"]])
-    assert 0.1 < cal.ceiling_row_fraction < 0.25  # the top fifth of the 800 px image
-    lab = next(lab for lab in rest if lab.image.endswith("cam0_20230709_105326.jpg"))
+    lab = next(lab for lab in rest if lab.image.endswith(image))
     assert lab.box is not None
     rgb = read_rgb(ROBOCUP / lab.image)
     found = {}
@@ -115,10 +110,42 @@ def test_ceiling_rule_rejects_the_lens_flare_above_the_dark_venues_field() -> No
         pipe = VisionPipeline(VisionSettings(), image_intrinsics(608, 800), CameraMount())
         pipe.apply_calibration(msgspec.structs.replace(cal, ceiling_row_fraction=fraction))
         found[fraction] = pipe.process_detailed(RgbdFrame(rgb, np.zeros((0, 0), np.uint16), 0.0, 0, pipe.intrinsics))
-    without, with_rule = found[0.0].perception.target, found[cal.ceiling_row_fraction].perception.target
+    return cal.ceiling_row_fraction, lab, found
+
+
+@pytest.mark.slow
+def test_ceiling_rule_rejects_the_lens_flare_above_the_dark_venues_field() -> None:
+    """Dark venue, headline split: the wrong candidates the calibration frames show are all above
+    their balls (ceiling lamps), so the ceiling rule is learned; the haze beside a lamp that won
+    in cam0_20230709_105326 is rejected by it and the ball wins."""
+    from qbotd.perception.evaluation import in_box
+
+    calib, rest = split_calibration(read_labels(ROBOCUP / "ball_boxes_pixels.csv"), 5)
+    ceiling, lab, found = _dark_ceiling_case(calib, rest, "cam0_20230709_105326.jpg")
+    assert lab.box is not None
+    assert 0.1 < ceiling < 0.25  # the top fifth of the 800 px image
+    without, with_rule = found[0.0].perception.target, found[ceiling].perception.target
     assert without.detected and without.v_px < 100 and not in_box(without.u_px, without.v_px, lab.box)
     assert with_rule.detected and in_box(with_rule.u_px, with_rule.v_px, lab.box)
-    assert any(c.reason.startswith("above the field") for c in found[cal.ceiling_row_fraction].candidates)
+    assert any(c.reason.startswith("above the field") for c in found[ceiling].candidates)
+
+
+@pytest.mark.slow
+def test_ceiling_is_learned_though_a_calibration_frame_has_a_wrong_candidate_as_low_as_a_ball() -> None:
+    """Dark venue, random split seed 0: one calibration frame's wrong candidates (people at the
+    field's edge, rows 358-398) lie lower than the highest calibration ball's top (row 244), which
+    kept the ceiling rule off; the lamps' candidates above every ball now set it, and the lamp
+    at row 116 that won in cam0_20230709_104538 is rejected and the ball wins."""
+    from qbotd.perception.evaluation import in_box
+
+    calib, rest = sample_calibration(read_labels(ROBOCUP / "ball_boxes_pixels.csv"), 5, 0)
+    ceiling, lab, found = _dark_ceiling_case(calib, rest, "cam0_20230709_104538.jpg")
+    assert lab.box is not None
+    tops = [b[1] - max(b[2], b[3]) / 2 for b in (c.box for c in calib["20230709/r5"]) if b is not None]
+    assert 0.1 < ceiling < min(tops) / 800  # below the lamps, above every calibration ball
+    without, with_rule = found[0.0].perception.target, found[ceiling].perception.target
+    assert without.detected and without.v_px < ceiling * 800 and not in_box(without.u_px, without.v_px, lab.box)
+    assert with_rule.detected and in_box(with_rule.u_px, with_rule.v_px, lab.box)
 
 
 @pytest.mark.slow
