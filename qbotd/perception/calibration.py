@@ -112,8 +112,8 @@ class ColorCalibration(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
     least ``GLARE_MIN_PIXELS`` of it there is rejected (lens flare, glare next to a lamp)."""
     ceiling_row_fraction: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 0.0
     """Candidates whose centre lies above this row (a fraction of the image height, from the
-    top) are rejected: the calibration frames' wrong candidates all lay above it and every
-    labelled ball below (``_ceiling_row``); 0 = no ceiling rule."""
+    top) are rejected: calibration frames' wrong candidates lay above it and every labelled
+    ball below (``_ceiling_row``); 0 = no ceiling rule."""
     evidence_min_contrast: Annotated[float, msgspec.Meta(ge=0.0, le=16.0)] = 0.0
     """Octaves of centre-surround colour evidence a peak needs to become a candidate of the
     full-resolution fallback (``blobs.evidence_candidates``, with ``[vision] evidence_blobs``):
@@ -309,8 +309,12 @@ def _calibration(
     )
 
 
-def _held_out(cal: ColorCalibration, frame: _FrameCounts, settings: VisionSettings) -> Detection:
-    """The pipeline (``settings``, no depth) with ``cal`` on one held-out labelled frame."""
+def _held_out(
+    cal: ColorCalibration, frame: _FrameCounts, settings: VisionSettings, *, fallback: bool = False
+) -> tuple[Detection, tuple[Candidate, ...]]:
+    """The pipeline (``settings``, no depth) with ``cal`` on one held-out labelled frame, and
+    with ``fallback`` the candidates of its full-resolution search run regardless
+    (``VisionPipeline.fallback_candidates``; else none)."""
     from qbotd.camera_model import CameraMount
     from qbotd.drivers.contracts import RgbdFrame
     from qbotd.perception.evaluation import image_intrinsics
@@ -320,7 +324,9 @@ def _held_out(cal: ColorCalibration, frame: _FrameCounts, settings: VisionSettin
     intr = image_intrinsics(w, h)
     pipe = VisionPipeline(settings, intr, CameraMount())
     pipe.apply_calibration(cal)
-    return pipe.process_detailed(RgbdFrame(frame.rgb, np.zeros((0, 0), np.uint16), 0.0, 0, intr))
+    rgbd = RgbdFrame(frame.rgb, np.zeros((0, 0), np.uint16), 0.0, 0, intr)
+    det = pipe.process_detailed(rgbd)
+    return det, pipe.fallback_candidates(rgbd, det) if fallback else ()
 
 
 def _fold_score(cal: ColorCalibration, frame: _FrameCounts, settings: VisionSettings) -> tuple[int, float]:
@@ -328,7 +334,7 @@ def _fold_score(cal: ColorCalibration, frame: _FrameCounts, settings: VisionSett
     margin is the confidence of the best candidate in the box minus that of the best one outside."""
     from qbotd.perception.evaluation import in_box
 
-    det = _held_out(cal, frame, settings)
+    det, _ = _held_out(cal, frame, settings)
     t = det.perception.target
     inside = [c.confidence for c in det.candidates if not c.reason and frame.box and in_box(c.u_px, c.v_px, frame.box)]
     outside = [c.confidence for c in det.candidates if not c.reason and not (frame.box and in_box(c.u_px, c.v_px, frame.box))]
@@ -597,13 +603,16 @@ def glare_pixels(rgb: npt.NDArray[np.uint8], u_px: float, v_px: float, radius_px
 def _ceiling_row(held_out: list[tuple[_FrameCounts, ColorCalibration]], settings: VisionSettings) -> float:
     """``ColorCalibration.ceiling_row_fraction``: the pipeline runs on each labelled frame with
     its ``held_out`` calibration (the chosen thresholds, a table learned from the other frames:
-    as an unseen frame will be); the candidates it accepts away from the ball (outside twice the
-    box; in a frame without a ball, all of them) are wrong ones.
+    as an unseen frame will be), and its full-resolution fallback search once more whether or
+    not the coarse search was sure (``VisionPipeline.fallback_candidates``: in an unseen frame
+    with a less clear ball that search runs, and its wrong candidates are others); the
+    candidates either accepts away from the ball (outside twice the box; in a frame without a
+    ball, all of them) are wrong ones.
     Of those that end (centre row + radius) above the top of every labelled ball, the lowest
     bottom, as a fraction of the image height, is the ceiling; 0 (no rule) if there is none.
     Wrong candidates lower than that (the audience at the field's edge) are ignored: until
-    2026-12-19 any of them switched the rule off (dark venue: learned in 11 of 21 splits,
-    now 17).  Dark RoboCup venue: the calibration frames' wrong candidates are ceiling lamps
+    2026-12-19 any of them switched the rule off (dark venue: learned in 11 of 21 splits;
+    ignoring them, 17; with the fallback's candidates too, 20).  Dark RoboCup venue: the calibration frames' wrong candidates are ceiling lamps
     and lens flare in the top fifth of the image, the balls on the field below."""
     from qbotd.perception.evaluation import in_box
 
@@ -615,10 +624,10 @@ def _ceiling_row(held_out: list[tuple[_FrameCounts, ColorCalibration]], settings
             cx, cy, bw, bh = f.box
             tops.append((cy - max(bw, bh) / 2.0) / f.rgb.shape[0])
             near = (cx, cy, 2.0 * bw, 2.0 * bh)
-        det = _held_out(cal, f, settings)
+        det, fine = _held_out(cal, f, settings, fallback=True)
         bottoms.extend(
             (c.v_px + c.radius_px) / f.rgb.shape[0]
-            for c in det.candidates
+            for c in det.candidates + fine
             if not c.reason and not (f.box is not None and in_box(c.u_px, c.v_px, near))
         )
     # Wrong candidates as low as a ball (people at the field's edge, a robot part) say nothing

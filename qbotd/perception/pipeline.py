@@ -150,8 +150,7 @@ class VisionPipeline:
         if ds > 1 and s.fine_fallback and not coarse_only and (best is None or best.confidence < s.min_confidence):
             # Nothing convincing at the coarse scale: a small or far ball may have been lost in
             # the shrink.  Search again at full resolution (costs ~4× the proposal stage).
-            veto = [c for c in checked if c.reason and not c.at_border] if self._model.can_grow else []
-            fine = self._search(rgb, depth, intr, 1, grow=True, veto=veto)
+            fine = self._fallback(rgb, depth, intr, checked)
             if fine[2] is not None and (best is None or fine[2].confidence > best.confidence):
                 proposals, checked, best = fine
                 ds = 1
@@ -170,7 +169,28 @@ class VisionPipeline:
         extras = {"candidates": float(len(proposals)), "downscale": float(ds)}
         return Detection(Perception(target, obstacles, frame.seq, extras), best, tuple(checked))
 
+    def fallback_candidates(self, frame: RgbdFrame, coarse: Detection) -> tuple[Candidate, ...]:
+        """The candidates the full-resolution fallback search checks in ``frame`` (``coarse``:
+        its ``process_detailed`` result), run whether or not the coarse search was confident —
+        what the pipeline would look at in that frame if its target were less clear.  The
+        calibration's ceiling rule learns from them (``calibration._ceiling_row``)."""
+        rgb = check_rgb(frame.rgb)
+        depth = check_depth(frame.depth_mm, rgb.shape)
+        intr = self._intrinsics_for(frame, rgb.shape)
+        return tuple(self._fallback(rgb, depth, intr, list(coarse.candidates))[1])
+
     # -- stages -------------------------------------------------------------------------------
+
+    def _fallback(
+        self,
+        rgb: npt.NDArray[np.uint8],
+        depth: npt.NDArray[np.uint16] | None,
+        intr: CameraIntrinsics,
+        coarse: list[Candidate],
+    ) -> tuple[list[Candidate], list[Candidate], Candidate | None]:
+        """The full-resolution search with hysteresis; the coarse search's rejections stand."""
+        veto = [c for c in coarse if c.reason and not c.at_border] if self._model.can_grow else []
+        return self._search(rgb, depth, intr, 1, grow=True, veto=veto)
 
     def _search(
         self,

@@ -162,16 +162,29 @@ def shadowed_scene(ball: tuple[int, int, int], seed: int, haze: tuple[int, int, 
 CEILING_BALLS = [(200, 300, 12), (420, 330, 12), (320, 280, 10), (150, 380, 14), (500, 350, 11)]
 
 
+def ceiling_samples(hazes: list[tuple[int, int, int]], seed: int) -> list[tuple[npt.NDArray[np.uint8], tuple[float, float, float, float]]]:
+    """Calibration frames: ``CEILING_BALLS`` in a robot's shadow, one haze blob each, labelled."""
+    return [
+        (shadowed_scene(ball, seed + i, haze), (float(ball[0]), float(ball[1]), 2.0 * ball[2] + 1, 2.0 * ball[2] + 1))
+        for i, (ball, haze) in enumerate(zip(CEILING_BALLS, hazes, strict=True))
+    ]
+
+
+def ball_beats_high_haze(cal: ColorCalibration, seed: int) -> bool:
+    """With ``cal``, the ball (not a bigger ball-coloured haze blob high on the wall) is found."""
+    pipe = make_pipeline()
+    pipe.apply_calibration(cal)
+    t = pipe.process(frame(shadowed_scene((300, 320, 12), seed, (450, 50, 14)))).target
+    return t.detected and abs(t.u_px - 300) < 2
+
+
 def test_ceiling_rule_is_learned_from_wrong_candidates_above_every_calibration_ball(tmp_path: object) -> None:
     from pathlib import Path
 
     from qbotd.perception.calibration import load_calibration, save_calibration
 
-    samples = []
-    for i, ball in enumerate(CEILING_BALLS):
-        haze = (100 + 100 * i, 60, 9)  # on the wall, far above every ball
-        samples.append((shadowed_scene(ball, 60 + i, haze), (float(ball[0]), float(ball[1]), 2.0 * ball[2] + 1, 2.0 * ball[2] + 1)))
-    cal = learn_from_labels(samples, source="test")
+    # On the wall, far above every ball.
+    cal = learn_from_labels(ceiling_samples([(100 + 100 * i, 60, 9) for i in range(5)], 60), source="test")
     assert cal.field_min_fraction == 0.0  # the field rule cannot say it: the balls sit in shadow
     assert 60.0 / 480 < cal.ceiling_row_fraction < 268.0 / 480  # below the haze centres, above every ball
     path = Path(str(tmp_path)) / "cal.toml"
@@ -189,27 +202,28 @@ def test_ceiling_rule_is_learned_from_wrong_candidates_above_every_calibration_b
     assert t.detected and abs(t.u_px - 450) < 2
 
 
+def test_ceiling_is_also_learned_from_wrong_candidates_only_the_full_resolution_search_finds() -> None:
+    """Every calibration ball is found at the coarse scale, so the pipeline's fallback search
+    never runs on those frames; their wrong candidate, a 3 px haze dot high on the wall, is lost
+    in the shrink and only that search finds it.  The calibration runs it regardless, so the
+    ceiling is learned from the dots (without it: none), and a bigger haze blob is rejected."""
+    cal = learn_from_labels(ceiling_samples([(100 + 100 * i, 60, 3) for i in range(5)], 60), source="test")
+    assert 60.0 / 480 < cal.ceiling_row_fraction < 268.0 / 480
+    assert ball_beats_high_haze(cal, 70)
+
+
 def test_a_wrong_candidate_as_low_as_a_ball_does_not_stop_the_ceiling_learned_above_the_balls() -> None:
-    samples = []
-    for i, ball in enumerate(CEILING_BALLS):
-        haze = (100 + 100 * i, 60 if i else 420, 9)  # one of them on the floor, below the balls
-        samples.append((shadowed_scene(ball, 80 + i, haze), (float(ball[0]), float(ball[1]), 2.0 * ball[2] + 1, 2.0 * ball[2] + 1)))
-    cal = learn_from_labels(samples, source="test")
+    # One of them on the floor, below the balls.
+    cal = learn_from_labels(ceiling_samples([(100 + 100 * i, 60 if i else 420, 9) for i in range(5)], 80), source="test")
     # Learned from the four hazes on the wall (they end at row 69), the floor one ignored: the
     # ceiling stays above every calibration ball (the highest one's top is row 270).
     assert 60.0 / 480 < cal.ceiling_row_fraction < 270.0 / 480
-    pipe = make_pipeline()
-    pipe.apply_calibration(cal)
-    t = pipe.process(frame(shadowed_scene((300, 320, 12), 90, (450, 50, 14)))).target
-    assert t.detected and abs(t.u_px - 300) < 2
+    assert ball_beats_high_haze(cal, 90)
 
 
 def test_no_ceiling_rule_when_every_wrong_candidate_lies_as_low_as_a_ball() -> None:
-    samples = []
-    for i, ball in enumerate(CEILING_BALLS):
-        haze = (100 + 100 * i, 420, 9)  # all on the floor, below the balls' tops
-        samples.append((shadowed_scene(ball, 80 + i, haze), (float(ball[0]), float(ball[1]), 2.0 * ball[2] + 1, 2.0 * ball[2] + 1)))
-    assert learn_from_labels(samples, source="test").ceiling_row_fraction == 0.0
+    # All on the floor, below the balls' tops.
+    assert learn_from_labels(ceiling_samples([(100 + 100 * i, 420, 9) for i in range(5)], 80), source="test").ceiling_row_fraction == 0.0
     # Nor without any wrong candidate (the drawn field scenes: the field rule rejects the rest).
     assert calibration().ceiling_row_fraction == 0.0
 

@@ -149,6 +149,27 @@ def test_ceiling_is_learned_though_a_calibration_frame_has_a_wrong_candidate_as_
 
 
 @pytest.mark.slow
+def test_ceiling_is_learned_from_the_fallback_searchs_wrong_candidates(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Dark venue, random split seed 2: the coarse search accepts nothing but the ball in its
+    five calibration frames, so without the full-resolution search's candidates there is no
+    ceiling; with them it is learned, and the lamp at row 120 that won in cam0_20230709_104538
+    without it is rejected and the ball wins."""
+    from qbotd.perception.calibration import learn_from_labels
+    from qbotd.perception.evaluation import in_box
+
+    calib, rest = sample_calibration(read_labels(ROBOCUP / "ball_boxes_pixels.csv"), 5, 2)
+    ceiling, lab, found = _dark_ceiling_case(calib, rest, "cam0_20230709_104538.jpg")
+    assert lab.box is not None
+    assert 0.1 < ceiling < 0.25
+    without, with_rule = found[0.0].perception.target, found[ceiling].perception.target
+    assert without.detected and without.v_px < 200 and not in_box(without.u_px, without.v_px, lab.box)
+    assert with_rule.detected and in_box(with_rule.u_px, with_rule.v_px, lab.box)
+    monkeypatch.setattr(VisionPipeline, "fallback_candidates", lambda self, frame, coarse: ())
+    coarse_only = learn_from_labels([(read_rgb(ROBOCUP / c.image), c.box) for c in calib["20230709/r5"]])
+    assert coarse_only.ceiling_row_fraction == 0.0
+
+
+@pytest.mark.slow
 def test_learned_calibration_beats_plain_hsv_threshold(robocup_result: dict[str, object]) -> None:
     labels = read_labels(ROBOCUP / "ball_boxes_pixels.csv")
     _, rest = split_calibration(labels, 5)
