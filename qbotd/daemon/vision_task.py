@@ -88,6 +88,7 @@ class VisionWorker:
         self._log = get_logger("vision")
         self.processed = 0
         self.frame_errors = 0
+        self.maintenance_errors = 0
         self.vision_ms: deque[float] = deque(maxlen=500)
         """Pipeline processing time per frame (its own measure), ms."""
         self.latency_s: deque[float] = deque(maxlen=3000)
@@ -126,9 +127,27 @@ class VisionWorker:
             processed = Processed(perception, captured.arrival_s, done, restamp(perception, captured.arrival_s))
             self.perceptions.put(processed)
             self._on_perception(processed, captured.frame)
-            await self.call(pipeline.maintain)
+            self._maintain(pipeline)
             if self._after_frame is not None:
                 await self._after_frame(captured.frame, processed)
+
+    def _maintain(self, pipeline: PerceptionPipeline) -> None:
+        """Queue the pipeline's deferred work behind the published frame without waiting for it:
+        the single worker thread runs it before the next ``process``.  A failure is logged and
+        counted, never raised into the task."""
+        if self._executor is None:
+            try:
+                pipeline.maintain()
+            except Exception as exc:  # noqa: BLE001 — deferred work must not end the vision task
+                self._maintenance_failed(exc)
+            return
+        future = self._executor.submit(pipeline.maintain)
+        future.add_done_callback(lambda f: None if f.cancelled() or f.exception() is None else self._maintenance_failed(f.exception()))
+
+    def _maintenance_failed(self, exc: BaseException | None) -> None:
+        self.maintenance_errors += 1
+        if self.maintenance_errors <= 5 or self.maintenance_errors % 100 == 0:
+            self._log.warning("pipeline maintenance failed", error=repr(exc), count=self.maintenance_errors)
 
     def busy_for_s(self, now_s: float) -> float:
         """How long the pipeline has been working on the current frame (0 when idle), s: a
