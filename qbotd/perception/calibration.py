@@ -610,10 +610,10 @@ def _ceiling_row(held_out: list[tuple[_FrameCounts, ColorCalibration]], settings
     ball, all of them) are wrong ones.
     Of those that end (centre row + radius) above the top of every labelled ball, the lowest
     bottom, as a fraction of the image height, is the ceiling; 0 (no rule) if there is none.
-    Wrong candidates lower than that (the audience at the field's edge) are ignored: until
-    2026-12-19 any of them switched the rule off (dark venue: learned in 11 of 21 splits;
-    ignoring them, 17; with the fallback's candidates too, 20).  Dark RoboCup venue: the calibration frames' wrong candidates are ceiling lamps
-    and lens flare in the top fifth of the image, the balls on the field below."""
+    Wrong candidates lower than that (the audience at the field's edge) say nothing about the
+    ceiling and are ignored.  Dark RoboCup venue: the calibration frames' wrong candidates are
+    ceiling lamps and lens flare in the top fifth of the image, the balls on the field below
+    (docs/vision.md has how often each variant learns the rule)."""
     from qbotd.perception.evaluation import in_box
 
     bottoms: list[float] = []

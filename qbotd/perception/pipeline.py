@@ -617,13 +617,13 @@ def _with_evidence(
     extra: list[Candidate] = []
     field_rule = cal.field_min_fraction > 0.0
     for e, _ in blobs.evidence_candidates(blobs.evidence_contrast(scores), threshold):
+        if e.aspect < blobs.EVIDENCE_MIN_ASPECT or any(x <= e.u_px < x + w and y <= e.v_px < y + h for x, y, w, h in boxes):
+            continue
+        # Last, as the only test with pixel work (an HSV conversion of the blob's box).
         if field_rule and field_coloured(rgb, e, cal.field_hsv_lower, cal.field_hsv_upper):
             continue
-        if e.aspect >= blobs.EVIDENCE_MIN_ASPECT and not any(
-            x <= e.u_px < x + w and y <= e.v_px < y + h for x, y, w, h in boxes
-        ):
-            extra.append(e)
-            boxes.append(e.bbox)
+        extra.append(e)
+        boxes.append(e.bbox)
     merged: list[Candidate] = []
     for i in range(max(len(proposals), len(extra))):
         merged.extend(group[i] for group in (proposals, extra) if i < len(group))
