@@ -67,6 +67,8 @@ class FakeBase:
         self._limits = limits
         self._link = link
         self._listeners: list[SafetyListener] = []
+        self.listener_errors = 0
+        """Safety listeners that raised (logged; the others still ran)."""
         self._safety = SafetyState()
         self._closed = False
         self.commands = 0
@@ -125,7 +127,11 @@ class FakeBase:
         self._safety = state
         if changed:
             for listener in list(self._listeners):
-                listener(state)
+                try:
+                    listener(state)
+                except Exception:  # a listener's bug must not stop the feedback loop (as on the QBot2)
+                    self.listener_errors += 1
+                    log.exception("safety_listener_failed", robot=self.name)
 
     async def poll(self) -> None:
         """Feedback loop: read the world every 20 ms and fire listeners on safety changes."""

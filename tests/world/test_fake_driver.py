@@ -92,6 +92,31 @@ async def test_safety_listener_fires_on_bump_and_release() -> None:
 
 
 @pytest.mark.looptime
+async def test_a_failing_safety_listener_neither_stops_the_feedback_loop_nor_the_others() -> None:
+    driver = FakeDriver(_config(scenario="single"))
+    seen: list[SafetyState] = []
+
+    def broken(_: SafetyState) -> None:
+        raise RuntimeError("listener bug")
+
+    driver.base.add_safety_listener(broken)
+    driver.base.add_safety_listener(seen.append)
+    await driver.start()
+    for _ in range(150):  # into the east wall, then back off it: two safety changes
+        await driver.base.set_velocity(0.5, 0.0)
+        await asyncio.sleep(0.05)
+        if seen:
+            break
+    await driver.base.stop()
+    for _ in range(20):
+        await driver.base.set_velocity(-0.2, 0.0)
+        await asyncio.sleep(0.05)
+    assert [s.triggered for s in seen] == [True, False]  # the poll loop survived the first failure
+    assert driver.base.listener_errors == 2
+    await driver.close()
+
+
+@pytest.mark.looptime
 async def test_close_is_idempotent_and_stops_wheels() -> None:
     driver = FakeDriver(_config(scenario="single"))
     await driver.start()
