@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from qbotd.config import RobotConfig, load_robot_config, parse_override
+from qbotd.jsonsafe import finite_json
 
 
 class CliError(Exception):
@@ -20,19 +21,9 @@ class CliError(Exception):
         self.exit_code = exit_code
 
 
-def _finite(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite(v) for v in value]
-    return value
-
-
 def print_json(payload: Any) -> None:
     """Print one JSON object on stdout (NaN/inf become null so every reader can parse it)."""
-    sys.stdout.write(json.dumps(_finite(payload), sort_keys=True) + "\n")
+    sys.stdout.write(json.dumps(finite_json(payload), sort_keys=True) + "\n")
     sys.stdout.flush()
 
 

@@ -21,7 +21,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
-import math
 import os
 import socket
 import stat
@@ -29,6 +28,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+from qbotd.jsonsafe import finite_json
 from qbotd.logsetup import get_logger
 
 MAX_REQUEST_BYTES = 4096
@@ -48,19 +48,9 @@ class SocketInUseError(Exception):
     """Another live daemon already serves the socket path."""
 
 
-def _json_safe(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, Mapping):
-        return {str(k): _json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
-    return value
-
-
 def encode(obj: Mapping[str, Any]) -> bytes:
     """One reply line (NaN/inf become null so every JSON reader can parse it)."""
-    return json.dumps(_json_safe(obj), separators=(",", ":")).encode() + b"\n"
+    return json.dumps(finite_json(obj), separators=(",", ":")).encode() + b"\n"
 
 
 def dispatch(handlers: Mapping[str, Handler], line: bytes) -> dict[str, Any]:

@@ -13,10 +13,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 from collections.abc import Mapping
 from typing import Any
 
+from qbotd.jsonsafe import finite_json
 from qbotd.telemetry import sink
 
 _NUM: dict[str, Any] = {"type": ["number", "null"]}
@@ -70,16 +70,6 @@ def schema_for(topic: str) -> dict[str, Any]:
     return SCHEMAS.get(suffix, GENERIC_SCHEMA)
 
 
-def _sanitize(value: Any) -> Any:
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, Mapping):
-        return {str(k): _sanitize(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_sanitize(v) for v in value]
-    return value
-
-
 def _default(value: Any) -> Any:
     """json.dumps fallback: numpy scalars/arrays, dataclasses, sets."""
     if hasattr(value, "tolist"):
@@ -96,7 +86,7 @@ def encode_json(payload: Mapping[str, Any]) -> bytes:
     try:
         return json.dumps(payload, allow_nan=False, separators=(",", ":"), default=_default).encode()
     except ValueError:
-        cleaned = _sanitize(json.loads(json.dumps(payload, default=_default)))
+        cleaned = finite_json(json.loads(json.dumps(payload, default=_default)))
         return json.dumps(cleaned, separators=(",", ":")).encode()
 
 
