@@ -27,6 +27,11 @@ def register(sub: Any) -> None:
     p.add_argument("--iterations", type=int, default=2000, help="timed pipeline calls (default 2000)")
     p.add_argument("--baseline-iterations", type=int, default=150, help="timed baseline calls (default 150)")
     p.add_argument("--method", default="scored", choices=["scored", "largest", "hough", "mog2"])
+    p.add_argument(
+        "--scene", default="mixed", choices=["mixed", "still"],
+        help="mixed: a new random scene per frame (0.5–4 m, 3 light levels, distractors); still: a camera "
+        "that does not move, a resting decoy ball of the target's colour, the target rolling across (docs/vision.md)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(handler=_run)
 
@@ -49,9 +54,19 @@ def _run(args: argparse.Namespace) -> int:
     intr = CameraIntrinsics()
     settings = VisionSettings(method=args.method)
     pipe = VisionPipeline(settings, intr, CameraMount())
-    synth = list(synthetic.frames(intr, args.frames, seed=0))
+    if args.scene == "still":
+        synth = list(synthetic.still_camera_frames(intr, 60))
+    else:
+        synth = list(synthetic.frames(intr, args.frames, seed=0))
     frames = [RgbdFrame(f.rgb, f.depth_mm, float(i), i, intr) for i, f in enumerate(synth)]
-    accuracy = synthetic.accuracy(synth, [pipe.process(f).target for f in frames])  # also the warm-up
+    targets = [pipe.process(f).target for f in frames]  # in order (mog2 learns the scene); also the warm-up
+    in_view = [i for i, f in enumerate(synth) if f.visible_area_px > 0]
+    accuracy: dict[str, float] = synthetic.accuracy([synth[i] for i in in_view], [targets[i] for i in in_view])
+    out_of_view = len(synth) - len(in_view)
+    if out_of_view:
+        # A detection while the target is out of view is something else taken for it (the decoy).
+        accuracy["detections_without_target"] = sum(t.detected for t, f in zip(targets, synth) if f.visible_area_px == 0)
+        accuracy["frames_without_target"] = out_of_view
     for f in frames:
         baseline_detect(f.rgb, f.depth_mm, settings)
     times = []
@@ -75,7 +90,8 @@ def _run(args: argparse.Namespace) -> int:
     bms = np.asarray(base) * 1000.0
     cms = np.asarray(cpu) * 1000.0
     result = {
-        "frames": args.frames,
+        "frames": len(frames),
+        "scene": args.scene,
         "iterations": args.iterations,
         "method": args.method,
         "width_px": intr.width_px,

@@ -97,20 +97,56 @@ def frames(
     field of view, light levels cycling; the same seed gives the same frames."""
     rng = np.random.default_rng(seed)
     renderer = Renderer(intrinsics, noise, seed=seed)
-    cam = camera()
     half_fov = math.atan(intrinsics.cx_px / intrinsics.fx_px)
     for i in range(count):
         r = float(rng.uniform(*ranges_m))
         b = float(rng.uniform(-0.8, 0.8) * half_fov)
         level = light_levels[i % len(light_levels)]
-        scene = target_scene(r, b, level, distractors)
-        rgb, depth, labels = renderer.render_labels(scene, cam)
-        truth = sphere_visibility(intrinsics, cam, scene, scene.spheres[0])
-        vv, uu = np.nonzero(labels == LABEL_SPHERE)
-        area = int(vv.size)
-        u = float(uu.mean()) if area else math.nan
-        v = float(vv.mean()) if area else math.nan
-        yield SyntheticFrame(rgb, depth, truth, u, v, area, r, b, level)
+        yield _render(renderer, intrinsics, target_scene(r, b, level, distractors), r, b, level)
+
+
+def _render(renderer: Renderer, intrinsics: CameraIntrinsics, scene: Scene, range_m: float, bearing_rad: float, level: float) -> SyntheticFrame:
+    """Render ``scene`` (its first sphere the target) from :func:`camera` with the truth."""
+    cam = camera()
+    rgb, depth, labels = renderer.render_labels(scene, cam)
+    truth = sphere_visibility(intrinsics, cam, scene, scene.spheres[0])
+    vv, uu = np.nonzero(labels == LABEL_SPHERE)
+    area = int(vv.size)
+    u = float(uu.mean()) if area else math.nan
+    v = float(vv.mean()) if area else math.nan
+    return SyntheticFrame(rgb, depth, truth, u, v, area, range_m, bearing_rad, level)
+
+
+STILL_DECOY_XY_M = (1.8, -0.55)
+"""Where the still-camera sequence's decoy rests: a ball of the target's colour and size, nearer
+than the target's path (so it is the bigger of the two in the image) and off it (no occlusion)."""
+STILL_PATH_X_M = 2.8
+STILL_PATH_Y_M = (1.1, -0.3)
+"""The target rolls along x = 2.8 m from y = 1.1 m to −0.3 m (bearing ≈ 21° to −6°)."""
+
+
+def still_camera_frames(
+    intrinsics: CameraIntrinsics, count: int, *, learn_frames: int = 30, seed: int = 0, light_level: float = 1.0
+) -> Iterator[SyntheticFrame]:
+    """A camera that does not move (recalibration mode, a robot waiting) watching a ball of the
+    target's colour and size at rest — what colour and shape cannot tell apart — while the target
+    rolls across the view: ``learn_frames`` frames of the empty scene, then ``count`` frames in
+    which the target crosses 1.4 m at a constant speed (0.7 m/s, the seed's bound, for 60 frames
+    at 30 Hz).  Frames without the target in view have ``visible_area_px == 0``.
+    """
+    renderer = Renderer(intrinsics, seed=seed)
+    cam = camera()
+    room = RectRoom(-4.0, -4.0, 6.0, 4.0, height_m=1.2)
+    decoy = Sphere(*STILL_DECOY_XY_M, TARGET_RADIUS_M, TARGET_RADIUS_M, TARGET_RGB)
+    y0, y1 = STILL_PATH_Y_M
+    for i in range(learn_frames + count):
+        k = i - learn_frames
+        # Before it enters, the target waits behind the camera, out of view.
+        x, y = (STILL_PATH_X_M, y0 + (y1 - y0) * k / max(1, count - 1)) if k >= 0 else (-3.0, 0.0)
+        target = Sphere(x, y, TARGET_RADIUS_M, TARGET_RADIUS_M, TARGET_RGB, is_target=True)
+        scene = Scene(spheres=(target, decoy), room=room, lighting=Lighting(level=light_level))
+        dx = x - cam.forward_m
+        yield _render(renderer, intrinsics, scene, math.hypot(dx, y), math.atan2(y, dx), light_level)
 
 
 def accuracy(frames: Sequence[SyntheticFrame], targets: Sequence[TargetObservation]) -> dict[str, float]:

@@ -77,3 +77,42 @@ def test_seed_largest_blob_method_picks_the_poster_where_scoring_does_not() -> N
     largest = make_pipeline(method="largest", min_confidence=0.0).process(fr).target
     assert scored.detected and abs(scored.range_m - 3.0) < 0.06
     assert largest.detected and scored.u_px < 320 and abs(largest.u_px - scored.u_px) > 50
+
+
+@pytest.fixture(scope="module")
+def still_sequence() -> list[synthetic.SyntheticFrame]:
+    return list(synthetic.still_camera_frames(CameraIntrinsics(), 60))
+
+
+def _on_target(pipe_method: str, frames: list[synthetic.SyntheticFrame]) -> tuple[float, int]:
+    """(share of the frames with the target in view on which it is found within 3 px,
+    detections while it is out of view), processing the sequence in order."""
+    pipe = make_pipeline(method=pipe_method)
+    hits = in_view = wrong = 0
+    for i, f in enumerate(frames):
+        t = pipe.process(frame(f.rgb, f.depth_mm, i)).target
+        if f.visible_area_px == 0:
+            wrong += t.detected
+            continue
+        in_view += 1
+        hits += t.detected and math.hypot(t.u_px - f.visible_u_px, t.v_px - f.visible_v_px) < 3
+    return hits / in_view, wrong
+
+
+def test_a_still_camera_with_a_same_coloured_decoy_is_where_mog2_wins(still_sequence: list[synthetic.SyntheticFrame]) -> None:
+    """A resting ball of the target's colour and size, nearer than the rolling target: colour and
+    shape cannot tell them apart, so scored (and the seed's largest blob) take the decoy; the
+    background model takes only what moves."""
+    assert sum(f.visible_area_px > 0 for f in still_sequence) == 60
+    mog2_rate, mog2_wrong = _on_target("mog2", still_sequence)
+    scored_rate, scored_wrong = _on_target("scored", still_sequence)
+    assert mog2_rate >= 0.8 and mog2_wrong == 0
+    assert scored_rate <= 0.1 and scored_wrong == 30  # the decoy, on every frame before the target enters
+
+
+def test_mog2_loses_where_the_scene_changes_every_frame(results: list[tuple[synthetic.SyntheticFrame, object]]) -> None:
+    """On the mixed frames (a new scene each, as from a moving robot) everything is foreground."""
+    frames = [f for f, _ in results]
+    mog2_rate, _ = _on_target("mog2", frames)
+    scored_rate, _ = _on_target("scored", frames)
+    assert scored_rate >= 0.99 and mog2_rate <= 0.8
