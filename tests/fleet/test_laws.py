@@ -282,15 +282,16 @@ def test_turn_rate_of_the_ring_is_fed_forward() -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_moving_ball_encirclement_accuracy(seed: int) -> None:
-    """3 robots, r_d = 1 m, ball circling at 0.3 m/s, vision noise: pinned at what the controller
-    and estimator reach (fast engine, 32 s, settled after 20 s; seeds 0–2 give radius RMS
-    0.032–0.033 m, spacing ≤ 3.4°, estimate ≤ 0.023 m) with a margin; with reverse switches all
-    run long, the ring was 0.12–0.14 m / 10–26°."""
+    """3 robots, r_d = 1 m, ball circling at 0.3 m/s, vision noise: issue 6's targets (fast
+    engine, 32 s, settled after 20 s; seeds 0–2 give radius RMS 0.032–0.033 m, spacing ≤ 3.4°,
+    estimate ≤ 0.023 m — the engine is deterministic per seed).  Not every seed meets them
+    (docs/fleet.md, "Against the targets"); with reverse switches all run long, the ring was
+    0.12–0.14 m / 10–26°."""
     from qbotd.sim.fleet import FleetSim, SimOptions
 
     r = FleetSim(SimOptions(seed=seed, duration_s=32.0, settle_s=20.0), _configured_settings()).run()
     assert r.collisions == 0
     assert r.min_separation_m >= 0.45
-    assert r.radius_error_rms_m < 0.06
-    assert r.spacing_error_max_deg < 8.0
-    assert r.target_estimate_error_rms_m < 0.05
+    assert r.radius_error_rms_m <= 0.05
+    assert r.spacing_error_max_deg <= 5.0
+    assert r.target_estimate_error_rms_m <= 0.05
