@@ -6,10 +6,13 @@ Error messages look like::
 
 Command-line overrides use the same key paths (``--set limits.max_wheel_speed_mps=0.5``) and are
 validated by the same schema, so a flag can never smuggle in a value a file could not hold.
+TOML can spell ``nan`` and ``inf``; no key of a robot, fleet or scenario file takes them
+(:func:`load_struct` refuses them even where the schema gives no range, e.g. ``start_pose.x_m``).
 """
 
 from __future__ import annotations
 
+import math
 import re
 import tomllib
 from collections.abc import Iterable, Mapping
@@ -123,12 +126,35 @@ def _deep_copy(data: Mapping[str, Any]) -> dict[str, Any]:
     return {k: _deep_copy(v) if isinstance(v, Mapping) else v for k, v in data.items()}
 
 
+def _nonfinite(data: Any, path: str = "") -> tuple[str, float] | None:
+    """The key path and value of the first NaN or infinite number in ``data``, or ``None``."""
+    if isinstance(data, float):
+        return None if math.isfinite(data) else (path, data)
+    if isinstance(data, Mapping):
+        items: Iterable[tuple[str, Any]] = ((f"{path}.{k}" if path else str(k), v) for k, v in data.items())
+    elif isinstance(data, list):
+        items = ((f"{path}[{i}]", v) for i, v in enumerate(data))
+    else:
+        return None
+    for sub_path, value in items:
+        found = _nonfinite(value, sub_path)
+        if found is not None:
+            return found
+    return None
+
+
 def load_struct(
     path: Path | str,
     kind: type[T],
     overrides: Iterable[tuple[str, Any]] = (),
 ) -> T:
-    """Read ``path``, apply ``overrides`` and validate into ``kind``."""
+    """Read ``path``, apply ``overrides`` and validate into ``kind`` (every number finite)."""
     path = Path(path)
     data = apply_overrides(read_toml(path), overrides)
-    return convert(data, kind, str(path))
+    result = convert(data, kind, str(path))
+    # After the schema (so an unknown key is reported as such), on the converted values (so a
+    # string "nan" that the lax conversion turned into a float is caught too).
+    found = _nonfinite(msgspec.to_builtins(result))
+    if found is not None:
+        raise ConfigError(f"{path}: {found[0]}: expected a finite number, got {found[1]!r}")
+    return result

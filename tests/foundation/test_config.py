@@ -54,6 +54,35 @@ def test_bad_robot_config_names_file_key_and_expectation(tmp_path: Path, text: s
     assert expected in message, message
 
 
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        ("[start_pose]\nx_m = nan\n", "start_pose.x_m: expected a finite number, got nan"),
+        ("[camera]\ncx_px = inf\n", "camera.cx_px: expected a finite number, got inf"),
+        ("[control]\nk_v = inf\n", "control.k_v: expected a finite number, got inf"),  # only bounded below
+        ('[start_pose]\ny_m = "-inf"\n', "start_pose.y_m: expected a finite number, got -inf"),
+    ],
+)
+def test_nan_and_inf_are_refused_where_the_schema_has_no_range(tmp_path: Path, text: str, expected: str) -> None:
+    # TOML spells nan and inf; a NaN start pose or camera centre would silently poison every
+    # pose and bearing downstream.
+    path = _write(tmp_path, text)
+    with pytest.raises(ConfigError) as info:
+        load_robot_config(path)
+    assert str(info.value) == f"{path}: {expected}"
+
+
+def test_nan_overrides_and_fleet_poses_are_refused(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"start_pose\.theta_deg: expected a float >= -360"):
+        load_robot_config(_write(tmp_path, ""), [parse_override("start_pose.theta_deg=nan")])
+    with pytest.raises(ConfigError, match=r"start_pose\.x_m: expected a finite number, got nan"):
+        load_robot_config(_write(tmp_path, ""), [parse_override("start_pose.x_m=nan")])
+    member = '[[robots]]\nid = "a"\npub = "tcp://127.0.0.1:1"\nrouter = "tcp://127.0.0.1:2"\n'
+    path = _write(tmp_path, member + "[robots.start_pose]\nx_m = nan\n", "fleet.toml")
+    with pytest.raises(ConfigError, match=r"robots\[0\]\.start_pose\.x_m: expected a finite number"):
+        load_fleet_config(path)
+
+
 def test_missing_file(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="file not found"):
         load_robot_config(tmp_path / "nope.toml")
