@@ -188,7 +188,12 @@ class DaemonNotRunning(Exception):
 
 
 def request(path: Path, payload: Mapping[str, Any], timeout_s: float = 3.0) -> dict[str, Any]:
-    """Client side (blocking, for the CLI): send one request, return the reply object."""
+    """Client side (blocking, for the CLI): send one request, return the reply object.
+
+    Every socket failure is a :class:`DaemonNotRunning` naming the path, never a bare
+    ``OSError``: the CLI treats a ``BrokenPipeError`` as a closed stdout (exit 0), so one leaking
+    from here would make a refused ``qbotd mode stop`` look like success.
+    """
     sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     sock.settimeout(timeout_s)
     try:
@@ -198,17 +203,31 @@ def request(path: Path, payload: Mapping[str, Any], timeout_s: float = 3.0) -> d
             raise DaemonNotRunning(f"no qbotd daemon is running on {path} ({exc.strerror})") from None
         except PermissionError:
             raise DaemonNotRunning(f"permission denied on {path} (run as the daemon's user)") from None
-        sock.sendall(json.dumps(payload).encode() + b"\n")
+        except OSError as exc:  # e.g. a path too long for AF_UNIX, a file where a directory should be
+            raise DaemonNotRunning(f"cannot connect to {path}: {exc.strerror or exc}") from None
+        try:
+            sock.sendall(json.dumps(payload).encode() + b"\n")
+        except OSError:
+            # The daemon closed at once (e.g. "too many clients"); the reply it wrote first, if
+            # any, is still readable below.
+            pass
         buf = b""
         while not buf.endswith(b"\n"):
             try:
                 chunk = sock.recv(65536)
             except TimeoutError:
                 raise DaemonNotRunning(f"the daemon on {path} did not answer within {timeout_s} s") from None
+            except OSError as exc:
+                raise DaemonNotRunning(f"the daemon on {path} closed the connection ({exc.strerror or exc})") from None
             if not chunk:
                 raise DaemonNotRunning(f"the daemon on {path} closed the connection")
             buf += chunk
-        reply: dict[str, Any] = json.loads(buf)
+        try:
+            reply = json.loads(buf)
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            raise DaemonNotRunning(f"{path} did not answer like a qbotd daemon") from None
+        if not isinstance(reply, dict):
+            raise DaemonNotRunning(f"{path} did not answer like a qbotd daemon")
         return reply
     finally:
         sock.close()

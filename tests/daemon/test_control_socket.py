@@ -7,6 +7,7 @@ import json
 import os
 import socket
 import stat
+import threading
 from collections.abc import AsyncIterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -129,3 +130,56 @@ async def test_stale_socket_is_replaced_and_a_live_one_is_not(tmp_path: Path) ->
     regular.write_text("not a socket")
     with pytest.raises(SocketInUseError, match="not a socket"):
         await ControlServer(regular, handlers()).start()
+
+
+def test_a_daemon_that_refuses_before_reading_is_an_error_not_success(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # A full daemon answers "too many clients" and closes; a client whose request reaches the
+    # closed connection gets EPIPE.  The CLI reads a BrokenPipeError as "stdout went away" and
+    # exits 0, so `qbotd mode stop` must not leak one: it prints the daemon's reason, exit 1.
+    from qbotd.cli import main
+
+    path = tmp_path / "full.sock"
+    listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    listener.bind(str(path))
+    listener.listen()
+    refused = threading.Event()
+
+    def refuse_one() -> None:
+        conn, _ = listener.accept()
+        conn.send(b'{"ok": false, "error": "too many clients"}\n')  # not sendall: patched below
+        conn.close()
+        refused.set()
+
+    thread = threading.Thread(target=refuse_one, daemon=True)
+    thread.start()
+    real_sendall = socket.socket.sendall
+
+    def sendall_after_refusal(sock: socket.socket, data: Any, *args: Any) -> None:
+        assert refused.wait(5), "the fake daemon never answered"
+        real_sendall(sock, data, *args)  # a real EPIPE from the kernel
+
+    monkeypatch.setattr(socket.socket, "sendall", sendall_after_refusal)
+    try:
+        code = main(["mode", "stop", "--socket", str(path)])
+    finally:
+        thread.join(5)
+        listener.close()
+    assert code == 1
+    assert capsys.readouterr().err.strip() == "qbotd: error: too many clients"
+
+
+@pytest.mark.parametrize("make", [lambda tmp: tmp / ("a" * 120 + ".sock"), lambda tmp: tmp / "file" / "q.sock"])
+def test_an_unusable_socket_path_is_one_line_not_a_traceback(
+    tmp_path: Path, make: Any, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from qbotd.cli import main
+
+    (tmp_path / "file").write_text("a file, not a directory")
+    path = make(tmp_path)
+    with pytest.raises(DaemonNotRunning, match=f"cannot connect to {path}"):
+        cs.request(path, {"cmd": "status"})
+    assert main(["status", "--socket", str(path)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"qbotd: error: cannot connect to {path}: ") and "\n" not in err
