@@ -10,6 +10,7 @@ every ``<id>.key`` in ``keys_dir``).
 from __future__ import annotations
 
 import argparse
+import re
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +32,7 @@ def register(sub: Any) -> None:
 
 def generate_command(args: argparse.Namespace) -> int:
     from qbotd.config.fleet import DEFAULT_FLEET_PATH, load_fleet_config
+    from qbotd.config.robot import ROBOT_ID_PATTERN
     from qbotd.mesh import keys
 
     fleet_path = args.fleet or DEFAULT_FLEET_PATH
@@ -40,11 +42,19 @@ def generate_command(args: argparse.Namespace) -> int:
     unknown = [r for r in args.robot if r not in ids and not fleet.discovery.enabled]
     if unknown:
         raise CliError(f"--robot {unknown[0]}: not in {fleet_path} (robots: {', '.join(ids) or 'none'})")
+    # Listed ids were checked by the fleet schema; an unlisted one names a file and must be a
+    # robot id too (discovery ignores any other key file, and "../x" would write outside --out).
+    bad = [r for r in args.robot if not re.fullmatch(ROBOT_ID_PATTERN, r)]
+    if bad:
+        raise CliError(f"--robot {bad[0]!r}: not a robot id (a lower-case letter, then up to 31 of a-z0-9_-)", exit_code=2)
     chosen = args.robot or ids
     if not chosen:
         raise CliError(f"{fleet_path}: no [[robots]] to make keys for")
     out = args.out or keys.resolve_keys_dir(Path(fleet_path), fleet)
-    written = keys.generate(out, chosen, force=args.force)
+    try:
+        written = keys.generate(out, chosen, force=args.force)
+    except OSError as exc:
+        raise CliError(f"{out}: cannot write keys ({exc.strerror or exc})") from None
     publics = {rid: keys.load_pair(out, rid).public.decode() for rid in chosen}
     if args.json:
         print_json({"dir": str(out), "files": [str(p) for p in written], "public_keys": publics})

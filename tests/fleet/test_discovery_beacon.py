@@ -138,3 +138,20 @@ def test_keys_generate_names_unlisted_robots_only_with_discovery(tmp_path: Path,
     path.write_text("[discovery]\nenabled = true\n" + robot)
     assert main(["keys", "generate", "--fleet", str(path), "--robot", "qbot7"]) == 0
     assert (tmp_path / "keys" / "qbot7.key_secret").is_file()
+
+
+def test_keys_generate_refuses_a_non_id_and_reports_an_unwritable_directory(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from qbotd.cli import main
+
+    path = tmp_path / "fleet.toml"
+    path.write_text('[discovery]\nenabled = true\n[[robots]]\nid = "qbot1"\npub = "tcp://127.0.0.1:5999"\nrouter = "tcp://127.0.0.1:5998"\n')
+    # An unlisted id names the key files: "../escape" would write next to fleet.toml, outside keys/.
+    assert main(["keys", "generate", "--fleet", str(path), "--robot", "../escape"]) == 2
+    assert "not a robot id" in capsys.readouterr().err
+    assert not list(tmp_path.rglob("escape*"))
+    (tmp_path / "file").write_text("a file where the key directory should go")
+    assert main(["keys", "generate", "--fleet", str(path), "--out", str(tmp_path / "file" / "keys")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"qbotd: error: {tmp_path / 'file' / 'keys'}: cannot write keys") and "\n" not in err
