@@ -59,14 +59,11 @@ def register(sub: Any) -> None:
 
 
 def _fleet(args: argparse.Namespace) -> Any:
-    import msgspec
-
     from qbotd.config.fleet import load_fleet_config
 
-    fleet = load_fleet_config(args.fleet)
-    if args.radius is not None:
-        fleet = msgspec.structs.replace(fleet, encircle=msgspec.structs.replace(fleet.encircle, radius_m=args.radius))
-    return fleet
+    # --radius is an override like --set: the schema's range and the ring-spacing check apply.
+    overrides = [("encircle.radius_m", args.radius)] if args.radius is not None else []
+    return load_fleet_config(args.fleet, overrides)
 
 
 def _settings(args: argparse.Namespace) -> Any:

@@ -114,3 +114,14 @@ def test_cli_rejects_bad_arguments() -> None:
     out = subprocess.run([sys.executable, "-m", "qbotd", "sim", "encircle", "--fast", "--kill", "qbot9@3"],
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "qbot9" in out.stderr and "Traceback" not in out.stderr
+
+
+@pytest.mark.parametrize(("radius", "why"), [("0.1", "expected a float > 0.2"), ("0.3", "too small for 3 robots")])
+def test_cli_radius_goes_through_the_fleet_schema(radius: str, why: str, capsys: pytest.CaptureFixture[str]) -> None:
+    # --radius used to replace encircle.radius_m past validation: a ring the config refuses
+    # (neighbours closer than the barrier's pair distance) ran and printed metrics, exit 0.
+    from qbotd.cli import main
+
+    assert main(["sim", "encircle", "--fast", "--duration", "1", "--settle", "0.5", "--radius", radius]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "encircle.radius_m" in err and why in err and "\n" not in err
