@@ -56,10 +56,14 @@ class Notifier:
         return self._address is not None
 
     def send(self, **fields: str | int) -> bool:
-        """Send ``KEY=value`` lines in one datagram, e.g. ``send(READY=1, STATUS="detection")``."""
+        """Send ``KEY=value`` lines in one datagram, e.g. ``send(READY=1, STATUS="detection")``.
+
+        A newline inside a value becomes a space: a STATUS quoting a mode change's cause (which
+        may carry a mesh sender's or a file's name) must not add assignments such as ``STOPPING=1``.
+        """
         if self._address is None:
             return False
-        payload = "\n".join(f"{key}={value}" for key, value in fields.items()).encode()
+        payload = "\n".join(f"{key}={str(value).replace(chr(10), ' ')}" for key, value in fields.items()).encode()
         try:
             if self._sock is None:
                 self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC)

@@ -37,6 +37,20 @@ def test_messages_arrive_as_datagrams(tmp_path: Path, abstract: bool) -> None:
         sock.close()
 
 
+def test_a_newline_in_a_status_cannot_add_an_assignment(tmp_path: Path) -> None:
+    # Mode causes quote outside text (``mesh: <sender>``); each line of a datagram is an
+    # assignment to systemd, so "x\nSTOPPING=1" would tell it the service is stopping.
+    address = str(tmp_path / "notify")
+    sock = receiver(address)
+    notifier = Notifier.from_env({"NOTIFY_SOCKET": address})
+    try:
+        assert notifier.status("qbot1: stopped (mesh: x\nSTOPPING=1\nWATCHDOG=trigger)")
+        assert sock.recv(4096).decode().splitlines() == ["STATUS=qbot1: stopped (mesh: x STOPPING=1 WATCHDOG=trigger)"]
+    finally:
+        notifier.close()
+        sock.close()
+
+
 def test_watchdog_pings_at_half_the_interval(tmp_path: Path) -> None:
     address = str(tmp_path / "notify")
     sock = receiver(address)
