@@ -81,6 +81,35 @@ def build_extensions(args: argparse.Namespace, config: RobotConfig) -> tuple[lis
     return [component], specs
 
 
+def with_fleet_start_pose(config: RobotConfig, fleet_path: Path) -> RobotConfig:
+    """The robot config with this robot's ``[[robots]] start_pose`` from ``fleet.toml``.
+
+    Hardware has no global localization: the QBot2's odometry starts at ``start_pose`` in the
+    fleet's shared frame, and a fleet's poses live in its fleet file.  robot.toml's
+    ``[start_pose]`` (or ``--set start_pose.*``) still counts when the fleet entry gives none;
+    both given and different is a config error — the robot would not know where it stands.
+    """
+    import msgspec
+
+    from qbotd.config.fleet import load_fleet_config
+    from qbotd.config.loader import ConfigError
+    from qbotd.config.robot import StartPose
+
+    fleet = load_fleet_config(fleet_path)
+    member = fleet.member(config.robot.id)
+    unset = StartPose()
+    if member.start_pose == unset or member.start_pose == config.start_pose:
+        return config
+    if config.start_pose != unset:
+        index = fleet.robots.index(member)
+        raise ConfigError(
+            f"{fleet_path}: robots[{index}].start_pose: {msgspec.structs.asdict(member.start_pose)} "
+            f"differs from the robot config's start_pose {msgspec.structs.asdict(config.start_pose)}; "
+            f"give it in one place"
+        )
+    return msgspec.structs.replace(config, start_pose=member.start_pose)
+
+
 def overrides_from_args(args: argparse.Namespace) -> list[tuple[str, Any]]:
     """Flag → config key overrides, applied after ``--set`` (flags win)."""
     pairs = [
@@ -98,6 +127,8 @@ def overrides_from_args(args: argparse.Namespace) -> list[tuple[str, Any]]:
 
 def run_command(args: argparse.Namespace) -> int:
     config = robot_config_from_args(args, overrides_from_args(args))
+    if args.fleet is not None:
+        config = with_fleet_start_pose(config, args.fleet)
     from qbotd.logsetup import configure
 
     configure(config.robot.id, config.robot.log_level)

@@ -329,3 +329,44 @@ def test_bench_loop_reports_every_target_metric() -> None:
     assert 20 < result["rss_mb"] < 1000
     bad = qbotd("bench", "loop", "--duration", "0")
     assert bad.returncode == 2 and "--duration must be > 0" in bad.stderr
+
+
+_CAPTURE_DRIVER_CONFIG = """
+import json, sys
+import qbotd.drivers.registry as registry
+from qbotd.cli import main
+
+def capture(config, eps=None):
+    pose = config.start_pose
+    print("START_POSE " + json.dumps([pose.x_m, pose.y_m, pose.theta_deg]), flush=True)
+    raise registry.DriverRegistryError("driver not needed: the config was captured")
+
+registry.create_driver = capture
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def _run_capturing_driver_config(short_tmp: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [PYTHON, "-c", _CAPTURE_DRIVER_CONFIG, "run", "--driver", "qbot2", "--camera", "none",
+         "--socket", str(short_tmp / "q.sock"), "--fleet", str(REPO / "config" / "fleet.toml"), *args],
+        capture_output=True, text=True, timeout=60, cwd=REPO,
+    )
+
+
+def test_with_fleet_the_driver_starts_at_the_fleet_files_start_pose(short_tmp: Path) -> None:
+    # README/docs/fleet.md: each real robot starts at its [[robots]] start_pose in fleet.toml.  It
+    # used to be parsed and never used: three QBot2s with a plain robot.toml all believed they
+    # started at (0, 0) in the shared frame.
+    result = _run_capturing_driver_config(short_tmp, "--robot-id", "qbot2")
+    assert "START_POSE [1.5, 0.5, 180.0]" in result.stdout, result.stdout + result.stderr
+    # robot.toml's own start pose is used when the fleet entry has none ...
+    fleet = short_tmp / "fleet.toml"
+    fleet.write_text('[mesh]\nsecurity = "plain"\n[[robots]]\nid = "qbot1"\npub = "tcp://127.0.0.1:5991"\nrouter = "tcp://127.0.0.1:5992"\n')
+    result = _run_capturing_driver_config(short_tmp, "--fleet", str(fleet), "--set", "start_pose.x_m=2.0")
+    assert "START_POSE [2.0, 0.0, 0.0]" in result.stdout, result.stdout + result.stderr
+    # ... and two different start poses are refused before anything starts: exit 2, one line.
+    result = _run_capturing_driver_config(short_tmp, "--robot-id", "qbot2", "--set", "start_pose.x_m=2.0")
+    assert result.returncode == 2 and "START_POSE" not in result.stdout
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "robots[1].start_pose" in lines[0] and "give it in one place" in lines[0], result.stderr
