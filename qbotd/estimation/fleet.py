@@ -38,7 +38,7 @@ def report_of_estimate(est: TargetEstimate) -> TargetReport:
 
 
 class FleetKnowledge:
-    """Peers (latest state each) plus the target filter fed by own and peers' observations."""
+    """Peers' latest views plus the target filter fed by own and peers' observations."""
 
     def __init__(
         self,
@@ -51,7 +51,6 @@ class FleetKnowledge:
         self.peer_timeout_s = peer_timeout_s
         self.noise = noise
         self.filter = TargetFilter(filter_settings)
-        self.peers: dict[str, tuple[State, float]] = {}
         self._views: dict[str, tuple[PeerView, float]] = {}
         self.own_report: TargetReport | None = None
         self._fused: dict[str, float] = {}
@@ -77,7 +76,6 @@ class FleetKnowledge:
         filter's ``max_lag_s`` after it is counted in ``ignored_future`` and not fused."""
         if state.robot_id == self.robot_id:
             return
-        self.peers[state.robot_id] = (state, received_s)
         if state.frame == "world":
             self._views[state.robot_id] = (
                 PeerView(state.robot_id, state.stamp_s, state.x_m, state.y_m, state.theta_rad,
@@ -98,11 +96,6 @@ class FleetKnowledge:
         world = WorldObservation(t.stamp_s, t.x_m, t.y_m, t.var_xx_m2, t.var_xy_m2, t.var_yy_m2, state.robot_id)
         if self.filter.update(world):
             self.fused_peer += 1
-
-    def forget(self, robot_id: str) -> None:
-        """A peer was lost: drop it (it is no longer on the ring)."""
-        self.peers.pop(robot_id, None)
-        self._views.pop(robot_id, None)
 
     def peer_views(self, now_s: float) -> list[PeerView]:
         """Peers (world frame) heard within the timeout (``now_s`` on the receiving clock)."""
