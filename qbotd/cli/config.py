@@ -8,8 +8,8 @@ from typing import Any
 
 import msgspec
 
-from qbotd.cli.common import add_config_options, print_json, robot_config_from_args
-from qbotd.config import load_fleet_config, parse_override
+from qbotd.cli.common import CliError, add_config_options, print_json
+from qbotd.config import load_fleet_config, load_robot_config, parse_override
 
 
 def register(sub: Any) -> None:
@@ -19,15 +19,19 @@ def register(sub: Any) -> None:
     for name, help_text in (("check", "validate; exit 0 when valid"), ("show", "print the effective values as JSON")):
         p = config_sub.add_parser(name, help=help_text)
         add_config_options(p)
-        p.add_argument("--fleet", type=Path, default=None, help="also validate this fleet.toml")
+        p.add_argument("--fleet", type=Path, default=None, help="also validate this fleet.toml (--set fleet.KEY=VALUE overrides it)")
         p.set_defaults(handler=_show if name == "show" else _check)
 
 
 def _load(args: argparse.Namespace) -> dict[str, Any]:
-    robot = robot_config_from_args(args)
+    # ``--set fleet.mesh.rate_hz=5`` is a fleet.toml key (``mesh.rate_hz``); every other --set is robot.toml's.
+    fleet_sets = [t.removeprefix("fleet.") for t in args.overrides if t.startswith("fleet.")]
+    if fleet_sets and args.fleet is None:
+        raise CliError(f"--set fleet.{fleet_sets[0]}: a fleet key needs --fleet FILE", exit_code=2)
+    robot = load_robot_config(args.config, [parse_override(t) for t in args.overrides if not t.startswith("fleet.")])
     out: dict[str, Any] = {"robot": msgspec.to_builtins(robot)}
     if args.fleet is not None:
-        fleet = load_fleet_config(args.fleet, [parse_override(t) for t in args.overrides if t.startswith("fleet.")])
+        fleet = load_fleet_config(args.fleet, [parse_override(t) for t in fleet_sets])
         out["fleet"] = msgspec.to_builtins(fleet)
     return out
 

@@ -166,3 +166,20 @@ def test_fleet_ring_too_small_for_its_robots(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"encircle.radius_m: 1.0 m is too small for 10 robots"):
         load_fleet_config(path)
     load_fleet_config(_write(tmp_path, f"[encircle]\nradius_m = 1.5\n{members}", "fleet.toml"))
+
+
+def test_config_show_sends_fleet_overrides_to_the_fleet_file(capsys: pytest.CaptureFixture[str]) -> None:
+    # --set fleet.KEY=VALUE used to reach the robot loader too ("fleet: unknown key") and the fleet
+    # loader unstripped, so no fleet override could ever be checked.
+    import json
+
+    from qbotd.cli import main
+
+    fleet = str(REPO / "config" / "fleet.toml")
+    assert main(["config", "show", "--fleet", fleet, "--set", "fleet.mesh.rate_hz=5", "--set", "control.standoff_m=1.1"]) == 0
+    shown = json.loads(capsys.readouterr().out)
+    assert shown["fleet"]["mesh"]["rate_hz"] == 5.0 and shown["robot"]["control"]["standoff_m"] == 1.1
+    assert main(["config", "check", "--fleet", fleet, "--set", "fleet.mesh.rate_hz=500"]) == 2
+    assert "mesh.rate_hz: expected a float <= 200.0, got 500" in capsys.readouterr().err
+    assert main(["config", "check", "--set", "fleet.mesh.rate_hz=5"]) == 2
+    assert "needs --fleet FILE" in capsys.readouterr().err
