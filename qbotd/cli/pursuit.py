@@ -5,17 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from qbotd.cli.common import CliError, add_config_options, positive_float, print_json, robot_config_from_args
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"expected an integer > 0, got {value}")
-    return value
+from qbotd.cli.common import CliError, add_config_options, non_negative_int, positive_float, positive_int, print_json, robot_config_from_args
 
 
 def register(sub: Any) -> None:
@@ -25,8 +15,8 @@ def register(sub: Any) -> None:
         description="Seeded random starts; the ball moves straight, on a circle or as a random walk; "
         "the robot sees it only through a noisy 30 Hz camera model.",
     )
-    p.add_argument("--runs", type=_positive_int, default=100, help="number of seeded runs (default 100)")
-    p.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
+    p.add_argument("--runs", type=positive_int, default=100, help="number of seeded runs (default 100)")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="first seed (default 0)")
     p.add_argument("--motion", choices=("straight", "circle", "random"), default=None, help="only this motion (default: cycle all three)")
     p.add_argument("--target-speed", type=positive_float, default=0.5, metavar="MPS", help="top ball speed; each run draws 20–100 %% of it (default 0.5)")
     p.add_argument("--duration", type=positive_float, default=30.0, metavar="S", help="seconds per run (default 30)")

@@ -13,8 +13,7 @@ import math
 import sys
 from typing import Any
 
-from qbotd.cli.common import CliError, finite_float, positive_float, print_json
-from qbotd.cli.world import positive_int
+from qbotd.cli.common import CliError, finite_float, non_negative_int, positive_float, positive_int, print_json
 
 
 def _kill(text: str) -> Any:
@@ -42,7 +41,7 @@ def register(sub: Any) -> None:
     p.add_argument("--fleet", default=None, metavar="FILE", help="fleet.toml for [encircle]/[formation] (default: config/fleet.toml)")
     p.add_argument("--radius", type=positive_float, default=None, metavar="M",
                    help="override encircle.radius_m (10 robots need about 1.5 m)")
-    p.add_argument("--seed", type=int, default=0, help="varies start poses and every noise stream")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="varies start poses and every noise stream")
     p.add_argument("--runs", type=positive_int, default=1, help="repeat with seeds seed..seed+runs-1 and aggregate")
     p.add_argument("--render", action=argparse.BooleanOptionalAction, default=False,
                    help="render every camera frame and run the vision pipeline (default: geometric sensor)")

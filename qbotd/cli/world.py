@@ -21,7 +21,9 @@ from qbotd.cli.common import (
     CliError,
     add_config_options,
     finite_float,
+    non_negative_int,
     positive_float,
+    positive_int,
     print_json,
     robot_config_from_args,
 )
@@ -37,7 +39,7 @@ def register(sub: Any) -> None:
     parser.add_argument("--bind", default=DEFAULT_BIND, help=f"ZeroMQ endpoint to bind (default {DEFAULT_BIND}; port 0 = any free port)")
     parser.add_argument("--lockstep", action="store_true", help="advance only on step requests from a controller (faster than real time)")
     parser.add_argument("--duration", type=positive_float, default=None, metavar="S", help="stop when world time reaches S seconds")
-    parser.add_argument("--seed", type=int, default=0, help="noise seed offset (default 0)")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="noise seed offset (default 0)")
     parser.add_argument("--json", action="store_true", help="JSON lines on stdout (serving, stopped); logs to stderr")
     parser.add_argument("--log-level", default="info", choices=["debug", "info", "warning", "error"])
     parser.set_defaults(handler=_serve)
@@ -52,19 +54,8 @@ def register(sub: Any) -> None:
     record.add_argument("--rate-hz", type=positive_float, default=30.0, help="frame rate, world time (default 30)")
     record.add_argument("--turn-radps", type=finite_float, default=0.0, help="turn the robot in place while recording (default 0)")
     record.add_argument("--overwrite", action="store_true", help="replace an existing recording in --out")
-    record.add_argument("--seed", type=int, default=0, help="world and sensor noise seed")
+    record.add_argument("--seed", type=non_negative_int, default=0, help="world and sensor noise seed")
     record.set_defaults(handler=_record)
-
-
-def positive_int(text: str) -> int:
-    """argparse type: an integer >= 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {value}")
-    return value
 
 
 def _record(args: argparse.Namespace) -> int:

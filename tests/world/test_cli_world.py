@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from qbotd.world.fakenect import read_recording
 from tests.conftest import run_qbotd
@@ -33,3 +34,19 @@ def test_record_unknown_robot_is_one_line(tmp_path: Path) -> None:
     assert result.returncode == 1
     assert "robot 'qbot9' is not in scenario demo" in result.stderr
     assert "Traceback" not in result.stderr
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["world", "--bind", "tcp://127.0.0.1:0", "--duration", "0.5", "--seed", "-3"],
+        ["sim", "encircle", "--fast", "--duration", "1", "--seed", "-5"],
+        ["pursuit", "--runs", "1", "--seed", "-1"],
+    ],
+    ids=["world", "sim", "pursuit"],
+)
+def test_a_negative_seed_is_a_usage_error_not_a_numpy_traceback(args: list[str]) -> None:
+    result = run_qbotd(args)
+    assert result.returncode == 2, result.stderr
+    assert "argument --seed: expected an integer >= 0" in result.stderr
+    assert "Traceback" not in result.stderr and len(result.stderr.strip().splitlines()) == 1
