@@ -117,7 +117,9 @@ def velocity_to_speed_radius(
     """(v, ω) → Base Control (speed mm/s, radius mm), exactly as the reference driver does it.
 
     A radius beyond int16 is a straight line to within 1/32.767 m⁻¹ of curvature: it is sent as
-    radius 0 (the reference driver's int16 cast would wrap it into a tight turn instead).
+    radius 0 (the reference driver's int16 cast would wrap it into a tight turn instead).  A radius
+    under 2 mm is sent as a turn in place: truncated it would be ±1, the turn-in-place code, and
+    −1 with the arc's speed (R − b/2)·ω spins the wrong way (the reference driver sends it).
     Non-finite input is a stop.
     """
     v, w = linear_mps, angular_radps
@@ -126,7 +128,7 @@ def velocity_to_speed_radius(
     if abs(w) < _EPSILON:
         return _int16(1000.0 * v), 0
     radius_mm = 1000.0 * v / w
-    if abs(v) < _EPSILON or abs(radius_mm) <= 1.0:
+    if abs(v) < _EPSILON or abs(radius_mm) < 2.0:
         return _int16(1000.0 * wheel_base_m * w / 2.0), 1
     if abs(radius_mm) > _INT16_MAX:
         return _int16(1000.0 * v), 0

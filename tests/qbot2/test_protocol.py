@@ -46,7 +46,10 @@ def test_conversion_rules() -> None:
     assert p.velocity_to_speed_radius(float("nan"), 0.0, 0.23) == (0, 0)
 
 
-@pytest.mark.parametrize(("v", "w"), [(0.3, 0.0), (0.0, 1.2), (0.0, -2.0), (0.25, 0.8), (-0.2, 0.6), (0.4, -1.5)])
+# the last two: |R| = 1.4 and 1.7 mm, which truncate to the turn-in-place code (a slow reverse
+# while turning: the wrong spin direction when sent as radius -1 with the arc formula's speed)
+@pytest.mark.parametrize(("v", "w"), [(0.3, 0.0), (0.0, 1.2), (0.0, -2.0), (0.25, 0.8), (-0.2, 0.6), (0.4, -1.5),
+                                     (-0.001, 0.7), (0.0015, -0.9)])
 def test_firmware_inverse_recovers_body_velocity(v: float, w: float) -> None:
     from qbotd.world.kinematics import wheels_to_body
 
