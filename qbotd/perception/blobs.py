@@ -29,7 +29,10 @@ RECTANGLE_FILL_PER_PX = 0.3
 """Above ``RECTANGLE_FILL + RECTANGLE_FILL_PER_PX / radius_px`` a blob fills its box like a
 rectangle (a poster, a shirt: 0.92–1).  A sharp disc fills π/4 at any size; a blurred and
 thresholded one fills more the smaller it is (measured on rendered discs blurred by σ = 0.3 r:
-0.80 at r = 50 px, 0.83 at 10, 0.88 at 5), so a small ball gets the margin."""
+0.80 at r = 50 px, 0.83 at 10, 0.88 at 5), so a small ball gets the margin — its radius counted
+in pixels of the grid the fill was measured on (``Candidate.grid_px``): at 1/2 scale a 20 px
+ball is a 10 px disc, and fills its box as one (91 % for a clean 45 px ball in the RoboCup
+frames, 0.74–0.92 for drawn 8–12 px discs depending on where they fall on the grid)."""
 
 
 def rectangle_fill(radius_px: float) -> float:
@@ -63,6 +66,9 @@ class Candidate:
     """Empty for an acceptable candidate, else why it was rejected."""
     component: npt.NDArray[np.uint8] | None = field(default=None, compare=False, repr=False)
     """Full-resolution mask (255 = blob) of the bounding box, for the overlay outline."""
+    grid_px: int = 1
+    """Full-resolution pixels per pixel of the grid the blob's shape (box, hull) was measured on:
+    the ``downscale`` for a coarse blob, 1 once refined at full resolution."""
 
     @property
     def fill(self) -> float:
@@ -125,7 +131,7 @@ def components(
         hull = hull_area(labels[sy : sy + sh, sx : sx + sw] == i + 1) * (scale * scale)
         u, v = centroids[i + 1]
         bbox = (sx * scale, sy * scale, sw * scale, sh * scale)
-        out.append(Candidate(u * scale + half, v * scale + half, float(areas[i]), bbox, hull_area_px=hull))
+        out.append(Candidate(u * scale + half, v * scale + half, float(areas[i]), bbox, hull_area_px=hull, grid_px=scale))
     return out
 
 
@@ -154,7 +160,7 @@ def _contour_components(mask: npt.NDArray[np.uint8], min_area_px: float, scale: 
         hull_px = float(cv2.contourArea(hull) + 0.5 * cv2.arcLength(hull, True) + 1.0) * s2
         u = (m["m10"] / m["m00"] + x) * scale + half
         v = (m["m01"] / m["m00"] + y) * scale + half
-        found.append(Candidate(u, v, area, (x * scale, y * scale, w * scale, h * scale), hull_area_px=hull_px))
+        found.append(Candidate(u, v, area, (x * scale, y * scale, w * scale, h * scale), hull_area_px=hull_px, grid_px=scale))
     found.sort(key=lambda c: -c.area_px)
     return found[:limit]
 
@@ -188,7 +194,7 @@ def shape_reason(c: Candidate, *, cut_by_border: bool = False) -> str:
     cut by the frame edge) is allowed."""
     if c.aspect < 0.3:
         return f"elongated blob ({c.bbox[2]}×{c.bbox[3]} px)"
-    if c.fill > rectangle_fill(c.radius_px) and c.area_px >= 150 and not cut_by_border:
+    if c.fill > rectangle_fill(c.radius_px / c.grid_px) and c.area_px >= 150 and not cut_by_border:
         return f"not round: fills {c.fill:.0%} of its box (a rectangle, not a ball)"
     if c.fill < 0.2:
         return f"not round: fills only {c.fill:.0%} of its box"

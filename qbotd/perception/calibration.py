@@ -32,7 +32,8 @@ to a light source; in this venue and light the ball does not).  And the *ceiling
 (``_ceiling_row``): if every wrong candidate the pipeline accepts in the calibration frames
 (each scored by a table learned without it) lies above every labelled ball, the image above
 the lowest of them is the ceiling (lamps, their flare, the stands), and candidates there are
-rejected.
+rejected.  With the field rule comes the *field-coloured rule*: if no labelled ball's own pixels
+are mostly field colour, a candidate whose are is a patch of the field, and is rejected.
 
 The calibration file is TOML (``version = 1``); a bad file raises ``ConfigError`` naming the file,
 the key and what was expected, like every other config problem.
@@ -107,6 +108,10 @@ class ColorCalibration(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
     field_min_fraction: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 0.0
     """The ball lies on the field: a candidate whose surroundings (``field_context``'s ring) hold
     less than this share of field colour (the HSV box above) is rejected; 0 = no field rule."""
+    field_coloured_rule: bool = False
+    """With the field rule: no calibration ball's own pixels were mostly field colour, so a
+    candidate whose are (``field_coloured``) is a patch of the field, not a ball on it, and is
+    rejected."""
     glare_rule: bool = False
     """No calibration ball had clipped white around it (``glare_pixels``): a candidate with at
     least ``GLARE_MIN_PIXELS`` of it there is rejected (lens flare, glare next to a lamp)."""
@@ -502,12 +507,16 @@ def field_share(
     upper: tuple[int, int, int],
 ) -> float:
     """Share of the ring around (u, v) (``field_ring``) whose colour is in the field's HSV box."""
+    return hsv_box_share(ring_hsv(rgb, u_px, v_px, radius_px), lower, upper)
+
+
+def hsv_box_share(pixels: npt.NDArray[np.uint8], lower: tuple[int, int, int], upper: tuple[int, int, int]) -> float:
+    """Share of HSV pixels (N × 3) inside the inclusive box [lower, upper] (0 for none)."""
     import cv2
 
-    pixels = ring_hsv(rgb, u_px, v_px, radius_px)
     if pixels.shape[0] == 0:
         return 0.0
-    inside = np.asarray(cv2.inRange(pixels.reshape(-1, 1, 3), lower, upper), np.uint8) > 0
+    inside = np.asarray(cv2.inRange(np.ascontiguousarray(pixels).reshape(-1, 1, 3), lower, upper), np.uint8) > 0
     return float(inside.mean())
 
 
@@ -540,11 +549,19 @@ def _field_model(frames: list[_FrameCounts]) -> FieldModel:
     shares = [field_share(rgb, box[0], box[1], max(box[2], box[3]) / 2.0, lower, upper) for rgb, box in balls]
     if min(shares) < FIELD_ON_SHARE:
         return {}
-    return {"field_hsv_lower": lower, "field_hsv_upper": upper, "field_min_fraction": round(FIELD_KEEP * min(shares), 3)}
+    # The field-coloured rule needs field and ball told apart by colour: no labelled ball's own
+    # pixels (the inner ellipse) may be mostly field colour (a far ball blended into the carpet).
+    ball_pixels = [f.hsv for f in frames if f.hsv is not None]
+    return {
+        "field_hsv_lower": lower,
+        "field_hsv_upper": upper,
+        "field_min_fraction": round(FIELD_KEEP * min(shares), 3),
+        "field_coloured_rule": not any(hsv_box_share(hsv, lower, upper) >= FIELD_COLOURED for hsv in ball_pixels),
+    }
 
 
 FIELD_COLOURED = 0.5
-"""An evidence blob at least half of whose pixels are field colour is field (``field_coloured``)."""
+"""A blob at least half of whose own pixels are field colour is field (``field_coloured``)."""
 
 
 def field_coloured(
@@ -554,7 +571,9 @@ def field_coloured(
     box) are in the field's HSV box: a patch of the field itself, not a ball on it.  The colour
     evidence of a far ball blended into the carpet peaks where its pixels are greenish yellow;
     most other evidence peaks on a carpet are patches of the carpet (hue of the field, measured:
-    55–65 against 23–47 for the balls' peaks in the bright venue).  False without a component."""
+    55–65 against 23–47 for the balls' peaks in the bright venue); so are colour blobs of a
+    carpet its camera renders lighter (``ColorCalibration.field_coloured_rule``).  False without
+    a component."""
     import cv2
 
     if c.component is None:

@@ -311,6 +311,7 @@ class VisionPipeline:
             area_px=area,
             bbox=(bx + x0, by + y0, bw, bh),
             component=comp,
+            grid_px=1,
         )
 
     def _check_best(
@@ -336,11 +337,15 @@ class VisionPipeline:
     def _check(
         self, rgb: npt.NDArray[np.uint8], c: Candidate, depth: npt.NDArray[np.uint16] | None, intr: CameraIntrinsics
     ) -> Candidate:
-        """Shape, depth and context checks (field, ceiling, glare) of one candidate."""
+        """Shape, depth and context checks (field, field-coloured, ceiling, glare) of one candidate;
+        the field-coloured one needs the candidate's full-resolution pixels (``component``: a
+        refined winner or an evidence blob)."""
         c = self._check_field(rgb, self._corroborate(_at_border(c, rgb.shape), depth, intr))
         cal = self._model.calibration
         if c.reason or self.settings.method == "largest":
             return c
+        if cal.field_coloured_rule and c.component is not None and field_coloured(rgb, c, cal.field_hsv_lower, cal.field_hsv_upper):
+            return replace(c, reason="field-coloured: most of its pixels are the field's colour (a patch of the field, not a ball on it)")
         ceiling = cal.ceiling_row_fraction * rgb.shape[0]
         if c.v_px < ceiling:
             return replace(c, reason=f"above the field: row {c.v_px:.0f} is above row {ceiling:.0f}, where the "

@@ -56,6 +56,35 @@ def test_scored_rejects_a_bigger_rectangle_of_the_same_colour() -> None:
     assert largest.detected and abs(largest.u_px - 130) < 1  # the seed's rule takes the poster
 
 
+def test_coarse_discs_are_judged_round_on_their_own_grid() -> None:
+    """At the coarse (1/2) scale a small disc's fill depends on where it falls on the grid; the
+    rectangle margin (``blobs.rectangle_fill``) then uses its radius in coarse pixels, so no
+    6–15 px disc at any of 16 sub-pixel offsets is called a rectangle there (measured as if
+    on the full-resolution grid, some are), while rectangles still are."""
+    import dataclasses
+
+    from qbotd.perception.blobs import shape_reason
+    from qbotd.perception.pipeline import _color_proposals, _shrink
+
+    pipe = make_pipeline()
+    own_grid = full_grid = 0
+    for r in range(6, 16):
+        for k in range(16):
+            big = np.full((960, 1280, 3), (60, 90, 60), np.uint8)
+            cv2.circle(big, (640 + 2 * (k % 4), 480 + 2 * (k // 4)), 8 * r, YELLOW, -1)
+            img = cv2.GaussianBlur(cv2.resize(big, (160, 120), interpolation=cv2.INTER_AREA), (0, 0), 0.15 * r)
+            (c,) = _color_proposals(pipe, _shrink(img, 2), 2)
+            assert c.grid_px == 2
+            own_grid += bool(shape_reason(c))
+            full_grid += bool(shape_reason(dataclasses.replace(c, grid_px=1)))
+    assert own_grid == 0 and full_grid > 0
+    for w in range(18, 40, 3):
+        img = np.full((120, 160, 3), (60, 90, 60), np.uint8)
+        cv2.rectangle(img, (40, 30), (40 + w, 30 + int(0.7 * w)), YELLOW, -1)
+        (c,) = _color_proposals(pipe, _shrink(img, 2), 2)
+        assert "not round" in shape_reason(c)
+
+
 def test_rejection_reason_is_reported() -> None:
     img = canvas()
     cv2.rectangle(img, (30, 30), (230, 180), YELLOW, -1)

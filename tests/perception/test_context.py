@@ -74,6 +74,50 @@ def test_field_rule_is_learned_and_rejects_a_ball_coloured_disc_above_the_field(
     assert plain.process(frame(scene([(150, 90, 18)], seed=11))).target.detected
 
 
+def test_field_coloured_rule_rejects_a_patch_of_the_field_that_passes_the_colour_model(tmp_path: object) -> None:
+    """With the field rule, a candidate most of whose own pixels are field colour is a patch of
+    the field (a lighter carpet, a reflection), not a ball on it: learned when no calibration
+    ball is, and checked on a candidate's full-resolution pixels."""
+    from pathlib import Path
+
+    import msgspec
+
+    from qbotd.perception.blobs import Candidate
+    from qbotd.perception.calibration import load_calibration, save_calibration
+
+    cal = calibration()
+    assert cal.field_min_fraction > 0.0 and cal.field_coloured_rule
+    img = scene([(450, 350, 11)], seed=12)
+    r = 9
+    patch = Candidate(300.0, 400.0, float(np.pi * r * r), (300 - r, 400 - r, 2 * r + 1, 2 * r + 1),
+                      hull_area_px=float(np.pi * r * r), component=np.full((2 * r + 1, 2 * r + 1), 255, np.uint8))
+    ball = Candidate(450.0, 350.0, float(np.pi * 121), (439, 339, 23, 23), hull_area_px=float(np.pi * 121),
+                     component=np.full((23, 23), 255, np.uint8))
+    pipe = make_pipeline()
+    pipe.apply_calibration(cal)
+    checked = pipe._check(img, patch, None, pipe.intrinsics)
+    assert checked.reason.startswith("field-coloured")
+    assert not pipe._check(img, ball, None, pipe.intrinsics).reason  # the ball's own pixels are not
+    pipe.apply_calibration(msgspec.structs.replace(cal, field_coloured_rule=False))
+    assert not pipe._check(img, patch, None, pipe.intrinsics).reason
+    # Not learned when a calibration ball's own pixels are field colour (a ball blended into
+    # the carpet: field-coloured candidates may be balls in this venue).
+    samples = []
+    for i, (u, v, rb) in enumerate([(200, 300, 14), (420, 330, 12), (320, 260, 10), (120, 400, 16), (520, 280, 11)]):
+        img_i = scene([(u, v, rb)], seed=60 + i)
+        if i == 1:
+            import cv2
+
+            cv2.circle(img_i, (u, v), rb, (45, 175, 55), -1)  # field-coloured, a little brighter
+        samples.append((img_i, (float(u), float(v), 2.0 * rb + 1, 2.0 * rb + 1)))
+    blended = learn_from_labels(samples, source="test")
+    assert blended.field_min_fraction > 0.0 and not blended.field_coloured_rule
+    # The rule survives the calibration file.
+    path = Path(str(tmp_path)) / "cal.toml"
+    save_calibration(cal, path)
+    assert load_calibration(path).field_coloured_rule
+
+
 def test_no_field_rule_when_the_calibration_balls_are_not_surrounded_by_one_colour() -> None:
     import cv2
 

@@ -42,9 +42,9 @@ def test_calibration_protocol_is_first_five_with_a_ball() -> None:
 def test_robocup_dark_subset_meets_targets(robocup_result: dict[str, object]) -> None:
     dark = robocup_result["subsets"]["20230709/r5"]  # type: ignore[index]
     assert dark["images"] == 70
-    assert dark["detection_rate"] >= 0.97  # reached 1.0 (70 of 70; 67 before the ceiling rule)
-    assert dark["false_detection_rate"] <= 0.02  # reached 0 (3 of 70 before the ceiling rule)
-    assert dark["centroid_error_px_median"] <= 2.8  # reached 2.33 px
+    assert dark["detection_rate"] >= 0.97  # reached 0.986 (69 of 70; 70 before the grid-aware rectangle rule, 67 before the ceiling rule)
+    assert dark["false_detection_rate"] <= 0.02  # reached 1 of 70 (0 before the grid-aware rectangle rule, 3 before the ceiling rule)
+    assert dark["centroid_error_px_median"] <= 2.8  # reached 2.36 px
 
 
 @pytest.mark.slow
@@ -54,10 +54,10 @@ def test_robocup_bright_subset_and_overall(robocup_result: dict[str, object]) ->
     assert bright["detection_rate"] >= 0.78  # reached 0.811 (30 of 37; 0.757 before field-coloured peaks were dropped)
     assert bright["false_detection_rate"] <= 0.03  # reached 0 of 43
     assert bright["centroid_error_px_median"] <= 2.4  # reached 2.18 px (1.71 without self-training)
-    # Over both: the issue's three targets are met (detection reached 0.935, 100 of 107, false
-    # 0; on random calibration splits the median is lower, see docs/vision.md).
-    assert robocup_result["detection_rate"] >= 0.92  # type: ignore[operator]  # reached 0.935
-    assert robocup_result["false_detection_rate"] <= 0.02  # type: ignore[operator]  # reached 0
+    # Over both: the issue's three targets are met (detection reached 0.925, 99 of 107, false
+    # 1 of 113; the random-split medians are in docs/vision.md).
+    assert robocup_result["detection_rate"] >= 0.92  # type: ignore[operator]  # reached 0.925
+    assert robocup_result["false_detection_rate"] <= 0.02  # type: ignore[operator]  # reached 0.009
     assert robocup_result["centroid_error_px_median"] <= 3.0  # type: ignore[operator]
 
 
@@ -135,7 +135,9 @@ def test_ceiling_is_learned_though_a_calibration_frame_has_a_wrong_candidate_as_
     """Dark venue, random split seed 0: one calibration frame's wrong candidates (people at the
     field's edge, rows 358-398) lie lower than the highest calibration ball's top (row 244), which
     kept the ceiling rule off; the lamps' candidates above every ball now set it, and the lamp
-    at row 116 that won in cam0_20230709_104538 is rejected and the ball wins."""
+    at row 116 of cam0_20230709_104538 is rejected by it.  (That lamp won the frame until the
+    coarse rectangle rule judged blobs on their own grid; the ball, a 29×16 px half-hidden one,
+    now wins with or without the rule.)"""
     from qbotd.perception.evaluation import in_box
 
     calib, rest = sample_calibration(read_labels(ROBOCUP / "ball_boxes_pixels.csv"), 5, 0)
@@ -143,8 +145,13 @@ def test_ceiling_is_learned_though_a_calibration_frame_has_a_wrong_candidate_as_
     assert lab.box is not None
     tops = [b[1] - max(b[2], b[3]) / 2 for b in (c.box for c in calib["20230709/r5"]) if b is not None]
     assert 0.1 < ceiling < min(tops) / 800  # below the lamps, above every calibration ball
-    without, with_rule = found[0.0].perception.target, found[ceiling].perception.target
-    assert without.detected and without.v_px < ceiling * 800 and not in_box(without.u_px, without.v_px, lab.box)
+
+    def lamps(d: Detection) -> list[str]:
+        return [c.reason for c in d.candidates if c.v_px < ceiling * 800 and abs(c.v_px - 116) < 10]
+
+    assert lamps(found[0.0]) == [""]  # accepted without the rule
+    assert [r.split(":")[0] for r in lamps(found[ceiling])] == ["above the field"]
+    with_rule = found[ceiling].perception.target
     assert with_rule.detected and in_box(with_rule.u_px, with_rule.v_px, lab.box)
 
 
@@ -152,8 +159,9 @@ def test_ceiling_is_learned_though_a_calibration_frame_has_a_wrong_candidate_as_
 def test_ceiling_is_learned_from_the_fallback_searchs_wrong_candidates(monkeypatch: pytest.MonkeyPatch) -> None:
     """Dark venue, random split seed 2: the coarse search accepts nothing but the ball in its
     five calibration frames, so without the full-resolution search's candidates there is no
-    ceiling; with them it is learned, and the lamp at row 120 that won in cam0_20230709_104538
-    without it is rejected and the ball wins."""
+    ceiling; with them it is learned, and the lamp at row 120 of cam0_20230709_104538 is
+    rejected by it (it won that frame until the coarse rectangle rule judged blobs on their
+    own grid; the ball now wins with or without the rule)."""
     from qbotd.perception.calibration import learn_from_labels
     from qbotd.perception.evaluation import in_box
 
@@ -161,12 +169,74 @@ def test_ceiling_is_learned_from_the_fallback_searchs_wrong_candidates(monkeypat
     ceiling, lab, found = _dark_ceiling_case(calib, rest, "cam0_20230709_104538.jpg")
     assert lab.box is not None
     assert 0.1 < ceiling < 0.25
-    without, with_rule = found[0.0].perception.target, found[ceiling].perception.target
-    assert without.detected and without.v_px < 200 and not in_box(without.u_px, without.v_px, lab.box)
+
+    def lamps(d: Detection) -> list[str]:
+        return [c.reason for c in d.candidates if c.v_px <= ceiling * 800 and abs(c.v_px - 120) < 10]
+
+    assert lamps(found[0.0]) == [""]  # accepted without the rule
+    assert [r.split(":")[0] for r in lamps(found[ceiling])] == ["above the field"]
+    with_rule = found[ceiling].perception.target
     assert with_rule.detected and in_box(with_rule.u_px, with_rule.v_px, lab.box)
     monkeypatch.setattr(VisionPipeline, "fallback_candidates", lambda self, frame, coarse: ())
     coarse_only = learn_from_labels([(read_rgb(ROBOCUP / c.image), c.box) for c in calib["20230709/r5"]])
     assert coarse_only.ceiling_row_fraction == 0.0
+
+
+@pytest.mark.slow
+def test_coarse_rectangle_rule_judges_a_blob_on_its_own_grid(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Bright venue, random split seed 10: the clean 45 px ball of cam3_20190606_204355 fills 91 %
+    of its box at the coarse (1/2) scale — pixelation, not a rectangle — and is found because
+    the rectangle margin uses its radius on that grid (``Candidate.grid_px``); with coarse blobs
+    reported as if measured at full resolution it is rejected as "not round"."""
+    import dataclasses
+
+    from qbotd.perception import blobs
+    from qbotd.perception.calibration import learn_from_labels
+    from qbotd.perception.evaluation import image_intrinsics, in_box
+
+    calib, rest = sample_calibration(read_labels(ROBOCUP / "ball_boxes_pixels.csv"), 5, 10)
+    cal = learn_from_labels([(read_rgb(ROBOCUP / c.image), c.box) for c in calib["20190606/r2"]])
+    lab = next(lab for lab in rest if lab.image.endswith("cam3_20190606_204355.jpg"))
+    assert lab.box is not None
+    rgb = read_rgb(ROBOCUP / lab.image)
+
+    def target() -> object:
+        pipe = VisionPipeline(VisionSettings(), image_intrinsics(608, 800), CameraMount())
+        pipe.apply_calibration(cal)
+        return pipe.process(RgbdFrame(rgb, np.zeros((0, 0), np.uint16), 0.0, 0, pipe.intrinsics)).target
+
+    found = target()
+    assert found.detected and in_box(found.u_px, found.v_px, lab.box)  # type: ignore[attr-defined]
+    measured = blobs.components
+    monkeypatch.setattr(blobs, "components", lambda *a, **k: [dataclasses.replace(c, grid_px=1) for c in measured(*a, **k)])
+    ablated = target()
+    assert not ablated.detected and "not round" in ablated.reason  # type: ignore[attr-defined]
+
+
+@pytest.mark.slow
+def test_field_coloured_rule_rejects_a_carpet_patch_in_a_frame_without_a_ball() -> None:
+    """Bright venue, random split seed 1: in cam1_20190606_204307 (no ball; camera 1 renders the
+    carpet lighter) a 63 px patch of carpet passes the colour model and wins; its own pixels are
+    field colour, and with the field-coloured rule (learned: no calibration ball's are) it is
+    rejected and the frame has no target."""
+    import msgspec
+
+    from qbotd.perception.calibration import learn_from_labels
+    from qbotd.perception.evaluation import image_intrinsics
+
+    calib, rest = sample_calibration(read_labels(ROBOCUP / "ball_boxes_pixels.csv"), 5, 1)
+    cal = learn_from_labels([(read_rgb(ROBOCUP / c.image), c.box) for c in calib["20190606/r2"]])
+    assert cal.field_coloured_rule
+    lab = next(lab for lab in rest if lab.image.endswith("cam1_20190606_204307.jpg"))
+    assert lab.box is None
+    rgb = read_rgb(ROBOCUP / lab.image)
+    found = {}
+    for rule in (False, True):
+        pipe = VisionPipeline(VisionSettings(), image_intrinsics(608, 800), CameraMount())
+        pipe.apply_calibration(msgspec.structs.replace(cal, field_coloured_rule=rule))
+        found[rule] = pipe.process(RgbdFrame(rgb, np.zeros((0, 0), np.uint16), 0.0, 0, pipe.intrinsics)).target
+    assert found[False].detected and found[False].radius_px > 40
+    assert not found[True].detected and "field-coloured" in found[True].reason
 
 
 @pytest.mark.slow
