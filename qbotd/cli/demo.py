@@ -41,6 +41,9 @@ def demo_command(args: argparse.Namespace) -> int:
 
     if not 1 <= args.robots <= 6:
         raise CliError("--robots: 1 to 6 on one machine", exit_code=2)
+    if args.settle >= args.duration:
+        raise CliError(f"--settle {args.settle:g} s: the summary is taken after it, so it must be below --duration "
+                       f"({args.duration:g} s)", exit_code=2)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     robots = [f"qbot{i + 1}" for i in range(args.robots)]

@@ -81,6 +81,9 @@ def sim_command(args: argparse.Namespace) -> int:
 
     if args.behavior == "follow" and args.fast:
         raise CliError("qbotd sim follow needs the daemon engine (drop --fast)", exit_code=2)
+    if args.settle >= args.duration:
+        raise CliError(f"--settle {args.settle:g} s: metrics are taken after it, so it must be below --duration "
+                       f"({args.duration:g} s)", exit_code=2)
     settings = _settings(args)
     names = {f"qbot{i + 1}" for i in range(args.robots)}
     if args.kill and not args.fast:

@@ -125,3 +125,19 @@ def test_cli_radius_goes_through_the_fleet_schema(radius: str, why: str, capsys:
     assert main(["sim", "encircle", "--fast", "--duration", "1", "--settle", "0.5", "--radius", radius]) == 2
     err = capsys.readouterr().err.strip()
     assert "encircle.radius_m" in err and why in err and "\n" not in err
+
+
+@pytest.mark.parametrize(
+    "args",
+    [["sim", "encircle", "--fast", "--duration", "1"], ["demo", "--duration", "2", "--settle", "3", "--no-record"]],
+    ids=["sim", "demo"],
+)
+def test_settle_past_the_end_is_a_usage_error(args: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # Metrics are taken after --settle: past the end they were NaN, printed "after 20.0 s" of a
+    # 1 s run with exit 0 (the demo started a world and three daemons first).
+    from qbotd.cli import main
+
+    extra = ["--out", str(tmp_path / "demo")] if args[0] == "demo" else []
+    assert main([*args, *extra]) == 2
+    assert "must be below --duration" in capsys.readouterr().err
+    assert not (tmp_path / "demo").exists()
