@@ -59,6 +59,8 @@ def dispatch(handlers: Mapping[str, Handler], line: bytes) -> dict[str, Any]:
         request = json.loads(line)
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         return {"ok": False, "error": f"malformed request: {exc}"}
+    except RecursionError:  # 2000 nested brackets fit in a request line
+        return {"ok": False, "error": "malformed request: nested too deeply"}
     if not isinstance(request, dict):
         return {"ok": False, "error": "malformed request: expected a JSON object"}
     reply: dict[str, Any] = {"id": request["id"]} if "id" in request else {}

@@ -68,6 +68,9 @@ async def test_socket_is_private_and_answers_requests(server: ControlServer) -> 
         (b'{"cmd": "refuse"}\n', "not now"),
         (b'{"cmd": "broken"}\n', "internal error"),
         (b"\xff\xfe\n", "malformed request"),
+        # within the line limit, past the JSON parser's recursion limit: a client's mistake, not
+        # an "internal error" with a traceback in the daemon's log
+        (b"[" * 2000 + b"]" * 2000 + b"\n", "malformed request: nested too deeply"),
     ],
 )
 async def test_bad_requests_get_error_replies(server: ControlServer, raw: bytes, error: str) -> None:
