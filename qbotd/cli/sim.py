@@ -58,11 +58,15 @@ def register(sub: Any) -> None:
 
 
 def _fleet(args: argparse.Namespace) -> Any:
-    from qbotd.config.fleet import load_fleet_config
+    from qbotd.config.fleet import DEFAULT_FLEET_PATH, load_fleet_config
 
-    # --radius is an override like --set: the schema's range and the ring-spacing check apply.
+    # --radius is an override like --set: the schema's range and the ring-spacing check apply,
+    # the latter also to the --robots simulated (not only to the robots the fleet file lists).
     overrides = [("encircle.radius_m", args.radius)] if args.radius is not None else []
-    return load_fleet_config(args.fleet, overrides)
+    fleet = load_fleet_config(args.fleet, overrides)
+    if args.behavior == "encircle":
+        fleet.check_ring(str(args.fleet or DEFAULT_FLEET_PATH), args.robots)
+    return fleet
 
 
 def _settings(args: argparse.Namespace) -> Any:

@@ -128,14 +128,20 @@ class FleetConfig(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True)
                 f"{source}: discovery.enabled with mesh.security = \"plain\": any process that sends a "
                 f"beacon would become a peer; set discovery.allow_plain = true to accept that"
             )
-        # Ring neighbours' chord must hold the barrier's pair distance: the safety distance plus
-        # both robots' point-ahead offsets and a margin (behaviors/barrier.py, docs/fleet.md).
+        return self.check_ring(source, len(self.robots))
+
+    def check_ring(self, source: str, robots: int) -> FleetConfig:
+        """Refuse an encirclement ring too small for ``robots``; returns self.
+
+        Ring neighbours' chord must hold the barrier's pair distance: the safety distance plus
+        both robots' point-ahead offsets and a margin (behaviors/barrier.py, docs/fleet.md).
+        """
         needed_m = SafetyParams(safety_distance_m=self.encircle.safety_distance_m).pair_distance_m
-        chord_m = self.encircle.radius_m * 2 * math.sin(math.pi / max(len(self.robots), 2))
-        if len(self.robots) > 1 and chord_m < needed_m:
+        chord_m = self.encircle.radius_m * 2 * math.sin(math.pi / max(robots, 2))
+        if robots > 1 and chord_m < needed_m:
             raise ConfigError(
                 f"{source}: encircle.radius_m: {self.encircle.radius_m} m is too small for "
-                f"{len(self.robots)} robots: neighbours would be {chord_m:.2f} m apart, "
+                f"{robots} robots: neighbours would be {chord_m:.2f} m apart, "
                 f"need {needed_m:.2f} m (safety distance + point-ahead offsets + margin)"
             )
         return self

@@ -141,3 +141,12 @@ def test_settle_past_the_end_is_a_usage_error(args: list[str], tmp_path: Path, c
     assert main([*args, *extra]) == 2
     assert "must be below --duration" in capsys.readouterr().err
     assert not (tmp_path / "demo").exists()
+
+
+def test_cli_ring_check_counts_the_simulated_robots(capsys: pytest.CaptureFixture[str]) -> None:
+    # fleet.toml lists 3 robots, so its own ring check passes at 1 m; 10 simulated robots on it are
+    # 0.62 m apart, under the barrier's 0.66 m (fast engine, 20 s: 1 collision, spacing error 54°).
+    from qbotd.cli import main
+
+    assert main(["sim", "encircle", "--fast", "--robots", "10", "--duration", "1", "--settle", "0.5"]) == 2
+    assert "1.0 m is too small for 10 robots" in capsys.readouterr().err
