@@ -85,6 +85,9 @@ def _claim_path(path: Path) -> None:
     probe.settimeout(0.5)
     try:
         probe.connect(str(path))
+    except PermissionError:
+        # Someone else's socket (not ours to connect to, so not ours to remove: it may be live).
+        raise SocketInUseError(f"{path} belongs to another user (permission denied)") from None
     except (ConnectionRefusedError, FileNotFoundError):
         path.unlink(missing_ok=True)
         return

@@ -186,3 +186,26 @@ def test_an_unusable_socket_path_is_one_line_not_a_traceback(
     assert main(["status", "--socket", str(path)]) == 1
     err = capsys.readouterr().err.strip()
     assert err.startswith(f"qbotd: error: cannot connect to {path}: ") and "\n" not in err
+
+
+async def test_a_socket_we_may_not_connect_to_is_not_removed(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # Another user's daemon (mode 0600): connecting is refused with EACCES, which used to be taken
+    # for a stale file and unlinked, leaving that daemon unreachable.  (Faked: root may connect.)
+    path = tmp_path / "theirs.sock"
+    live = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    live.bind(str(path))
+    live.listen()
+    real_connect = socket.socket.connect
+
+    def connect(sock: socket.socket, address: Any) -> None:
+        if address == str(path):
+            raise PermissionError(13, "Permission denied")
+        real_connect(sock, address)
+
+    monkeypatch.setattr(socket.socket, "connect", connect)
+    try:
+        with pytest.raises(SocketInUseError, match="belongs to another user"):
+            await ControlServer(path, handlers()).start()
+        assert path.exists()
+    finally:
+        live.close()
