@@ -45,7 +45,10 @@ def demo_command(args: argparse.Namespace) -> int:
         raise CliError(f"--settle {args.settle:g} s: the summary is taken after it, so it must be below --duration "
                        f"({args.duration:g} s)", exit_code=2)
     out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CliError(f"{out}: cannot create the output directory: {exc.strerror or exc}") from None
     robots = [f"qbot{i + 1}" for i in range(args.robots)]
     radius = load_fleet_config().encircle.radius_m
     fp = FleetProcesses(out, robots, scenario=args.scenario, extra_sets=SMALL_CAMERA)

@@ -75,7 +75,10 @@ def run(args: argparse.Namespace) -> int:
     reference = run_continuous(track) if args.reference else None
     report = metrics(track, result, reference)
     if args.plot:
-        report["plots"] = [str(p) for p in plot(track, result, args.plot, reference)]
+        try:
+            report["plots"] = [str(p) for p in plot(track, result, args.plot, reference)]
+        except OSError as exc:
+            raise CliError(f"{args.plot}: cannot write figures: {exc.strerror or exc}") from None
     if args.json:
         print_json(report)
     else:

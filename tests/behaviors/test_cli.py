@@ -65,3 +65,13 @@ def test_pursuit_rejects_bad_values() -> None:
     assert result.returncode == 2 and "runs" in result.stderr
     result = run_qbotd(["pursuit", "--runs", "1", "--reverse", "2"])
     assert result.returncode == 2 and "pursuit_max_reverse_mps" in result.stderr
+
+
+@pytest.mark.parametrize("command", [["track", "--duration", "2", "--plot"], ["demo", "--duration", "2", "--settle", "1", "--out"]])
+def test_an_unwritable_output_path_is_one_line(tmp_path: Path, command: list[str]) -> None:
+    (tmp_path / "file").write_text("a file where a directory should be")
+    target = tmp_path / "file" / ("out.png" if command[0] == "track" else "demo-out")
+    result = run_qbotd([*command, str(target)])
+    assert result.returncode == 1, result.stderr
+    assert result.stderr.startswith(f"qbotd: error: {target}: cannot ") and "Traceback" not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
