@@ -16,6 +16,7 @@ from qbotd.behaviors.encircle import EncircleParams
 from qbotd.behaviors.fleet_modes import FleetSettings
 from qbotd.config.fleet import load_fleet_config
 from qbotd.sim.fleet import FleetSim, Kill, SimOptions, SimResult
+from tests.conftest import run_qbotd
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -117,13 +118,14 @@ def test_cli_rejects_bad_arguments() -> None:
 
 
 @pytest.mark.parametrize(("radius", "why"), [("0.1", "expected a float > 0.2"), ("0.3", "too small for 3 robots")])
-def test_cli_radius_goes_through_the_fleet_schema(radius: str, why: str, capsys: pytest.CaptureFixture[str]) -> None:
+def test_cli_radius_goes_through_the_fleet_schema(radius: str, why: str) -> None:
     # --radius used to replace encircle.radius_m past validation: a ring the config refuses
     # (neighbours closer than the barrier's pair distance) ran and printed metrics, exit 0.
-    from qbotd.cli import main
-
-    assert main(["sim", "encircle", "--fast", "--duration", "1", "--settle", "0.5", "--radius", radius]) == 2
-    err = capsys.readouterr().err.strip()
+    # (A subprocess, like every CLI test that configures logging: in-process, `sim` would leave
+    # structlog's cached loggers filtering at its "warning" level for the tests after it.)
+    out = run_qbotd(["sim", "encircle", "--fast", "--duration", "1", "--settle", "0.5", "--radius", radius])
+    assert out.returncode == 2, out.stdout + out.stderr
+    err = out.stderr.strip()
     assert "encircle.radius_m" in err and why in err and "\n" not in err
 
 
@@ -132,21 +134,19 @@ def test_cli_radius_goes_through_the_fleet_schema(radius: str, why: str, capsys:
     [["sim", "encircle", "--fast", "--duration", "1"], ["demo", "--duration", "2", "--settle", "3", "--no-record"]],
     ids=["sim", "demo"],
 )
-def test_settle_past_the_end_is_a_usage_error(args: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_settle_past_the_end_is_a_usage_error(args: list[str], tmp_path: Path) -> None:
     # Metrics are taken after --settle: past the end they were NaN, printed "after 20.0 s" of a
     # 1 s run with exit 0 (the demo started a world and three daemons first).
-    from qbotd.cli import main
-
     extra = ["--out", str(tmp_path / "demo")] if args[0] == "demo" else []
-    assert main([*args, *extra]) == 2
-    assert "must be below --duration" in capsys.readouterr().err
+    out = run_qbotd([*args, *extra])
+    assert out.returncode == 2, out.stdout + out.stderr
+    assert "must be below --duration" in out.stderr
     assert not (tmp_path / "demo").exists()
 
 
-def test_cli_ring_check_counts_the_simulated_robots(capsys: pytest.CaptureFixture[str]) -> None:
+def test_cli_ring_check_counts_the_simulated_robots() -> None:
     # fleet.toml lists 3 robots, so its own ring check passes at 1 m; 10 simulated robots on it are
     # 0.62 m apart, under the barrier's 0.66 m (fast engine, 20 s: 1 collision, spacing error 54°).
-    from qbotd.cli import main
-
-    assert main(["sim", "encircle", "--fast", "--robots", "10", "--duration", "1", "--settle", "0.5"]) == 2
-    assert "1.0 m is too small for 10 robots" in capsys.readouterr().err
+    out = run_qbotd(["sim", "encircle", "--fast", "--robots", "10", "--duration", "1", "--settle", "0.5"])
+    assert out.returncode == 2, out.stdout + out.stderr
+    assert "1.0 m is too small for 10 robots" in out.stderr
