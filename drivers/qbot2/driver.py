@@ -4,10 +4,11 @@ Built from a :class:`~qbotd.config.robot.RobotConfig`:
 
 - base: ``serial.device`` ("" = ``/dev/kobuki``, else the first ``/dev/ttyUSB*``),
   ``serial.link_timeout_s``, ``limits.*`` (wheel base, speed/acceleration limits, command timeout);
-- odometry frame "odom" with ``start_pose`` as its origin pose: the robot is assumed to be switched
-  on (or the daemon started) exactly at the configured start pose in the shared world frame, so
-  odom poses are world poses until wheel slip and gyro drift accumulate (hardware has no global
-  localization);
+- odometry in the shared ``world`` frame from ``start_pose``: the robot is assumed to be switched
+  on (or the daemon started) exactly at the configured start pose in that frame (with ``--fleet``,
+  its ``[[robots]] start_pose``), so dead-reckoned poses are world poses until wheel slip and gyro
+  drift accumulate — hardware has no global localization, and this is what lets a fleet of QBot2s
+  use each other's poses and sightings;
 - camera: ``camera.kind`` "kinect" → :class:`~qbotd.drivers.qbot2.kinect.KinectCamera`
   (``device_index``, intrinsics, ``rate_hz``, ``frame_timeout_s``), "none" → no camera (the
   daemon stays in manual/stopped).  "fake" is refused: a real robot has no simulated camera.

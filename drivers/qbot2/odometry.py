@@ -39,11 +39,13 @@ class OdometryParams:
     gyro_weight: float = 0.98
     gyro_jump_rad: float = 0.5
     drift_s_per_s: float = 1e-4
-    frame_id: str = "odom"
+    frame_id: str = "world"
+    """The shared world frame, by assumption: the pose starts at the configured start pose in it and
+    is dead-reckoned from there (no global localization corrects the drift)."""
 
 
 class KobukiOdometry:
-    """Integrates Kobuki feedback into a pose in the ``odom`` frame (start pose applied)."""
+    """Integrates Kobuki feedback into a pose in the shared world frame, from the start pose."""
 
     def __init__(self, params: OdometryParams, start_pose: Pose2D = Pose2D()) -> None:
         self.params = params

@@ -14,7 +14,11 @@
   fresh estimate exists; ``auto_mode`` enters a fleet mode once startup has passed.
 
 The fleet clock is the driver's clock when it has one (``FakeDriver.clock()``: world time, shared
-by every robot of one world), otherwise the event loop's; state stamps and message ages use it.
+by every robot of one world; the driver's stamps are on it).  Otherwise — the QBot2, whose stamps
+are on the event loop's monotonic clock, which means nothing on another robot — it is the wall
+clock, which chrony or PTP keeps common to the fleet (docs/fleet.md, "Fleet clock"), and this
+robot's own sightings are restamped onto it.  State stamps, message ages and the shared estimate
+use it.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ import asyncio
 import contextlib
 import dataclasses
 import math
+import time
 from collections import deque
 from collections.abc import Callable
 from pathlib import Path
@@ -78,12 +83,20 @@ class FleetComponent:
         self._odometry: deque[Odometry] = deque(maxlen=64)
         """Recent odometry (one per control tick), to look up the pose at a frame's stamp."""
         self._resume: str = ""
-        self._clock: Callable[[], float] = lambda: asyncio.get_running_loop().time()
+        self._clock: Callable[[], float] = time.time
+        self._stamps_on_fleet_clock = False
+        """Whether the driver stamps on the fleet clock (it has one) or on the loop's."""
         self._log = get_logger("fleet")
 
     # -- clock --------------------------------------------------------------------------------
     def now(self) -> float:
         return self._clock()
+
+    def to_fleet(self, stamp_s: float) -> float:
+        """A driver stamp on the fleet clock (loop-clock stamps move by the clocks' current offset)."""
+        if self._stamps_on_fleet_clock:
+            return stamp_s
+        return stamp_s + (self.now() - asyncio.get_running_loop().time())
 
     # -- lifecycle ----------------------------------------------------------------------------
     async def start(self, daemon: Daemon) -> None:
@@ -91,6 +104,7 @@ class FleetComponent:
         clock = getattr(daemon.driver, "clock", None)
         if callable(clock):
             self._clock = clock
+            self._stamps_on_fleet_clock = True
         rid = daemon.robot_id
         self.knowledge = FleetKnowledge(rid, self.fleet.mesh.peer_timeout_s)
         self.node = MeshNode(
@@ -147,7 +161,8 @@ class FleetComponent:
         target = daemon.latest.perception.target
         odom = pose_at(self._odometry, target.stamp_s)
         if odom is not None and self.knowledge is not None:
-            self.knowledge.observe(odom.pose, target, odom.angular_radps)
+            fleet_stamped = dataclasses.replace(target, stamp_s=self.to_fleet(target.stamp_s))
+            self.knowledge.observe(odom.pose, fleet_stamped, odom.angular_radps)
 
     # -- outputs ------------------------------------------------------------------------------
     def _local_state(self) -> LocalState | None:

@@ -4,14 +4,19 @@ stamp in it moves by the same offset, so ages computed from it are the fleet clo
 from __future__ import annotations
 
 import asyncio
+import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
 from qbotd.config.fleet import FleetConfig
+from qbotd.drivers.contracts import Odometry
 from qbotd.estimation.fleet import FleetKnowledge
 from qbotd.estimation.target import WorldObservation
+from qbotd.geometry import Pose2D
 from qbotd.mesh.component import FleetComponent
+from qbotd.perception.observation import TargetObservation
 
 
 async def test_estimate_for_the_daemon_is_restamped_consistently(tmp_path: Path) -> None:
@@ -28,3 +33,23 @@ async def test_estimate_for_the_daemon_is_restamped_consistently(tmp_path: Path)
     assert view.stamp_s == pytest.approx(fleet_view.stamp_s + offset)
     assert view.last_update_s == pytest.approx(fleet_view.last_update_s + offset)
     assert view.started_s == pytest.approx(fleet_view.started_s + offset)
+
+
+async def test_without_a_driver_clock_the_fleet_clock_is_the_wall_clock_and_own_sightings_are_restamped(tmp_path: Path) -> None:
+    """The QBot2 stamps frames and odometry on the loop's monotonic clock, which means nothing on
+    another robot: the fleet shares the (chrony-disciplined) wall clock, and this robot's own
+    sighting goes into the shared filter — and out to its peers — at the wall-clock instant of its
+    frame, not at its monotonic stamp."""
+    comp = FleetComponent(FleetConfig(), tmp_path)
+    comp.knowledge = FleetKnowledge("qbot1")
+    loop_now = asyncio.get_running_loop().time()
+    assert comp.now() == pytest.approx(time.time(), abs=0.05)
+    frame_s = loop_now - 0.05  # the frame was taken 50 ms ago
+    odom = Odometry(frame_s, Pose2D(0.0, 0.0, 0.0), 0.0, 0.0, "world")
+    target = TargetObservation(True, frame_s, range_m=1.0, x_m=1.0, y_m=0.0, bearing_rad=0.0, confidence=0.9)
+    comp.daemon = SimpleNamespace(odometry=odom, latest=SimpleNamespace(perception=SimpleNamespace(target=target)))  # type: ignore[assignment]
+    comp._on_tick(loop_now)
+    report = comp.knowledge.own_report
+    assert report is not None and (report.x_m, report.y_m) == pytest.approx((1.0, 0.0))
+    assert report.stamp_s == pytest.approx(time.time() - 0.05, abs=0.05)
+    assert comp.knowledge.fused_own == 1

@@ -74,7 +74,7 @@ async def test_odometry_tracks_the_true_pose(base: KobukiBase, sim: SimulatedKob
     assert travelled > 0.3
     assert odom.pose.distance_to(truth) < 0.01 + 0.01 * travelled
     assert abs(odom.pose.theta_rad - truth.theta_rad) < math.radians(1.0)
-    assert odom.frame_id == "odom"
+    assert odom.frame_id == "world"
     assert abs(odom.stamp_s - asyncio.get_running_loop().time()) < 0.1
 
 

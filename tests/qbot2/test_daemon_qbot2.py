@@ -35,13 +35,16 @@ FAKENECT_LIB = Path("/usr/lib/x86_64-linux-gnu/fakenect/libfreenect.so")
 class DaemonProcess:
     """``qbotd run`` in a subprocess plus an NDJSON client for its control socket."""
 
-    def __init__(self, tmp_path: Path, device: str, camera: str, env: dict[str, str] | None = None) -> None:
-        self.socket_path = tmp_path / "qbot7.sock"
-        self.log_path = tmp_path / "daemon.log"
+    def __init__(
+        self, tmp_path: Path, device: str, camera: str, env: dict[str, str] | None = None,
+        robot_id: str = "qbot7", extra: tuple[str, ...] = (),
+    ) -> None:
+        self.socket_path = tmp_path / f"{robot_id}.sock"
+        self.log_path = tmp_path / f"{robot_id}.log"
         self._log = self.log_path.open("w")
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "qbotd", "run", "--driver", "qbot2", "--serial", device, "--camera", camera,
-             "--socket", str(self.socket_path), "--robot-id", "qbot7"],
+             "--socket", str(self.socket_path), "--robot-id", robot_id, *extra],
             stdout=self._log, stderr=subprocess.STDOUT, cwd=REPO, env={**os.environ, **(env or {})},
         )
 
@@ -152,7 +155,7 @@ def test_bring_up_without_camera_then_manual_driving(daemon: DaemonProcess, shar
     status = daemon.status()
     assert status["driver"] == "qbot2" and status["mode"] == "stopped"
     assert status["modes"] == ["manual", "stopped"]  # no camera: nothing that drives by itself
-    assert status["pose_frame"] == "odom"
+    assert status["pose_frame"] == "world"
     assert status["battery"]["voltage_v"] == pytest.approx(16.2)
     assert not status["safety"]["triggered"]
     assert not daemon.request("drive", linear_mps=0.2)["ok"]  # not in manual mode yet
@@ -293,3 +296,49 @@ def test_kinect_through_the_daemon_detects_frames_stopping_stop_the_wheels_and_i
         assert status["camera"]["stalls"] == 1
     finally:
         d.stop()
+
+
+@pytest.mark.slow
+def test_two_qbot2_daemons_in_a_fleet_share_world_frame_poses(tmp_path: Path) -> None:
+    """Two real daemons on two pty Kobukis join one CURVE mesh on loopback: each publishes its
+    dead-reckoned pose in the shared world frame from its fleet.toml start pose, so each sees the
+    other where it stands (peers accept only world-frame states; the QBot2's used to be "odom",
+    and a fleet of real robots then used none of each other's poses)."""
+    from qbotd.mesh import keys
+    from qbotd.mesh.standalone import free_ports
+
+    ports = free_ports(4)
+    poses = {"qbot1": (-1.5, 0.0, 0.0), "qbot2": (1.5, 0.5, 180.0)}
+    fleet = tmp_path / "fleet.toml"
+    fleet.write_text("[mesh]\nsecurity = \"curve\"\nkeys_dir = \"keys\"\n" + "".join(
+        f'[[robots]]\nid = "{rid}"\npub = "tcp://127.0.0.1:{ports[2 * i]}"\nrouter = "tcp://127.0.0.1:{ports[2 * i + 1]}"\n'
+        f"start_pose = {{ x_m = {x}, y_m = {y}, theta_deg = {th} }}\n"
+        for i, (rid, (x, y, th)) in enumerate(poses.items())
+    ))
+    keys.generate(tmp_path / "keys", list(poses), force=True)
+    sims = [SimulatedKobuki() for _ in poses]
+    daemons: list[DaemonProcess] = []
+    try:
+        for sim, rid in zip(sims, poses):
+            sim.start()
+            daemons.append(DaemonProcess(tmp_path, sim.device, "none", robot_id=rid, extra=("--fleet", str(fleet))))
+        for d, rid in zip(daemons, poses):
+            other = next(o for o in poses if o != rid)
+            x, y, th = poses[other]
+
+            def sees_other(_: dict[str, Any], d: DaemonProcess = d, other: str = other) -> bool:
+                reply = d.request("fleet")
+                rows = reply.get("result", {}).get("peers", []) if reply.get("ok") else []
+                return any(r["id"] == other and r["alive"] for r in rows)
+
+            d.wait(sees_other, 20.0)
+            row = next(r for r in d.request("fleet")["result"]["peers"] if r["id"] == other)
+            pose = row["pose"]
+            assert pose["frame"] == "world", row
+            assert (pose["x_m"], pose["y_m"]) == pytest.approx((x, y), abs=1e-6)
+            assert math.degrees(pose["theta_rad"]) % 360.0 == pytest.approx(th % 360.0, abs=1e-3)
+    finally:
+        for d in daemons:
+            d.stop()
+        for sim in sims:
+            sim.stop()

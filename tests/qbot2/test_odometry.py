@@ -52,7 +52,7 @@ def test_straight_line_across_encoder_and_clock_wrap() -> None:
     assert o.pose.x_m == pytest.approx(100 * 117 / p.TICKS_PER_M, abs=1e-9)
     assert o.pose.y_m == pytest.approx(0.0, abs=1e-12)
     assert o.linear_mps == pytest.approx(117 / p.TICKS_PER_M / 0.02)
-    assert o.frame_id == "odom"
+    assert o.frame_id == "world"  # the start-pose assumption: what fleet peers accept
 
 
 def test_turn_in_place_from_encoders_alone() -> None:
