@@ -109,6 +109,8 @@ class SerialLink:
         self._up = asyncio.Event()
         self._loop: asyncio.AbstractEventLoop | None = None
         self.info = LinkInfo(device=device)
+        self.supervisor_errors = 0
+        """Unexpected failures the supervisor survived (logged with their traceback)."""
         self._log = get_logger("qbot2.serial")
 
     @property
@@ -217,30 +219,50 @@ class SerialLink:
                 return "silent"
 
     async def _supervise(self) -> None:
+        """Open, watch, and reopen the port for as long as the link lives.
+
+        It never ends on its own: a failure it does not expect (a bug in the serial stack or in
+        a status callback) is logged with its traceback, counted in ``supervisor_errors``, and
+        handled like a lost link — the base halts on LOST, and the supervisor retries after the
+        longest backoff.  Ending silently would leave the link down with nobody trying again."""
         backoff = self._backoff_initial_s
         while True:
-            self._set_status(LinkStatus.CONNECTING if self.info.connects == 0 else LinkStatus.LOST)
             try:
-                await self._open()
-            except (serial.SerialException, OSError, ValueError) as exc:
-                self.info.last_error = str(exc)
-                self._log.debug("serial_open_failed", device=self.info.device, error=str(exc), retry_s=backoff)
-                await asyncio.sleep(backoff)
-                backoff = min(2.0 * backoff, self._backoff_max_s)
-                continue
-            assert self._loop is not None
-            self._last_rx_s = None
-            reason = await self._watch(self._loop.time())
-            had_data = self._last_rx_s is not None
-            self.info.losses += 1 if had_data else 0
-            self._log.warning("serial_link_lost", device=self.info.device, reason=reason, retry_s=backoff)
-            # Owner first (it may still write a stop), then the port.
-            self._set_status(LinkStatus.LOST)
-            await self._close_transport()
-            if had_data:
-                backoff = self._backoff_initial_s
+                backoff = await self._connection(backoff)
+            except Exception as exc:
+                self.supervisor_errors += 1
+                self.info.last_error = f"{type(exc).__name__}: {exc}"
+                self._log.exception("serial_supervisor_error", device=self.info.device, retry_s=self._backoff_max_s)
+                with contextlib.suppress(Exception):
+                    self._set_status(LinkStatus.LOST)
+                with contextlib.suppress(Exception):
+                    await self._close_transport()
+                await asyncio.sleep(self._backoff_max_s)
+                backoff = self._backoff_max_s
+
+    async def _connection(self, backoff: float) -> float:
+        """One attempt: open, watch until the link is lost, close; returns the next backoff."""
+        self._set_status(LinkStatus.CONNECTING if self.info.connects == 0 else LinkStatus.LOST)
+        try:
+            await self._open()
+        except (serial.SerialException, OSError, ValueError) as exc:
+            self.info.last_error = str(exc)
+            self._log.debug("serial_open_failed", device=self.info.device, error=str(exc), retry_s=backoff)
             await asyncio.sleep(backoff)
-            backoff = min(2.0 * backoff, self._backoff_max_s)
+            return min(2.0 * backoff, self._backoff_max_s)
+        assert self._loop is not None
+        self._last_rx_s = None
+        reason = await self._watch(self._loop.time())
+        had_data = self._last_rx_s is not None
+        self.info.losses += 1 if had_data else 0
+        self._log.warning("serial_link_lost", device=self.info.device, reason=reason, retry_s=backoff)
+        # Owner first (it may still write a stop), then the port.
+        self._set_status(LinkStatus.LOST)
+        await self._close_transport()
+        if had_data:
+            backoff = self._backoff_initial_s
+        await asyncio.sleep(backoff)
+        return min(2.0 * backoff, self._backoff_max_s)
 
     def extra(self) -> dict[str, Any]:
         """Link facts for ``Base.info()``."""
@@ -250,4 +272,5 @@ class SerialLink:
             "connects": self.info.connects,
             "link_losses": self.info.losses,
             "last_error": self.info.last_error,
+            "supervisor_errors": self.supervisor_errors,
         }

@@ -13,7 +13,7 @@ import pytest
 from qbotd.drivers.contracts import Base, DriverLimits, SafetyState
 from qbotd.drivers.qbot2 import protocol as p
 from qbotd.drivers.qbot2.base import KobukiBase, KobukiUnavailable
-from qbotd.drivers.qbot2.transport import LinkStatus
+from qbotd.drivers.qbot2.transport import LinkStatus, SerialLink
 from qbotd.geometry import Pose2D
 from qbotd.world.kobuki_sim import SimKobukiSettings, SimulatedKobuki
 
@@ -214,3 +214,29 @@ async def test_wheel_speeds_and_raw_commands_reach_the_base(base: KobukiBase, si
     await wait_until(lambda: any(isinstance(c.command, p.GpOutputCommand) for c in sim.commands))
     kinds = {type(c.command) for c in sim.commands}
     assert p.SoundSequenceCommand in kinds and p.RequestExtraCommand in kinds
+
+
+async def test_an_unexpected_failure_does_not_end_the_serial_supervisor(sim: SimulatedKobuki) -> None:
+    """A bug below or beside the supervisor (here: opening the port raises what no serial stack
+    documents) is logged and survived; ended silently, the link would stay down with nobody
+    retrying."""
+    statuses: list[LinkStatus] = []
+    link = SerialLink(sim.device, lambda _data, _t: None, statuses.append, backoff_max_s=0.2)
+    real_open = link._open
+    calls = 0
+
+    async def flaky_open() -> None:
+        nonlocal calls
+        calls += 1
+        if calls == 1:
+            raise RuntimeError("serial stack bug")
+        await real_open()
+
+    link._open = flaky_open  # type: ignore[method-assign]
+    await link.start()
+    try:
+        assert await link.wait_up(5.0)
+        assert calls == 2 and link.supervisor_errors == 1
+        assert link.extra()["supervisor_errors"] == 1 and link.status is LinkStatus.UP
+    finally:
+        await link.close()
