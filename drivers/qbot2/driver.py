@@ -57,6 +57,7 @@ class QBot2Driver:
                     device_index=cam.device_index,
                     rate_hz=cam.rate_hz,
                     frame_timeout_s=cam.frame_timeout_s,
+                    first_frame_timeout_s=config.modes.startup_frame_timeout_s,
                 )
             except ValueError as exc:
                 raise ConfigError(f"camera: {exc}") from None

@@ -86,6 +86,7 @@ class KinectCamera:
         device_index: int = 0,
         rate_hz: float = 30.0,
         frame_timeout_s: float = 0.5,
+        first_frame_timeout_s: float = 5.0,
         depth_mode: DepthMode = "auto",
         retry_s: float = 1.0,
     ) -> None:
@@ -98,6 +99,9 @@ class KinectCamera:
         self._index = device_index
         self._min_period_s = 1.0 / rate_hz if rate_hz < 30.0 else 0.0
         self._timeout_s = frame_timeout_s
+        self._first_timeout_s = max(first_frame_timeout_s, frame_timeout_s)
+        """Until the first frame: a Kinect takes a second or more to start streaming after
+        ``sync`` opens it, and that is not a fault."""
         self._depth_mode: DepthMode = depth_mode
         self._retry_s = retry_s
         self._freenect: ModuleType | None = None
@@ -137,9 +141,11 @@ class KinectCamera:
         self._log.info("kinect_start", index=self._index, depth_mode=self._depth_mode, fakenect=fakenect_active())
 
     async def read_frame(self) -> RgbdFrame:
-        """The next frame not yet returned; :class:`CameraFault` after ``frame_timeout_s`` without."""
+        """The next frame not yet returned; :class:`CameraFault` after ``frame_timeout_s`` without
+        (``first_frame_timeout_s`` until the camera's first frame)."""
         loop = asyncio.get_running_loop()
-        deadline = loop.time() + self._timeout_s
+        timeout_s = self._timeout_s if self._frames else self._first_timeout_s
+        deadline = loop.time() + timeout_s
         while True:
             latest = self._latest
             if latest is not None and latest.seq > self._returned_seq:
@@ -150,7 +156,7 @@ class KinectCamera:
             remaining = deadline - loop.time()
             if remaining <= 0.0:
                 detail = f": {self._fault}" if self._fault else ""
-                raise CameraFault(f"no frame from the Kinect (index {self._index}) for {self._timeout_s:g} s{detail}")
+                raise CameraFault(f"no frame from the Kinect (index {self._index}) for {timeout_s:g} s{detail}")
             self._new_frame.clear()
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(self._new_frame.wait(), remaining)

@@ -197,3 +197,28 @@ def test_kinect_refuses_other_image_sizes() -> None:
 
     with pytest.raises(ValueError, match="640×480"):
         KinectCamera(CameraIntrinsics(width_px=320, height_px=240))
+
+
+async def test_the_first_frame_may_take_longer_than_the_steady_frame_timeout() -> None:
+    """A Kinect takes a second or more to start streaming after it is opened: until its first
+    frame the camera waits ``first_frame_timeout_s`` (the daemon's startup allowance), not the
+    steady ``frame_timeout_s`` — which used to fault every slow boot.  (No libfreenect needed: the
+    capture thread's hand-over is driven directly.)"""
+    import asyncio
+    import threading
+
+    from qbotd.drivers.contracts import RgbdFrame
+    from qbotd.drivers.qbot2.kinect import CameraFault, KinectCamera
+
+    cam = KinectCamera(frame_timeout_s=0.05, first_frame_timeout_s=2.0)
+    cam._thread = threading.Thread(target=lambda: None)  # "started"; frames come from _publish below
+    frame = RgbdFrame(np.zeros((480, 640, 3), np.uint8), np.zeros((480, 640), np.uint16), 1.0, 0, CameraIntrinsics())
+    loop = asyncio.get_running_loop()
+    loop.call_later(0.3, cam._publish, frame)  # six steady timeouts after the read began
+    t0 = loop.time()
+    assert (await cam.read_frame()).seq == 0
+    assert loop.time() - t0 >= 0.25
+    t1 = loop.time()
+    with pytest.raises(CameraFault, match="for 0.05 s"):  # from then on the steady timeout holds
+        await cam.read_frame()
+    assert loop.time() - t1 < 1.0
