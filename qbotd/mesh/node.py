@@ -305,15 +305,19 @@ class MeshNode:
             self._context = None
 
     async def run(self) -> None:
-        """Publish, receive, answer, announce and sweep until cancelled."""
-        tasks = [self._receive_states(), self._sweep()]
-        if self._pub is not None:
-            tasks.append(self._publish_loop())
-        if self._router is not None:
-            tasks.append(self._serve_commands())
-        if self.discovery is not None:
-            tasks.append(self.discovery.run())
-        await asyncio.gather(*tasks)
+        """Publish, receive, answer, announce and sweep until cancelled.
+
+        One task group: if one loop fails, the others are cancelled and the failure is raised
+        (a node that half runs — publishing while no longer receiving — would mislead its peers)."""
+        async with asyncio.TaskGroup() as group:
+            group.create_task(self._receive_states(), name="mesh-receive")
+            group.create_task(self._sweep(), name="mesh-sweep")
+            if self._pub is not None:
+                group.create_task(self._publish_loop(), name="mesh-publish")
+            if self._router is not None:
+                group.create_task(self._serve_commands(), name="mesh-commands")
+            if self.discovery is not None:
+                group.create_task(self.discovery.run(), name="mesh-discovery")
 
     # -- peers' endpoints -------------------------------------------------------------------------
     def on_sighting(self, sighting: Sighting) -> None:
