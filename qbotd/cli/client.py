@@ -103,6 +103,11 @@ def format_status(s: dict[str, Any]) -> str:
         f"  camera:  {cam['kind']}  frames {cam['frames']}  dropped {cam['dropped_frames']}  "
         f"bad {cam['frame_errors']}  {'STALLED' if cam['stalled'] else 'ok'}"
     )
+    base = s.get("base") or {}
+    if base:
+        link = f"  link {base['link']}" if "link" in base else ""
+        losses = f"  losses {base['link_losses']}" if "link_losses" in base else ""
+        lines.append(f"  base:    {base.get('model', '?')}{link}{losses}")
     b = s.get("battery")
     lines.append(f"  battery: {_num(b['voltage_v'], '.1f', ' V')} {_num(b['percent'], '.0f', ' %')}" if b else "  battery: -")
     safety = s["safety"]

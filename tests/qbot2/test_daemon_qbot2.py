@@ -212,6 +212,9 @@ def test_link_loss_stops_and_the_daemon_recovers(daemon: DaemonProcess, shared_s
     while time.monotonic() - t0 < 0.7:
         daemon.request("drive", linear_mps=0.3, angular_radps=0.0)
         time.sleep(0.1)
+    from qbotd.cli.client import format_status
+
+    assert "  base:    Kobuki (QBot2 base)  link lost" in format_status(daemon.status())  # what `qbotd status` prints
     lost = [c for c in sim.base_controls() if c.arrival_s > t0 + 0.25]
     assert lost and all(c.command == p.BaseControl(0, 0) for c in lost if isinstance(c.command, p.BaseControl))
     assert daemon.proc.poll() is None
