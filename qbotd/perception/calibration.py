@@ -46,7 +46,7 @@ import datetime as _dt
 import math
 import zlib
 from collections import deque
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, Literal
@@ -361,6 +361,39 @@ SELECTION_GRID: tuple[tuple[int, float, float], ...] = tuple(
 from the dark floor next to it (their colours share a 16-level bin)."""
 
 
+TIE = 1e-9
+"""Leave-one-out margins this close are equal (equal masks give equal sums)."""
+
+
+def _strictness(option: tuple[int, float, float]) -> tuple[float, int]:
+    """Sort key of the grid's options, loosest first: a ratio r with a weak level (seeds ≥ r,
+    extended by pixels ≥ r / 2^weak) accepts everything plain r does and less than plain
+    r / 2^weak, so per table size the options form a chain of nested masks — 15 weak, 15,
+    30 weak, 30, 60 weak, 60, 120 weak, 120."""
+    _bits, ratio, weak = option
+    return (ratio, 0 if weak > 0 else 1)
+
+
+def choose_threshold(results: Mapping[tuple[int, float, float], tuple[int, float]]) -> tuple[int, float, float]:
+    """The grid option with the most leave-one-out hits, then the largest margin (``results``:
+    option → (hits, margin) summed over the folds).  Exact ties (margins within ``TIE``) are a
+    plateau of options the calibration frames cannot tell apart; its centre in the chain of
+    nested masks (``_strictness``; options of equal strictness in ``SELECTION_GRID`` order)
+    wins, the farthest from both ends, and of two middle options the stricter — equal scores
+    mean the looser one's extra pixels changed no calibration frame's result.  Measured: every
+    exact tie over 100 random RoboCup splits was a pair of neighbours in that chain — plain r
+    against 2r with a weak level at r, whose hysteresis found no blob without a seed ≥ 2r — so
+    there it is the stricter of the two (docs/vision.md); a clean synthetic scene ties all
+    eight options of a table size."""
+    order = [g for g in SELECTION_GRID if g in results] or list(results)
+    hits, margin = max(results[g] for g in order)
+    tied = sorted(
+        (g for g in order if results[g][0] == hits and results[g][1] >= margin - TIE),
+        key=lambda g: (_strictness(g), order.index(g)),
+    )
+    return tied[len(tied) // 2]
+
+
 def learn_from_labels(
     samples: Iterable[tuple[npt.NDArray[np.uint8], Box | None]],
     base: ColorCalibration | None = None,
@@ -374,7 +407,8 @@ def learn_from_labels(
     level) is chosen from ``SELECTION_GRID`` by leave-one-out over the given frames: a model is
     learned from all frames but one and the pipeline (``settings``, no depth) run on the one left
     out; the pair with the most hits (a false detection costs two) and then the largest margin
-    between the true candidate and the best wrong one wins.  Only the labelled frames are used.
+    between the true candidate and the best wrong one wins (exact ties: the centre of the
+    plateau, see :func:`choose_threshold`).  Only the labelled frames are used.
 
     Raises ``ValueError`` when no frame has a target box with pixels inside it.
     """
@@ -391,7 +425,7 @@ def learn_from_labels(
     choice: tuple[int, float, float] = (LUT_BITS, RATIO_THRESHOLD, 0.0)
     field = _field_model(frames)
     if sum(f.box is not None for f in frames) >= 3:
-        best: tuple[int, float] | None = None
+        results: dict[tuple[int, float, float], tuple[int, float]] = {}
         for grid in SELECTION_GRID:
             target, background = totals[grid[0]]
             hits, margin = 0, 0.0
@@ -403,8 +437,8 @@ def learn_from_labels(
                 h, m = _fold_score(cal, f, settings)
                 hits += h
                 margin += m
-            if best is None or (hits, margin) > best:
-                best, choice = (hits, margin), grid
+            results[grid] = (hits, margin)
+        choice = choose_threshold(results)
     target, background = totals[choice[0]]
     scores = score_table(target, background, choice[0])
     # The glare rule is learned after the threshold choice and left out of its leave-one-out:

@@ -123,3 +123,27 @@ def test_learned_thresholds_are_readable_hsv() -> None:
     # A yellow ball: the learned box sits around OpenCV hue 20–35.
     assert 15 <= cal.hsv_lower[0] <= 30 and 28 <= cal.hsv_upper[0] <= 45
     assert cal.target_pixels > 500
+
+
+def test_threshold_choice_most_hits_then_margin_then_the_centre_of_exact_ties() -> None:
+    from qbotd.perception.calibration import SELECTION_GRID, choose_threshold
+
+    low = {g: (0, -1.0) for g in SELECTION_GRID}
+    # Hits first, then the margin, whatever the strictness.
+    assert choose_threshold({**low, (4, 120.0, 0.0): (3, 0.1), (4, 15.0, 1.0): (4, -0.5)}) == (4, 15.0, 1.0)
+    assert choose_threshold({**low, (4, 15.0, 0.0): (5, 2.70), (4, 30.0, 1.0): (5, 2.65)}) == (4, 15.0, 0.0)
+    # An exact tie: plain 15 against 30 with its weak level at 15 (the same masks on every
+    # held-out frame) goes to the stricter, whichever comes first in the grid or the mapping.
+    tie = {**low, (4, 15.0, 0.0): (5, 2.659), (4, 30.0, 1.0): (5, 2.659)}
+    assert choose_threshold(tie) == (4, 30.0, 1.0)
+    assert choose_threshold(dict(reversed(tie.items()))) == (4, 30.0, 1.0)
+    # A weak level is looser than the plain ratio: plain 60 over 60 with a weak level.
+    assert choose_threshold({**low, (5, 60.0, 1.0): (2, 0.0), (5, 60.0, 0.0): (2, 0.0)}) == (5, 60.0, 0.0)
+    # Equal strictness in both table sizes: in grid order, so the pair's upper middle is 32 levels.
+    assert choose_threshold({**low, (5, 30.0, 0.0): (1, 0.0), (4, 30.0, 0.0): (1, 0.0)}) == (5, 30.0, 0.0)
+    # A wider plateau: its centre in the chain loosest → strictest (15 weak, 15, 30 weak, …, 120),
+    # of two middle options the stricter; a clean synthetic scene ties all eight.
+    three = {**low, (4, 15.0, 0.0): (4, 1.0), (4, 30.0, 1.0): (4, 1.0), (4, 30.0, 0.0): (4, 1.0)}
+    assert choose_threshold(three) == (4, 30.0, 1.0)
+    eight = {**low, **{g: (5, 3.36) for g in SELECTION_GRID if g[0] == 4}}
+    assert choose_threshold(eight) == (4, 60.0, 1.0)

@@ -136,14 +136,17 @@ def test_grow_levels_read_off_the_evidence_equal_the_colour_look_up() -> None:
     exactly the levels of the model's own grow table."""
     import msgspec
 
+    from qbotd.perception.calibration import _threshold
     from qbotd.perception.color import ColorModel
 
     img = blurred_small_ball()
     cal = calibration()
     seen: set[int] = set()
-    # The learned thresholds, others, and a strong threshold below the evidence floor (levels
-    # the floored evidence cannot tell apart: the colour look-up must be used).
-    for strong_at, weak_at in ((cal.lut_threshold, cal.lut_weak_threshold), (150, 100), (60, 0)):
+    # The learned thresholds, ratio 15 without a weak level (the ball's rim is then weak: level
+    # 128), others, and a strong threshold below the evidence floor (levels the floored evidence
+    # cannot tell apart: the colour look-up must be used).
+    pairs = ((cal.lut_threshold, cal.lut_weak_threshold), (_threshold(15.0), 0), (150, 100), (60, 0))
+    for strong_at, weak_at in pairs:
         model = ColorModel(msgspec.structs.replace(cal, lut_threshold=strong_at, lut_weak_threshold=weak_at))
         evidence = model.evidence(img)
         assert evidence is not None

@@ -42,9 +42,9 @@ def test_calibration_protocol_is_first_five_with_a_ball() -> None:
 def test_robocup_dark_subset_meets_targets(robocup_result: dict[str, object]) -> None:
     dark = robocup_result["subsets"]["20230709/r5"]  # type: ignore[index]
     assert dark["images"] == 70
-    assert dark["detection_rate"] >= 0.97  # reached 0.986 (69 of 70; 70 before the grid-aware rectangle rule, 67 before the ceiling rule)
-    assert dark["false_detection_rate"] <= 0.02  # reached 1 of 70 (0 before the grid-aware rectangle rule, 3 before the ceiling rule)
-    assert dark["centroid_error_px_median"] <= 2.8  # reached 2.36 px
+    assert dark["detection_rate"] >= 0.97  # reached 1.000 (70 of 70; 69 between the grid-aware rectangle rule and the tie rule, 67 before the ceiling rule)
+    assert dark["false_detection_rate"] <= 0.02  # reached 0 of 70 (1 between the grid-aware rectangle rule and the tie rule, 3 before the ceiling rule)
+    assert dark["centroid_error_px_median"] <= 2.8  # reached 2.33 px
 
 
 @pytest.mark.slow
@@ -56,8 +56,8 @@ def test_robocup_bright_subset_and_overall(robocup_result: dict[str, object]) ->
     assert bright["centroid_error_px_median"] <= 2.4  # reached 2.18 px (1.71 without self-training)
     # Over both: the issue's three targets are met (detection reached 0.925, 99 of 107, false
     # 1 of 113; the random-split medians are in docs/vision.md).
-    assert robocup_result["detection_rate"] >= 0.92  # type: ignore[operator]  # reached 0.925
-    assert robocup_result["false_detection_rate"] <= 0.02  # type: ignore[operator]  # reached 0.009
+    assert robocup_result["detection_rate"] >= 0.92  # type: ignore[operator]  # reached 0.935
+    assert robocup_result["false_detection_rate"] <= 0.02  # type: ignore[operator]  # reached 0.000
     assert robocup_result["centroid_error_px_median"] <= 3.0  # type: ignore[operator]
 
 
@@ -237,6 +237,29 @@ def test_field_coloured_rule_rejects_a_carpet_patch_in_a_frame_without_a_ball() 
         found[rule] = pipe.process(RgbdFrame(rgb, np.zeros((0, 0), np.uint16), 0.0, 0, pipe.intrinsics)).target
     assert found[False].detected and found[False].radius_px > 40
     assert not found[True].detected and "field-coloured" in found[True].reason
+
+
+@pytest.mark.slow
+def test_dark_headline_calibration_meets_an_exact_tie_and_takes_the_stricter_option(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Dark venue, headline split: plain ratio 15 and ratio 30 with its weak level at 15 score
+    the same hits and margin in the leave-one-out folds (the hysteresis found no blob without a
+    seed at 30); the stricter, 30 with the weak level, is taken."""
+    from qbotd.perception import calibration
+
+    seen: list[dict[tuple[int, float, float], tuple[int, float]]] = []
+    choose = calibration.choose_threshold
+
+    def spy(results: dict[tuple[int, float, float], tuple[int, float]]) -> tuple[int, float, float]:
+        seen.append(dict(results))
+        return choose(results)
+
+    monkeypatch.setattr(calibration, "choose_threshold", spy)
+    calib, _rest = split_calibration(read_labels(ROBOCUP / "ball_boxes_pixels.csv"), 5)
+    cal = calibration.learn_from_labels([(read_rgb(ROBOCUP / lab.image), lab.box) for lab in calib["20230709/r5"]])
+    (results,) = seen
+    best = max(results.values())
+    assert results[(4, 15.0, 0.0)] == results[(4, 30.0, 1.0)] == best
+    assert (cal.lut_bits, cal.lut_threshold) == (4, calibration._threshold(30.0)) and cal.lut_weak_threshold > 0
 
 
 @pytest.mark.slow

@@ -15,7 +15,19 @@ from qbotd.perception.blobs import Candidate
 from qbotd.perception.calibration import ColorCalibration, load_calibration, save_calibration
 from qbotd.perception.selftrain import FOLD_INTERVAL_S, SelfTraining
 from tests.perception.helpers import frame, make_pipeline
-from tests.perception.test_context import calibration, scene
+from tests.perception.test_context import calibration as learned_calibration
+from tests.perception.test_context import scene
+
+
+def calibration() -> ColorCalibration:
+    """test_context's five-frame calibration with its threshold pinned at ratio 15, no weak
+    level — these tests are about self-training, not the threshold choice.  (On these clean
+    frames every option of the grid ties; the plateau's centre, ratio 60 with a weak level at
+    30, leaves a ball dimmed to 80 % to the full-resolution fallback, whose detections are not
+    folded.)"""
+    from qbotd.perception.calibration import _threshold
+
+    return msgspec.structs.replace(learned_calibration(), lut_threshold=_threshold(15.0), lut_weak_threshold=0)
 
 
 def dimmed(img: npt.NDArray[np.uint8], ball: tuple[int, int, int], factor: float) -> npt.NDArray[np.uint8]:
