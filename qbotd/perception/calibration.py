@@ -44,9 +44,10 @@ from __future__ import annotations
 import base64
 import datetime as _dt
 import math
+import statistics
 import zlib
 from collections import deque
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, Literal
@@ -361,11 +362,11 @@ SELECTION_GRID: tuple[tuple[int, float, float], ...] = tuple(
 from the dark floor next to it (their colours share a 16-level bin)."""
 
 
-TIE = 1e-9
-"""Leave-one-out margins this close are equal (equal masks give equal sums)."""
+Option = tuple[int, float, float]
+"""A ``SELECTION_GRID`` entry: (bits per channel, likelihood-ratio threshold, weak octaves)."""
 
 
-def _strictness(option: tuple[int, float, float]) -> tuple[float, int]:
+def _strictness(option: Option) -> tuple[float, int]:
     """Sort key of the grid's options, loosest first: a ratio r with a weak level (seeds ≥ r,
     extended by pixels ≥ r / 2^weak) accepts everything plain r does and less than plain
     r / 2^weak, so per table size the options form a chain of nested masks — 15 weak, 15,
@@ -374,24 +375,33 @@ def _strictness(option: tuple[int, float, float]) -> tuple[float, int]:
     return (ratio, 0 if weak > 0 else 1)
 
 
-def choose_threshold(results: Mapping[tuple[int, float, float], tuple[int, float]]) -> tuple[int, float, float]:
-    """The grid option with the most leave-one-out hits, then the largest margin (``results``:
-    option → (hits, margin) summed over the folds).  Exact ties (margins within ``TIE``) are a
-    plateau of options the calibration frames cannot tell apart; its centre in the chain of
-    nested masks (``_strictness``; options of equal strictness in ``SELECTION_GRID`` order)
-    wins, the farthest from both ends, and of two middle options the stricter — equal scores
-    mean the looser one's extra pixels changed no calibration frame's result.  Measured: every
-    exact tie over 100 random RoboCup splits was a pair of neighbours in that chain — plain r
-    against 2r with a weak level at r, whose hysteresis found no blob without a seed ≥ 2r — so
-    there it is the stricter of the two (docs/vision.md); a clean synthetic scene ties all
-    eight options of a table size."""
-    order = [g for g in SELECTION_GRID if g in results] or list(results)
-    hits, margin = max(results[g] for g in order)
-    tied = sorted(
-        (g for g in order if results[g][0] == hits and results[g][1] >= margin - TIE),
-        key=lambda g: (_strictness(g), order.index(g)),
-    )
-    return tied[len(tied) // 2]
+def _within_noise(best: Sequence[tuple[int, float]], other: Sequence[tuple[int, float]]) -> bool:
+    """Whether ``other``'s fold margins fall short of ``best``'s by no more than one standard
+    error: the mean of the paired per-fold differences ≤ their standard deviation / √folds."""
+    d = [b[1] - o[1] for b, o in zip(best, other, strict=True)]
+    se = statistics.stdev(d) / math.sqrt(len(d)) if len(d) > 1 else 0.0
+    return statistics.mean(d) <= se + 1e-12
+
+
+def choose_threshold(folds: Mapping[Option, Sequence[tuple[int, float]]]) -> Option:
+    """The threshold option from its leave-one-out scores (``folds``: option → (hit, margin)
+    of each fold, in the same fold order for every option).  The most hits win (a false
+    detection costs two); among those, the options of the best-margin option's table size
+    whose margins fall short of its by less than their fold-to-fold noise (``_within_noise``:
+    the one-standard-error rule of cross-validation) are a plateau the calibration frames
+    cannot tell apart, and its centre in the chain of nested masks (``_strictness``) wins —
+    the farthest from both ends of what worked — of two middle options the stricter (the
+    looser one's extra pixels were not shown to be needed).  Exact ties are such a plateau:
+    over the RoboCup random splits always a pair, plain r against 2r with a weak level at r,
+    whose hysteresis found no blob without a seed ≥ 2r (docs/vision.md)."""
+    order = [g for g in SELECTION_GRID if g in folds] or list(folds)
+    totals = {g: (sum(h for h, _ in folds[g]), sum(m for _, m in folds[g])) for g in order}
+    hits = max(t[0] for t in totals.values())
+    top = [g for g in order if totals[g][0] == hits]
+    best = max(top, key=lambda g: totals[g][1])
+    plateau = [g for g in top if g == best or (g[0] == best[0] and _within_noise(folds[best], folds[g]))]
+    plateau.sort(key=lambda g: (_strictness(g), order.index(g)))
+    return plateau[len(plateau) // 2]
 
 
 def learn_from_labels(
@@ -406,9 +416,9 @@ def learn_from_labels(
     With at least three frames with a target, the threshold pair (strong likelihood ratio, weak
     level) is chosen from ``SELECTION_GRID`` by leave-one-out over the given frames: a model is
     learned from all frames but one and the pipeline (``settings``, no depth) run on the one left
-    out; the pair with the most hits (a false detection costs two) and then the largest margin
-    between the true candidate and the best wrong one wins (exact ties: the centre of the
-    plateau, see :func:`choose_threshold`).  Only the labelled frames are used.
+    out; the pair with the most hits (a false detection costs two) wins, and among those the
+    margin between the true candidate and the best wrong one decides, up to its fold-to-fold
+    noise (:func:`choose_threshold`).  Only the labelled frames are used.
 
     Raises ``ValueError`` when no frame has a target box with pixels inside it.
     """
@@ -425,20 +435,17 @@ def learn_from_labels(
     choice: tuple[int, float, float] = (LUT_BITS, RATIO_THRESHOLD, 0.0)
     field = _field_model(frames)
     if sum(f.box is not None for f in frames) >= 3:
-        results: dict[tuple[int, float, float], tuple[int, float]] = {}
+        folds: dict[Option, list[tuple[int, float]]] = {}
         for grid in SELECTION_GRID:
             target, background = totals[grid[0]]
-            hits, margin = 0, 0.0
+            folds[grid] = []
             for f in counts[grid[0]]:
                 rest_t, rest_b = target - f.target, background - f.background
                 if rest_t.sum() == 0:
                     continue
                 cal = _calibration(score_table(rest_t, rest_b, grid[0]), grid, base, source, 0, field)
-                h, m = _fold_score(cal, f, settings)
-                hits += h
-                margin += m
-            results[grid] = (hits, margin)
-        choice = choose_threshold(results)
+                folds[grid].append(_fold_score(cal, f, settings))
+        choice = choose_threshold(folds)
     target, background = totals[choice[0]]
     scores = score_table(target, background, choice[0])
     # The glare rule is learned after the threshold choice and left out of its leave-one-out:

@@ -125,25 +125,35 @@ def test_learned_thresholds_are_readable_hsv() -> None:
     assert cal.target_pixels > 500
 
 
-def test_threshold_choice_most_hits_then_margin_then_the_centre_of_exact_ties() -> None:
+def test_threshold_choice_most_hits_then_margin_up_to_its_noise_then_the_plateaus_centre() -> None:
     from qbotd.perception.calibration import SELECTION_GRID, choose_threshold
 
-    low = {g: (0, -1.0) for g in SELECTION_GRID}
-    # Hits first, then the margin, whatever the strictness.
-    assert choose_threshold({**low, (4, 120.0, 0.0): (3, 0.1), (4, 15.0, 1.0): (4, -0.5)}) == (4, 15.0, 1.0)
-    assert choose_threshold({**low, (4, 15.0, 0.0): (5, 2.70), (4, 30.0, 1.0): (5, 2.65)}) == (4, 15.0, 0.0)
-    # An exact tie: plain 15 against 30 with its weak level at 15 (the same masks on every
-    # held-out frame) goes to the stricter, whichever comes first in the grid or the mapping.
-    tie = {**low, (4, 15.0, 0.0): (5, 2.659), (4, 30.0, 1.0): (5, 2.659)}
+    def folds(hits: int, *margins: float) -> list[tuple[int, float]]:
+        """Five folds: the first ``hits`` hit, the others miss; the given fold margins."""
+        return [(1 if i < hits else 0, m) for i, m in enumerate(margins)]
+
+    low = {g: folds(0, -1, -1, -1, -1, -1) for g in SELECTION_GRID}
+    # Hits first, whatever the margin or the strictness.
+    assert choose_threshold({**low, (4, 120.0, 0.0): folds(3, 1, 1, 1, 1, 1), (4, 15.0, 1.0): folds(4, 0, 0, 0, 0, 0)}) == (4, 15.0, 1.0)
+    # A margin ahead in every fold (mean difference 0.1, no spread) is more than noise.
+    ahead = {**low, (4, 15.0, 0.0): folds(5, 0.6, 0.6, 0.6, 0.6, 0.6), (4, 30.0, 1.0): folds(5, 0.5, 0.5, 0.5, 0.5, 0.5)}
+    assert choose_threshold(ahead) == (4, 15.0, 0.0)
+    # A lead of one fold only (mean 0.1, standard error 0.1) is noise: a plateau of two, and of
+    # two the stricter — 30 with its weak level at 15 accepts less than plain 15.
+    one_fold = {**low, (4, 15.0, 0.0): folds(5, 1.0, 0.5, 0.5, 0.5, 0.5), (4, 30.0, 1.0): folds(5, 0.5, 0.5, 0.5, 0.5, 0.5)}
+    assert choose_threshold(one_fold) == (4, 30.0, 1.0)
+    # An exact tie the same, whichever comes first in the grid or the mapping.
+    tie = {**low, (4, 15.0, 0.0): folds(5, 0.5, 0.6, 0.5, 0.5, 0.5), (4, 30.0, 1.0): folds(5, 0.5, 0.6, 0.5, 0.5, 0.5)}
     assert choose_threshold(tie) == (4, 30.0, 1.0)
     assert choose_threshold(dict(reversed(tie.items()))) == (4, 30.0, 1.0)
     # A weak level is looser than the plain ratio: plain 60 over 60 with a weak level.
-    assert choose_threshold({**low, (5, 60.0, 1.0): (2, 0.0), (5, 60.0, 0.0): (2, 0.0)}) == (5, 60.0, 0.0)
-    # Equal strictness in both table sizes: in grid order, so the pair's upper middle is 32 levels.
-    assert choose_threshold({**low, (5, 30.0, 0.0): (1, 0.0), (4, 30.0, 0.0): (1, 0.0)}) == (5, 30.0, 0.0)
+    assert choose_threshold({**low, (5, 60.0, 1.0): folds(2, 0, 0, 0, 0, 0), (5, 60.0, 0.0): folds(2, 0, 0, 0, 0, 0)}) == (5, 60.0, 0.0)
+    # The plateau stays in the best option's table size: 32 levels tied with it do not count.
+    other_size = {**low, (4, 30.0, 0.0): folds(1, 0, 0, 0, 0, 0), (5, 60.0, 0.0): folds(1, 0, 0, 0, 0, 0)}
+    assert choose_threshold(other_size) == (4, 30.0, 0.0)
     # A wider plateau: its centre in the chain loosest → strictest (15 weak, 15, 30 weak, …, 120),
     # of two middle options the stricter; a clean synthetic scene ties all eight.
-    three = {**low, (4, 15.0, 0.0): (4, 1.0), (4, 30.0, 1.0): (4, 1.0), (4, 30.0, 0.0): (4, 1.0)}
+    three = {**low, **{g: folds(4, 1, 1, 1, 1, 0) for g in ((4, 15.0, 0.0), (4, 30.0, 1.0), (4, 30.0, 0.0))}}
     assert choose_threshold(three) == (4, 30.0, 1.0)
-    eight = {**low, **{g: (5, 3.36) for g in SELECTION_GRID if g[0] == 4}}
+    eight = {**low, **{g: folds(5, 0.7, 0.7, 0.7, 0.6, 0.7) for g in SELECTION_GRID if g[0] == 4}}
     assert choose_threshold(eight) == (4, 60.0, 1.0)

@@ -242,23 +242,25 @@ def test_field_coloured_rule_rejects_a_carpet_patch_in_a_frame_without_a_ball() 
 @pytest.mark.slow
 def test_dark_headline_calibration_meets_an_exact_tie_and_takes_the_stricter_option(monkeypatch: pytest.MonkeyPatch) -> None:
     """Dark venue, headline split: plain ratio 15 and ratio 30 with its weak level at 15 score
-    the same hits and margin in the leave-one-out folds (the hysteresis found no blob without a
-    seed at 30); the stricter, 30 with the weak level, is taken."""
+    the same in every leave-one-out fold (the hysteresis found no blob without a seed at 30),
+    the best of all options; of that plateau of two the stricter, 30 with the weak level, is
+    taken."""
     from qbotd.perception import calibration
 
-    seen: list[dict[tuple[int, float, float], tuple[int, float]]] = []
+    seen: list[dict[tuple[int, float, float], list[tuple[int, float]]]] = []
     choose = calibration.choose_threshold
 
-    def spy(results: dict[tuple[int, float, float], tuple[int, float]]) -> tuple[int, float, float]:
-        seen.append(dict(results))
-        return choose(results)
+    def spy(folds: dict[tuple[int, float, float], list[tuple[int, float]]]) -> tuple[int, float, float]:
+        seen.append({g: list(v) for g, v in folds.items()})
+        return choose(folds)
 
     monkeypatch.setattr(calibration, "choose_threshold", spy)
     calib, _rest = split_calibration(read_labels(ROBOCUP / "ball_boxes_pixels.csv"), 5)
     cal = calibration.learn_from_labels([(read_rgb(ROBOCUP / lab.image), lab.box) for lab in calib["20230709/r5"]])
-    (results,) = seen
-    best = max(results.values())
-    assert results[(4, 15.0, 0.0)] == results[(4, 30.0, 1.0)] == best
+    (folds,) = seen
+    totals = {g: (sum(h for h, _ in v), sum(m for _, m in v)) for g, v in folds.items()}
+    assert folds[(4, 15.0, 0.0)] == folds[(4, 30.0, 1.0)]
+    assert totals[(4, 15.0, 0.0)] == max(totals.values())
     assert (cal.lut_bits, cal.lut_threshold) == (4, calibration._threshold(30.0)) and cal.lut_weak_threshold > 0
 
 
