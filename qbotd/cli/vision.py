@@ -16,6 +16,7 @@ from typing import Any
 from qbotd.cli.common import (
     CliError,
     add_config_options,
+    non_negative_int,
     positive_float,
     print_json,
     robot_config_from_args,
@@ -51,7 +52,7 @@ def register(sub: Any) -> None:
     p.add_argument("--calibration", type=Path, default=None, metavar="FILE")
     p.add_argument("--calibrate-first", type=int, default=0, metavar="N", help="per subset (image directory), learn from its first N labelled frames with a target and evaluate on the rest")
     p.add_argument("--calibrate-sample", type=int, default=0, metavar="N", help="as --calibrate-first, but N random labelled frames with a target per subset (see --seed, --seeds)")
-    p.add_argument("--seed", type=int, default=0, metavar="K", help="random seed of --calibrate-sample (default 0)")
+    p.add_argument("--seed", type=non_negative_int, default=0, metavar="K", help="random seed of --calibrate-sample (default 0)")
     p.add_argument("--seeds", type=_seed_range, default=None, metavar="A-B", help="with --calibrate-sample: one run per seed A..B (or a list A,B,C) and the spread of the metrics")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     add_config_options(p)

@@ -197,6 +197,7 @@ def test_eval_seed_spread(tmp_path: Path) -> None:
         (["--calibrate-first", "2", "--calibrate-sample", "2"], "exclude each other"),
         (["--calibrate-sample", "-1"], "--calibrate-sample: expected a count >= 0"),
         (["--calibrate-sample", "2", "--seeds", "x-y"], "expected A-B or A,B,C"),
+        (["--calibrate-sample", "2", "--seed", "-3"], "argument --seed: expected an integer >= 0"),
     ],
 )
 def test_eval_split_flags_bad(tmp_path: Path, args: list[str], message: str) -> None:
