@@ -49,6 +49,7 @@ from qbotd.mesh.beacon import BEACON_VERSION, Beacon, BeaconFilter, Sighting
 from qbotd.mesh.discovery import Discovery
 from qbotd.mesh.peers import PeerTable
 from qbotd.mesh.schema import (
+    SHORT_MAX,
     STATE_TOPIC,
     VERSION,
     Ack,
@@ -546,6 +547,8 @@ class MeshNode:
     ) -> Ack | None:
         """Send a directed command to ``peer_id`` and wait for its :class:`Ack` (``None`` on timeout)."""
         assert self._context is not None
+        if len(mode) > SHORT_MAX:  # the receiver would drop it as malformed, and we would wait for nothing
+            raise ConfigError(f"mesh: mode name {mode[:SHORT_MAX]!r}… is longer than {SHORT_MAX} characters")
         router = self.router_endpoints.get(peer_id)
         if router is None:
             raise ConfigError(f"mesh: no ROUTER endpoint known for {peer_id!r} (not in the fleet, or not discovered yet)")

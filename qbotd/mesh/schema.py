@@ -36,7 +36,9 @@ Var = Annotated[float, msgspec.Meta(ge=0.0, le=_BIG)]
 Stamp = Annotated[float, msgspec.Meta(ge=-1.0e12, le=1.0e12)]
 Angle = Annotated[float, msgspec.Meta(ge=-4.0, le=4.0)]
 RobotName = RobotId
-Short = Annotated[str, msgspec.Meta(max_length=32)]
+SHORT_MAX = 32
+"""Longest robot id, mode name or sender a message may carry (characters)."""
+Short = Annotated[str, msgspec.Meta(max_length=SHORT_MAX)]
 Text = Annotated[str, msgspec.Meta(max_length=256)]
 Seq = Annotated[int, msgspec.Meta(ge=0, le=2**63 - 1)]
 Frame = Literal["world", "odom"]

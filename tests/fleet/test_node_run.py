@@ -1,4 +1,5 @@
-"""``MeshNode.run`` is all or nothing: a loop that fails takes the others down with it."""
+"""The mesh node at its edges: ``run`` is all or nothing (a loop that fails takes the others down
+with it), and a command the schema cannot carry is refused before it is sent."""
 
 from __future__ import annotations
 
@@ -35,3 +36,15 @@ async def test_a_failing_loop_cancels_the_others_and_is_raised(tmp_path: Path, m
         assert node.stats.published == published
     finally:
         await node.stop()
+
+
+def test_fleet_mode_refuses_a_mode_name_the_schema_cannot_carry(tmp_path: Path, mesh_tools: Any) -> None:
+    """A mode name over 32 characters would be dropped by the receiver as malformed, and the
+    operator would see "no answer" after the timeout: it is refused before anything is sent."""
+    from tests.conftest import run_qbotd
+
+    fleet = mesh_tools.write_fleet(tmp_path, ["qbot1", "qbot2"], security="plain")
+    out = run_qbotd(["fleet", "mode", "qbot2", "x" * 33, "--fleet", str(fleet), "--as", "qbot1", "--timeout", "5"])
+    assert out.returncode == 2, out.stdout + out.stderr
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and "longer than 32 characters" in lines[0] and "no answer" not in lines[0]
