@@ -29,11 +29,14 @@ def _load(args: argparse.Namespace) -> dict[str, Any]:
     if fleet_sets and args.fleet is None:
         raise CliError(f"--set fleet.{fleet_sets[0]}: a fleet key needs --fleet FILE", exit_code=2)
     robot = load_robot_config(args.config, [parse_override(t) for t in args.overrides if not t.startswith("fleet.")])
-    out: dict[str, Any] = {"robot": msgspec.to_builtins(robot)}
+    out: dict[str, Any] = {}
     if args.fleet is not None:
+        from qbotd.cli.run import with_fleet_start_pose
+
         fleet = load_fleet_config(args.fleet, [parse_override(t) for t in fleet_sets])
+        robot = with_fleet_start_pose(robot, args.fleet)  # as `qbotd run --fleet` would start it
         out["fleet"] = msgspec.to_builtins(fleet)
-    return out
+    return {"robot": msgspec.to_builtins(robot), **out}
 
 
 def _check(args: argparse.Namespace) -> int:

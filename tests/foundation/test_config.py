@@ -183,3 +183,20 @@ def test_config_show_sends_fleet_overrides_to_the_fleet_file(capsys: pytest.Capt
     assert "mesh.rate_hz: expected a float <= 200.0, got 500" in capsys.readouterr().err
     assert main(["config", "check", "--set", "fleet.mesh.rate_hz=5"]) == 2
     assert "needs --fleet FILE" in capsys.readouterr().err
+
+
+def test_config_check_with_a_fleet_applies_and_checks_the_start_pose(capsys: pytest.CaptureFixture[str]) -> None:
+    # `qbotd run --fleet` starts a robot at its [[robots]] start_pose and refuses a different one
+    # in robot.toml; `config check --fleet` now says so before a robot is started with it.
+    import json
+
+    from qbotd.cli import main
+
+    fleet = str(REPO / "config" / "fleet.toml")  # qbot2 starts at (1.5, 0.5), 180°
+    assert main(["config", "show", "--fleet", fleet, "--set", "robot.id=qbot2"]) == 0
+    assert json.loads(capsys.readouterr().out)["robot"]["start_pose"] == {"x_m": 1.5, "y_m": 0.5, "theta_deg": 180.0}
+    assert main(["config", "check", "--fleet", fleet, "--set", "robot.id=qbot2", "--set", "start_pose.x_m=2.0"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "robots[1].start_pose" in err and "give it in one place" in err and "\n" not in err
+    assert main(["config", "check", "--fleet", fleet, "--set", "robot.id=qbot9"]) == 2
+    assert "'qbot9' is not listed" in capsys.readouterr().err
