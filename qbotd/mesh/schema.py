@@ -95,7 +95,7 @@ class Command(msgspec.Struct, frozen=True, array_like=True, tag="cmd"):
     """
 
     version: int
-    sender: Short
+    sender: RobotName
     seq: Seq
     stamp_s: Stamp
     kind: Literal["set_mode", "stop", "ping"]
@@ -106,7 +106,7 @@ class Ack(msgspec.Struct, frozen=True, array_like=True, tag="ack"):
     """The reply to a :class:`Command`: ``seq`` echoes the command's, ``ok`` and a reason."""
 
     version: int
-    sender: Short
+    sender: RobotName
     seq: Seq
     ok: bool
     detail: Text = ""

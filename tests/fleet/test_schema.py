@@ -52,6 +52,16 @@ def test_command_round_trip() -> None:
     assert inbox.accept(encode(cmd), expect=Command) == cmd
 
 
+def test_a_sender_that_is_not_a_robot_id_is_malformed() -> None:
+    # The sender names the mode change's cause ("mesh: <sender>"), which reaches logs and systemd's
+    # STATUS=: in plain mode nothing else ties it to a robot, so it must at least be an id.
+    inbox = Inbox("qbot1")
+    for sender in ("x\nSTOPPING=1", "QBOT3", "", "qbot3 ; rm"):
+        assert inbox.accept(encode(Command(VERSION, sender, 5, 2.0, "stop")), expect=Command) is None
+        assert inbox.accept(encode(Ack(VERSION, sender, 5, True)), expect=Ack) is None
+    assert inbox.dropped == {"malformed": 8}
+
+
 @settings(max_examples=300, deadline=None)
 @given(st.binary(max_size=600))
 def test_random_bytes_never_raise(data: bytes) -> None:
