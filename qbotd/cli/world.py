@@ -104,6 +104,11 @@ def _serve(args: argparse.Namespace) -> int:
     from qbotd.world.scenario import load_scenario
     from qbotd.world.world import World
 
+    from qbotd.config.fleet import tcp_port_problem
+
+    problem = tcp_port_problem(args.bind, allow_any=True)
+    if problem is not None:
+        raise CliError(f"--bind {problem}", exit_code=2)
     configure("world", args.log_level, stream=sys.stderr if args.json else None)
     scenario = load_scenario(args.scenario)
     world = World(scenario, seed=args.seed)

@@ -24,6 +24,22 @@ def is_wildcard(endpoint: str) -> bool:
     return endpoint.startswith("tcp://") and endpoint.endswith(":*")
 
 
+def tcp_port_problem(endpoint: str, *, allow_any: bool = False) -> str | None:
+    """Why the port of a ``tcp://HOST:PORT`` endpoint is unusable, or ``None`` (also for other
+    transports and for ``*``).  libzmq takes a port above 65535 modulo 65536 without a word
+    (``:99999`` serves on 34463), so it is refused here; ``allow_any`` admits port 0 (any free
+    port, reported after binding)."""
+    if not endpoint.startswith("tcp://") or is_wildcard(endpoint):
+        return None
+    _, sep, port = endpoint[len("tcp://"):].rpartition(":")
+    if not sep or not port.isdigit():
+        return f"{endpoint}: expected tcp://HOST:PORT with a numeric port"
+    low = 0 if allow_any else 1
+    if not low <= int(port) <= 65535:
+        return f"{endpoint}: port {int(port)} is outside {low}–65535"
+    return None
+
+
 class Member(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
     id: RobotId
     pub: Endpoint
@@ -110,6 +126,9 @@ class FleetConfig(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True)
                             f"discovery can tell peers: set [discovery] enabled = true or give a port"
                         )
                     continue
+                problem = tcp_port_problem(ep)
+                if problem is not None:
+                    raise ConfigError(f"{source}: robots[{i}].{name}: {problem}")
                 if ep in endpoints:
                     raise ConfigError(f"{source}: robots[{i}].{name}: endpoint {ep} used twice")
                 endpoints.add(ep)

@@ -113,6 +113,14 @@ def test_fleet_duplicate_ids_and_endpoints(tmp_path: Path) -> None:
         load_fleet_config(path)
 
 
+@pytest.mark.parametrize(("port", "why"), [("70000", "port 70000 is outside 1–65535"), ("0", "port 0 is outside 1–65535"), ("http", "numeric port")])
+def test_fleet_tcp_ports_must_be_real_ports(tmp_path: Path, port: str, why: str) -> None:
+    # libzmq takes :70000 as :4464 without a word, so a typo would serve on a port nobody dials.
+    member = f'[[robots]]\nid = "a"\npub = "tcp://127.0.0.1:{port}"\nrouter = "tcp://127.0.0.1:2"\n'
+    with pytest.raises(ConfigError, match=rf"robots\[0\]\.pub: tcp://127\.0\.0\.1:{port}: .*{why}"):
+        load_fleet_config(_write(tmp_path, member, "fleet.toml"))
+
+
 def test_fleet_endpoint_must_be_a_zmq_address(tmp_path: Path) -> None:
     path = _write(tmp_path, '[[robots]]\nid = "a"\npub = "127.0.0.1:1"\nrouter = "tcp://x:2"\n', "fleet.toml")
     with pytest.raises(ConfigError, match=r"robots\[0\]\.pub"):

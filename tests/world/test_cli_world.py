@@ -36,6 +36,13 @@ def test_record_unknown_robot_is_one_line(tmp_path: Path) -> None:
     assert "Traceback" not in result.stderr
 
 
+def test_a_bind_port_past_65535_is_a_usage_error() -> None:
+    # libzmq wrapped it: --bind tcp://127.0.0.1:99999 served on 34463 and said so nowhere.
+    result = run_qbotd(["world", "--bind", "tcp://127.0.0.1:99999", "--duration", "1"])
+    assert result.returncode == 2, result.stderr
+    assert "port 99999 is outside 0–65535" in result.stderr and len(result.stderr.strip().splitlines()) == 1
+
+
 @pytest.mark.parametrize(
     "args",
     [
