@@ -266,6 +266,11 @@ class Scenario(_Table, frozen=True):
                 raise fail(f"robots[{i}].name", f"duplicate robot name {spec.name!r}")
             if not self.inside(spec.x_m, spec.y_m, robot_radius_m):
                 raise fail(f"robots[{i}]", f"start ({spec.x_m}, {spec.y_m}) is not inside the room")
+            for j, other in enumerate(self.robots[:i]):
+                gap = math.hypot(spec.x_m - other.x_m, spec.y_m - other.y_m)
+                if gap < 2.0 * robot_radius_m:
+                    raise fail(f"robots[{i}]", f"start ({spec.x_m}, {spec.y_m}) overlaps robots[{j}] "
+                               f"({other.name}): centres {gap:.2f} m apart, two bases need {2.0 * robot_radius_m:.2f} m")
         for i, step in enumerate(self.lighting):
             if i and step.t_s < self.lighting[i - 1].t_s:
                 raise fail(f"lighting[{i}].t_s", "expected the schedule sorted by t_s")

@@ -68,6 +68,7 @@ BAD = [
     (GOOD.replace("max_x_m = 3.0", 'max_x_m = "far"'), "room.max_x_m: expected a float"),
     (GOOD.replace('[[robots]]\nname = "qbot1"', '[[robots]]\nname = "qbot1"\nx_m = 5.0'), "robots[0]: start (5.0, 0.0) is not inside the room"),
     (GOOD + '[[robots]]\nname = "qbot1"\n', "robots[1].name: duplicate robot name 'qbot1'"),
+    (GOOD + '[[robots]]\nname = "qbot2"\nx_m = 0.3\n', "robots[1]: start (0.3, 0.0) overlaps robots[0] (qbot1): centres 0.30 m apart, two bases need 0.35 m"),
     (GOOD + "[chamber]\nradius_m = 2.0\n", "room: expected exactly one of [room] or [chamber]"),
     (GOOD.replace("radius_m = 0.6", "radius_m = 2.95"), "target.motion: the circle path leaves the room"),
     (GOOD + "[[lighting]]\nt_s = 5.0\nlevel = 1.0\n[[lighting]]\nt_s = 1.0\nlevel = 0.5\n", "lighting[1].t_s: expected the schedule sorted by t_s"),
