@@ -37,7 +37,7 @@ from qbotd.drivers.qbot2.odometry import KobukiOdometry, OdometryParams
 from qbotd.drivers.qbot2.transport import LinkStatus, SerialLink
 from qbotd.geometry import Pose2D
 from qbotd.logsetup import get_logger
-from qbotd.world.kinematics import body_to_wheels, saturate_wheels, wheels_to_body
+from qbotd.behaviors.diffdrive import body_to_wheels, saturate_wheels, wheels_to_body
 
 _CHARGER_NAMES: dict[int, str] = {
     p.Charger.DISCHARGING: "discharging",

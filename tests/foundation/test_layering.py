@@ -21,6 +21,8 @@ RULES: dict[str, tuple[str, ...]] = {
     "qbotd/estimation": (*PURE_FORBIDDEN, "qbotd.world", "qbotd.behaviors", "qbotd.drivers.fake", "qbotd.drivers.qbot2"),
     "behaviors": (*PURE_FORBIDDEN, "qbotd.world", "qbotd.drivers.fake", "qbotd.drivers.qbot2"),
     "drivers": ("qbotd.perception.pipeline", "qbotd.estimation", "qbotd.behaviors.modes", "qbotd.daemon", "qbotd.mesh", "qbotd.cli", "qbotd.sim", "qbotd.telemetry"),
+    # The hardware driver talks to the hardware only: nothing of the fake world or its driver.
+    "drivers/qbot2": ("qbotd.world", "qbotd.drivers.fake"),
 }
 
 
