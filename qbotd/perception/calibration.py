@@ -434,17 +434,16 @@ def learn_from_labels(
         settings = msgspec.structs.replace(settings, method="scored")
     choice: tuple[int, float, float] = (LUT_BITS, RATIO_THRESHOLD, 0.0)
     field = _field_model(frames)
-    if sum(f.box is not None for f in frames) >= 3:
-        folds: dict[Option, list[tuple[int, float]]] = {}
-        for grid in SELECTION_GRID:
-            target, background = totals[grid[0]]
-            folds[grid] = []
-            for f in counts[grid[0]]:
-                rest_t, rest_b = target - f.target, background - f.background
-                if rest_t.sum() == 0:
-                    continue
-                cal = _calibration(score_table(rest_t, rest_b, grid[0]), grid, base, source, 0, field)
-                folds[grid].append(_fold_score(cal, f, settings))
+    leave_one_out = sum(f.box is not None for f in frames) >= 3
+    # Each frame's table learned without it depends on the table size only, not on the
+    # thresholds: one per frame and size serves every grid option, the evidence threshold and
+    # the ceiling rule.
+    held_tables = {bits: _held_out_tables(fs, *totals[bits], bits) for bits, fs in counts.items()} if leave_one_out else {}
+    if leave_one_out:
+        folds = {
+            grid: [_fold_score(_calibration(table, grid, base, source, 0, field), f, settings) for f, table in held_tables[grid[0]]]
+            for grid in SELECTION_GRID
+        }
         choice = choose_threshold(folds)
     target, background = totals[choice[0]]
     scores = score_table(target, background, choice[0])
@@ -453,16 +452,12 @@ def learn_from_labels(
     # worse on unseen frames (random splits, seeds 0–19: median detection 0.832 instead of 0.855).
     cal = _calibration(scores, choice, base, source, int(target.sum()), {**field, **_glare_model(frames)})
     cal = msgspec.structs.replace(cal, target_counts=encode_counts(target), background_counts=encode_counts(background))
-    if sum(f.box is not None for f in frames) >= 3:
-        threshold = _evidence_threshold(counts[choice[0]], target, background, choice[0], field)
+    if leave_one_out:
+        threshold = _evidence_threshold(held_tables[choice[0]], field)
         cal = msgspec.structs.replace(cal, evidence_min_contrast=threshold)
         held_out = [
-            (f, msgspec.structs.replace(
-                _calibration(score_table(target - f.target, background - f.background, choice[0]), choice, base, "held out", 0, field),
-                evidence_min_contrast=threshold,
-            ))
-            for f in counts[choice[0]]
-            if (target - f.target).sum() > 0
+            (f, msgspec.structs.replace(_calibration(table, choice, base, "held out", 0, field), evidence_min_contrast=threshold))
+            for f, table in held_tables[choice[0]]
         ]
         cal = msgspec.structs.replace(cal, ceiling_row_fraction=_ceiling_row(held_out, settings))
     hsv = [f.hsv for f in frames if f.hsv is not None]
@@ -477,24 +472,27 @@ EVIDENCE_CHECK = 32
 peaks on a carpet are carpet: field-coloured, see ``field_coloured``)."""
 
 
-def _evidence_threshold(
-    frames: list[_FrameCounts],
-    target: npt.NDArray[np.float64],
-    background: npt.NDArray[np.float64],
-    bits: int,
-    field: FieldModel,
-) -> float:
+def _held_out_tables(
+    frames: list[_FrameCounts], target: npt.NDArray[np.float64], background: npt.NDArray[np.float64], bits: int
+) -> list[tuple[_FrameCounts, npt.NDArray[np.uint8]]]:
+    """Each frame with the score table learned from the other frames (as an unseen frame will be
+    scored); a frame whose removal leaves no target pixels is left out."""
+    return [
+        (f, score_table(target - f.target, background - f.background, bits))
+        for f in frames
+        if (target - f.target).sum() > 0
+    ]
+
+
+def _evidence_threshold(held_out: list[tuple[_FrameCounts, npt.NDArray[np.uint8]]], field: FieldModel) -> float:
     """``ColorCalibration.evidence_min_contrast``: the strongest evidence peak outside twice each
     labelled box (anywhere in a frame without a target) that the field rule (if learned) would
     let through — field around it, and not field-coloured itself (``field_coloured``: the
     pipeline drops those peaks too) — each frame scored by the table learned from the other
     frames — as an unseen frame will be — rounded up to 0.05 octave."""
     maxima = [EVIDENCE_MIN_OCTAVES]
-    for f in frames:
-        rest_t, rest_b = target - f.target, background - f.background
-        if rest_t.sum() == 0:
-            continue
-        contrast = evidence_contrast(evidence_image(f.rgb, score_table_hist(score_table(rest_t, rest_b, bits))))
+    for f, table in held_out:
+        contrast = evidence_contrast(evidence_image(f.rgb, score_table_hist(table)))
         if f.box is not None:
             contrast[~_ellipse_masks(f.rgb.shape[:2], f.box)[1]] = np.iinfo(np.int16).min
         strongest = EVIDENCE_MIN_OCTAVES
