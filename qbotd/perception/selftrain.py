@@ -23,6 +23,7 @@ is never changed.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import msgspec
 import numpy as np
@@ -42,6 +43,16 @@ FOLD_INTERVAL_S = 1.0
 """At most one fold per this much frame time."""
 
 
+@dataclass(slots=True)
+class _Histograms:
+    """The calibration's colour histograms and the online ones folded in so far (pixel counts)."""
+
+    target: npt.NDArray[np.float64]
+    background: npt.NDArray[np.float64]
+    online_target: npt.NDArray[np.float64]
+    online_background: npt.NDArray[np.float64]
+
+
 class SelfTraining:
     """The online histograms of one pipeline's current calibration (see module doc)."""
 
@@ -50,26 +61,22 @@ class SelfTraining:
         self.weight = weight
         self.folds = 0
         self._last_stamp_s = -math.inf
-        self._target: npt.NDArray[np.float64] | None = None
-        self._background: npt.NDArray[np.float64] | None = None
-        self._online_target: npt.NDArray[np.float64] | None = None
-        self._online_background: npt.NDArray[np.float64] | None = None
+        self._hist: _Histograms | None = None
         cal = calibration
         if cal.color_space == "learned" and cal.target_counts and cal.background_counts and weight > 0:
-            self._target = decode_counts(cal.target_counts, cal.lut_bits)
-            self._background = decode_counts(cal.background_counts, cal.lut_bits)
-            self._online_target = np.zeros_like(self._target)
-            self._online_background = np.zeros_like(self._background)
+            target = decode_counts(cal.target_counts, cal.lut_bits)
+            background = decode_counts(cal.background_counts, cal.lut_bits)
+            self._hist = _Histograms(target, background, np.zeros_like(target), np.zeros_like(background))
 
     @property
     def active(self) -> bool:
         """Whether the calibration can be self-trained (a learned table with its histograms)."""
-        return self._target is not None
+        return self._hist is not None
 
     def wants(self, best: Candidate, stamp_s: float) -> bool:
         """Whether :meth:`fold` would take this detection (cheap: the gates of the module doc)."""
         return (
-            self._target is not None
+            self._hist is not None
             and best.confidence >= FOLD_MIN_CONFIDENCE
             and best.radius_px >= FOLD_MIN_RADIUS_PX
             and not best.at_border
@@ -79,24 +86,18 @@ class SelfTraining:
     def fold(self, rgb: npt.NDArray[np.uint8], best: Candidate, stamp_s: float) -> ColorCalibration | None:
         """Fold a coarse-search detection ``best`` of the frame ``rgb`` in; the rebuilt
         calibration, or None if it was not folded (gates in the module doc)."""
-        if (
-            self._target is None
-            or self._background is None
-            or self._online_target is None
-            or self._online_background is None
-        ):
-            return None
-        if not self.wants(best, stamp_s):
+        h = self._hist
+        if h is None or not self.wants(best, stamp_s):
             return None
         self._last_stamp_s = stamp_s
         d = 2.0 * best.radius_px
         target, background = counts_of(rgb, (best.u_px, best.v_px, d, d), self.calibration.lut_bits)
-        self._online_target += target
-        self._online_background += background
+        h.online_target += target
+        h.online_background += background
         self.folds += 1
         a = self.weight * self.folds / (self.folds + FOLD_HALF_COUNT)
-        mixed_target = (1.0 - a) * _normalised(self._target) + a * _normalised(self._online_target)
-        mixed_background = (1.0 - a) * _normalised(self._background) + a * _normalised(self._online_background)
+        mixed_target = (1.0 - a) * _normalised(h.target) + a * _normalised(h.online_target)
+        mixed_background = (1.0 - a) * _normalised(h.background) + a * _normalised(h.online_background)
         scores = score_table(mixed_target, mixed_background, self.calibration.lut_bits)
         return msgspec.structs.replace(self.calibration, lut=encode_lut(scores))
 
