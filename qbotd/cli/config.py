@@ -31,10 +31,8 @@ def _load(args: argparse.Namespace) -> dict[str, Any]:
     robot = load_robot_config(args.config, [parse_override(t) for t in args.overrides if not t.startswith("fleet.")])
     out: dict[str, Any] = {}
     if args.fleet is not None:
-        from qbotd.cli.run import with_fleet_start_pose
-
         fleet = load_fleet_config(args.fleet, [parse_override(t) for t in fleet_sets])
-        robot = with_fleet_start_pose(robot, args.fleet)  # as `qbotd run --fleet` would start it
+        robot = fleet.with_start_pose(robot, str(args.fleet))  # as `qbotd run --fleet` would start it
         out["fleet"] = msgspec.to_builtins(fleet)
     return {"robot": msgspec.to_builtins(robot), **out}
 

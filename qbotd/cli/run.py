@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 from qbotd.cli.common import CliError, add_config_options, robot_config_from_args
 
 if TYPE_CHECKING:
+    from qbotd.config.fleet import FleetConfig
     from qbotd.config.robot import RobotConfig
     from qbotd.daemon.app import Component
     from qbotd.daemon.machine import ModeSpec
@@ -66,48 +67,17 @@ def add_extension_options(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--fleet-mode", choices=["encircle", "formation"], default="", help="enter this fleet mode once startup passed and a shared estimate exists")
 
 
-def build_extensions(args: argparse.Namespace, config: RobotConfig) -> tuple[list[Component], list[ModeSpec]]:
+def build_extensions(args: argparse.Namespace, fleet: FleetConfig | None) -> tuple[list[Component], list[ModeSpec]]:
     """Components and extra modes for the Daemon (the fleet mesh when ``--fleet`` is given)."""
-    if args.fleet is None:
+    if fleet is None:
         if args.fleet_mode:
             raise CliError("--fleet-mode needs --fleet FILE", exit_code=2)
         return [], []
-    from qbotd.config.fleet import load_fleet_config
     from qbotd.mesh.component import fleet_extension
     from qbotd.mesh.keys import resolve_keys_dir
 
-    fleet = load_fleet_config(args.fleet)
     component, specs = fleet_extension(fleet, resolve_keys_dir(args.fleet, fleet), auto_mode=args.fleet_mode)
     return [component], specs
-
-
-def with_fleet_start_pose(config: RobotConfig, fleet_path: Path) -> RobotConfig:
-    """The robot config with this robot's ``[[robots]] start_pose`` from ``fleet.toml``.
-
-    Hardware has no global localization: the QBot2's odometry starts at ``start_pose`` in the
-    fleet's shared frame, and a fleet's poses live in its fleet file.  robot.toml's
-    ``[start_pose]`` (or ``--set start_pose.*``) still counts when the fleet entry gives none;
-    both given and different is a config error — the robot would not know where it stands.
-    """
-    import msgspec
-
-    from qbotd.config.fleet import load_fleet_config
-    from qbotd.config.loader import ConfigError
-    from qbotd.config.robot import StartPose
-
-    fleet = load_fleet_config(fleet_path)
-    member = fleet.member(config.robot.id)
-    unset = StartPose()
-    if member.start_pose == unset or member.start_pose == config.start_pose:
-        return config
-    if config.start_pose != unset:
-        index = fleet.robots.index(member)
-        raise ConfigError(
-            f"{fleet_path}: robots[{index}].start_pose: {msgspec.structs.asdict(member.start_pose)} "
-            f"differs from the robot config's start_pose {msgspec.structs.asdict(config.start_pose)}; "
-            f"give it in one place"
-        )
-    return msgspec.structs.replace(config, start_pose=member.start_pose)
 
 
 def overrides_from_args(args: argparse.Namespace) -> list[tuple[str, Any]]:
@@ -126,13 +96,16 @@ def overrides_from_args(args: argparse.Namespace) -> list[tuple[str, Any]]:
 
 
 def run_command(args: argparse.Namespace) -> int:
+    from qbotd.config.fleet import load_fleet_config
+
     config = robot_config_from_args(args, overrides_from_args(args))
-    if args.fleet is not None:
-        config = with_fleet_start_pose(config, args.fleet)
+    fleet = load_fleet_config(args.fleet) if args.fleet is not None else None
+    if fleet is not None:
+        config = fleet.with_start_pose(config, str(args.fleet))
     from qbotd.logsetup import configure
 
     configure(config.robot.id, config.robot.log_level)
-    components, modes = build_extensions(args, config)
+    components, modes = build_extensions(args, fleet)
     sink = build_sink(args, config)
     import asyncio
     import sys

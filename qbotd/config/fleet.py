@@ -12,7 +12,7 @@ import msgspec
 
 from qbotd.behaviors.barrier import SafetyParams
 from qbotd.config.loader import ConfigError, load_struct
-from qbotd.config.robot import DEFAULT_CONFIG_DIR, RobotId, StartPose, _Table
+from qbotd.config.robot import DEFAULT_CONFIG_DIR, RobotConfig, RobotId, StartPose, _Table
 
 Positive = Annotated[float, msgspec.Meta(gt=0.0)]
 Endpoint = Annotated[str, msgspec.Meta(pattern=r"^(tcp|ipc|inproc)://.+$")]
@@ -109,6 +109,26 @@ class FleetConfig(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True)
             if m.id == robot_id:
                 return m
         raise ConfigError(f"fleet: robot {robot_id!r} is not listed in [[robots]]")
+
+    def with_start_pose(self, config: RobotConfig, source: str) -> RobotConfig:
+        """``config`` with this robot's ``[[robots]] start_pose`` (``source``: this file's name).
+
+        Hardware has no global localization: the QBot2's odometry starts at ``start_pose`` in the
+        fleet's shared frame, and a fleet's poses live in its fleet file.  robot.toml's
+        ``[start_pose]`` (or ``--set start_pose.*``) still counts when the fleet entry gives none;
+        both given and different is a config error — the robot would not know where it stands.
+        A robot the fleet does not list is one too (``member``)."""
+        member = self.member(config.robot.id)
+        unset = StartPose()
+        if member.start_pose == unset or member.start_pose == config.start_pose:
+            return config
+        if config.start_pose != unset:
+            raise ConfigError(
+                f"{source}: robots[{self.robots.index(member)}].start_pose: {msgspec.structs.asdict(member.start_pose)} "
+                f"differs from the robot config's start_pose {msgspec.structs.asdict(config.start_pose)}; "
+                f"give it in one place"
+            )
+        return msgspec.structs.replace(config, start_pose=member.start_pose)
 
     def check(self, source: str) -> FleetConfig:
         seen: set[str] = set()
