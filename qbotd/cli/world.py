@@ -100,11 +100,10 @@ def _record(args: argparse.Namespace) -> int:
 
 
 def _serve(args: argparse.Namespace) -> int:
+    from qbotd.config.fleet import tcp_port_problem
     from qbotd.logsetup import configure
     from qbotd.world.scenario import load_scenario
     from qbotd.world.world import World
-
-    from qbotd.config.fleet import tcp_port_problem
 
     problem = tcp_port_problem(args.bind, allow_any=True)
     if problem is not None:
