@@ -69,6 +69,9 @@ class FakeBase:
         self._listeners: list[SafetyListener] = []
         self.listener_errors = 0
         """Safety listeners that raised (logged; the others still ran)."""
+        self.poll_errors = 0
+        """Feedback polls that failed unexpectedly (logged; wheels stopped; polling went on)."""
+        self._feedback_ok = True
         self._safety = SafetyState()
         self._closed = False
         self.commands = 0
@@ -86,11 +89,15 @@ class FakeBase:
             await self._link.command_wheels(self.name, left_mps, right_mps)
 
     async def _accept(self, what: str, a: float, b: float) -> bool:
-        """Gate a command: non-finite → stop the wheels, then raise; closed → ignore."""
+        """Gate a command: non-finite → stop the wheels, then raise; closed → ignore; safety
+        feedback failing → stop instead."""
         if not (math.isfinite(a) and math.isfinite(b)):
             await self.stop()
             raise ValueError(f"{what}: non-finite command ({a}, {b}); wheels stopped")
         if self._closed:
+            return False
+        if not self._feedback_ok:  # blind to the safety sensors: hold still until a poll succeeds
+            await self.stop()
             return False
         self.commands += 1
         return True
@@ -138,8 +145,18 @@ class FakeBase:
         while True:
             try:
                 await self.read_safety()
+                self._feedback_ok = True
             except WorldLinkError as exc:
                 log.warning("world link", robot=self.name, error=str(exc))
+            except Exception:
+                # Anything else is a bug.  Ending the poll would end the safety feed while the
+                # wheels still turn, so stop them and refuse motion until a poll succeeds again
+                # (as the QBot2 does while its serial link is down), report, and keep polling.
+                self._feedback_ok = False
+                self.poll_errors += 1
+                log.exception("feedback_poll_failed", robot=self.name)
+                with contextlib.suppress(Exception):
+                    await self.stop()
             await asyncio.sleep(FEEDBACK_PERIOD_S)
 
     async def close(self) -> None:

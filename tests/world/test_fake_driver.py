@@ -11,10 +11,12 @@ import pytest
 
 from qbotd.config import ConfigError, RobotConfig, load_robot_config
 from qbotd.drivers.contracts import Base, Camera, Driver, SafetyState
-from qbotd.drivers.fake.driver import FakeDriver
-from qbotd.drivers.fake.link import LoopClock
+from qbotd.drivers.contracts import DriverLimits
+from qbotd.drivers.fake.driver import FakeBase, FakeDriver
+from qbotd.drivers.fake.link import LocalLink, LoopClock
+from qbotd.world.scenario import load_scenario
 from qbotd.drivers.registry import create_driver
-from qbotd.world.world import World
+from qbotd.world.world import RobotSnapshot, World
 from tests.conftest import REPO
 
 
@@ -114,6 +116,53 @@ async def test_a_failing_safety_listener_neither_stops_the_feedback_loop_nor_the
     assert [s.triggered for s in seen] == [True, False]  # the poll loop survived the first failure
     assert driver.base.listener_errors == 2
     await driver.close()
+
+
+class _BuggySnapshots(LocalLink):
+    """An in-process world link whose snapshot has a bug for the next ``failures`` calls."""
+
+    failures = 0
+
+    async def snapshot(self, robot: str) -> RobotSnapshot:
+        if self.failures:
+            self.failures -= 1
+            raise KeyError("a bug in the feedback path")
+        return await super().snapshot(robot)
+
+
+@pytest.mark.looptime
+async def test_unexpected_poll_errors_hold_the_wheels_until_a_poll_succeeds_and_the_poll_goes_on() -> None:
+    limits = DriverLimits()
+    world = World(load_scenario("single", robot_radius_m=limits.robot_radius_m), limits)
+    link = _BuggySnapshots(world, LoopClock())
+    base = FakeBase("qbot1", limits, link)
+    seen: list[SafetyState] = []
+    base.add_safety_listener(seen.append)
+    poller = asyncio.get_running_loop().create_task(base.poll())
+
+    async def drive(seconds: float) -> None:  # commands at 20 Hz, inside the base's watchdog
+        for _ in range(round(seconds / 0.05)):
+            await base.set_velocity(0.3, 0.0)
+            await asyncio.sleep(0.05)
+
+    await drive(1.0)
+    assert world.odometry("qbot1").linear_mps == pytest.approx(0.3, abs=0.02)
+    link.failures = 30  # 0.6 s of failing polls while the daemon keeps commanding
+    await drive(0.5)
+    assert 20 <= base.poll_errors < 30
+    assert abs(world.odometry("qbot1").linear_mps) < 0.01  # blind to its bumpers: held still
+    await drive(1.0)
+    assert world.odometry("qbot1").linear_mps == pytest.approx(0.3, abs=0.02)  # feed back: drives
+    for _ in range(200):  # then into the east wall: the poll still reports safety changes
+        await base.set_velocity(0.5, 0.0)
+        await asyncio.sleep(0.05)
+        if seen:
+            break
+    assert seen and seen[0].triggered
+    assert not poller.done()
+    poller.cancel()
+    with pytest.raises(asyncio.CancelledError):
+        await poller
 
 
 @pytest.mark.looptime
