@@ -177,7 +177,9 @@ def test_bring_up_without_camera_then_manual_driving(daemon: DaemonProcess, shar
         ).stdout
     )
     pose = status["pose"]
-    assert math.hypot(truth.x_m, truth.y_m) > 0.3
+    # 1.5 s at 0.25 m/s is ~0.33 m after the ramps; a loaded machine delays the CLI's repeats, so
+    # only "it drove" is asserted here — what is pinned is that odometry agrees with the truth.
+    assert math.hypot(truth.x_m, truth.y_m) > 0.15
     assert math.hypot(pose["x_m"] - truth.x_m, pose["y_m"] - truth.y_m) < 0.02
     assert abs(pose["theta_rad"] - truth.theta_rad) < math.radians(2.0)
     if "base" in status:
