@@ -393,12 +393,24 @@ def choose_threshold(folds: Mapping[Option, Sequence[tuple[int, float]]]) -> Opt
     the farthest from both ends of what worked — of two middle options the stricter (the
     looser one's extra pixels were not shown to be needed).  Exact ties are such a plateau:
     over the RoboCup random splits always a pair, plain r against 2r with a weak level at r,
-    whose hysteresis found no blob without a seed ≥ 2r (docs/vision.md)."""
+    whose hysteresis found no blob without a seed ≥ 2r (docs/vision.md).
+
+    The table size by the same rule, in its usual form: the simplest model within one standard
+    error of the best.  If the best option has the finer table (32 levels), the best option of
+    the coarser one (16 levels: an eighth of the bins, eight times the samples per bin from the
+    same five frames) with as many hits wins when its margins are within noise of the best's;
+    the plateau is then taken around it.  In the dark RoboCup venue every calibration that chose
+    32 levels on equal hits had found fewer balls than the median split (docs/vision.md)."""
     order = [g for g in SELECTION_GRID if g in folds] or list(folds)
     totals = {g: (sum(h for h, _ in folds[g]), sum(m for _, m in folds[g])) for g in order}
     hits = max(t[0] for t in totals.values())
     top = [g for g in order if totals[g][0] == hits]
     best = max(top, key=lambda g: totals[g][1])
+    coarsest = min(g[0] for g in top)
+    if best[0] != coarsest:
+        simpler = max((g for g in top if g[0] == coarsest), key=lambda g: totals[g][1])
+        if _within_noise(folds[best], folds[simpler]):
+            best = simpler
     plateau = [g for g in top if g == best or (g[0] == best[0] and _within_noise(folds[best], folds[g]))]
     plateau.sort(key=lambda g: (_strictness(g), order.index(g)))
     return plateau[len(plateau) // 2]

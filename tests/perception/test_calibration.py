@@ -157,3 +157,13 @@ def test_threshold_choice_most_hits_then_margin_up_to_its_noise_then_the_plateau
     assert choose_threshold(three) == (4, 30.0, 1.0)
     eight = {**low, **{g: folds(5, 0.7, 0.7, 0.7, 0.6, 0.7) for g in SELECTION_GRID if g[0] == 4}}
     assert choose_threshold(eight) == (4, 60.0, 1.0)
+    # The table size by the one-standard-error rule too, towards the coarser table (32 levels
+    # against the best 16-level option with as many hits; the plateau is then taken among its
+    # options): a lead of one fold only is noise, a lead in every fold is not, and hits come first.
+    half = (0.5,) * 5
+    for finer, coarser, expected in (
+        (folds(5, 1.0, 0.5, 0.5, 0.5, 0.5), folds(5, *half), (4, 60.0, 0.0)),
+        (folds(5, 0.6, 0.6, 0.6, 0.6, 0.6), folds(5, *half), (5, 120.0, 0.0)),
+        (folds(5, *half), folds(4, 0.9, 0.9, 0.9, 0.9, 0.9), (5, 120.0, 0.0)),
+    ):
+        assert choose_threshold({**low, (5, 120.0, 0.0): finer, (4, 60.0, 0.0): coarser}) == expected
