@@ -358,8 +358,11 @@ SELECTION_GRID: tuple[tuple[int, float, float], ...] = tuple(
     for weak in (0.0, WEAK_OCTAVES)
 )
 """(bits per channel, likelihood-ratio threshold, weak octaves) the calibration chooses from.
-16 levels generalise best from a few frames of a bright scene; 32 keep a dimly lit ball apart
-from the dark floor next to it (their colours share a 16-level bin)."""
+32 levels keep apart colours that share a 16-level bin (a dimly lit ball and the dark floor
+next to it; the bright RoboCup venue's greenish-yellow far balls and its carpet); 16 levels
+cover the background better from five frames (in a 32-level table the dark venue's lamps and
+vignetted rim, colours no calibration frame showed as background, score as ball), which is
+why ``choose_threshold`` prefers them within noise."""
 
 
 Option = tuple[int, float, float]
