@@ -29,10 +29,11 @@ pipeline rejects candidates without field colour around them (the ball lies on t
 the *glare rule* (``_glare_model``): if no labelled ball has clipped white (a lamp, its flare, a
 sunlit wall) around it, the pipeline rejects candidates that have (lens flare and glare sit next
 to a light source; in this venue and light the ball does not).  And the *ceiling rule*
-(``_ceiling_row``): if every wrong candidate the pipeline accepts in the calibration frames
-(each scored by a table learned without it) lies above every labelled ball, the image above
-the lowest of them is the ceiling (lamps, their flare, the stands), and candidates there are
-rejected.  With the field rule comes the *field-coloured rule*: if no labelled ball's own pixels
+(``_ceiling_row``): of the wrong candidates the pipeline accepts in the calibration frames
+(each scored by a table learned without it) above every labelled ball, those no farther ball
+could look like (bigger than the highest ball, or beside a lamp's glare) mark the ceiling: the
+image above the lowest of them (lamps, their flare, the banner above the field), and
+candidates there are rejected.  With the field rule comes the *field-coloured rule*: if no labelled ball's own pixels
 are mostly field colour, a candidate whose are is a patch of the field, and is rejected.
 
 The calibration file is TOML (``version = 1``); a bad file raises ``ConfigError`` naming the file,
@@ -681,31 +682,45 @@ def _ceiling_row(held_out: list[tuple[_FrameCounts, ColorCalibration]], settings
     with a less clear ball that search runs, and its wrong candidates are others); the
     candidates either accepts away from the ball (outside twice the box; in a frame without a
     ball, all of them) are wrong ones.
-    Of those that end (centre row + radius) above the top of every labelled ball, the lowest
-    bottom, as a fraction of the image height, is the ceiling; 0 (no rule) if there is none.
-    Wrong candidates lower than that (the audience at the field's edge) say nothing about the
-    ceiling and are ignored.  Dark RoboCup venue: the calibration frames' wrong candidates are
-    ceiling lamps and lens flare in the top fifth of the image, the balls on the field below
-    (docs/vision.md has how often each variant learns the rule)."""
+    Of those that end (centre row + radius) above the top of every labelled ball and cannot be a
+    farther ball on the floor — bigger than the highest labelled ball (a ball farther away on
+    the field lies higher and looks smaller), or with a lamp's clipped white around it
+    (``glare_pixels`` ≥ ``GLARE_MIN_PIXELS``) — the lowest bottom, as a fraction of the image
+    height, is the ceiling; 0 (no rule) if there is none.  Wrong candidates lower than every
+    ball (a robot part) say nothing about the ceiling, and neither do small ones without glare
+    above the balls (a yellow shirt in the audience at the field's edge, where the next frame's
+    far ball may lie): both are ignored.  Dark RoboCup venue: the wrong candidates that count
+    are ceiling lamps and lens flare in the top fifth of the image; bright venue: the banner
+    above the field, bigger than any far ball (docs/vision.md has how often each variant
+    learns the rule)."""
     from qbotd.perception.evaluation import in_box
 
-    bottoms: list[float] = []
-    tops: list[float] = []
+    wrong: list[tuple[_FrameCounts, Candidate]] = []
+    balls: list[tuple[float, float]] = []  # (top as a fraction of the height, radius in px)
     for f, cal in held_out:
         near: Box = (0.0, 0.0, 0.0, 0.0)  # a frame without a ball: every accepted candidate is wrong
         if f.box is not None:
             cx, cy, bw, bh = f.box
-            tops.append((cy - max(bw, bh) / 2.0) / f.rgb.shape[0])
+            balls.append(((cy - max(bw, bh) / 2.0) / f.rgb.shape[0], max(bw, bh) / 2.0))
             near = (cx, cy, 2.0 * bw, 2.0 * bh)
         det, fine = _held_out(cal, f, settings, fallback=True)
-        bottoms.extend(
-            (c.v_px + c.radius_px) / f.rgb.shape[0]
+        wrong.extend(
+            (f, c)
             for c in det.candidates + fine
             if not c.reason and not (f.box is not None and in_box(c.u_px, c.v_px, near))
         )
-    # Wrong candidates as low as a ball (people at the field's edge, a robot part) say nothing
-    # about the ceiling; those above every labelled ball do.
-    above = [b for b in bottoms if tops and b < min(tops)]
+    if not balls:
+        return 0.0
+    top, radius = min(balls)
+    # Wrong candidates as low as a ball (a robot part) say nothing about the ceiling; nor do
+    # those above every labelled ball that a farther ball could look like (no bigger than the
+    # highest ball, no lamp beside them).
+    above = [
+        (c.v_px + c.radius_px) / f.rgb.shape[0]
+        for f, c in wrong
+        if (c.v_px + c.radius_px) / f.rgb.shape[0] < top
+        and (c.radius_px > radius or glare_pixels(f.rgb, c.u_px, c.v_px, c.radius_px) >= GLARE_MIN_PIXELS)
+    ]
     if not above:
         return 0.0
     return round(float(max(above)), 4)

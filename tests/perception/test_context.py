@@ -206,12 +206,18 @@ def shadowed_scene(ball: tuple[int, int, int], seed: int, haze: tuple[int, int, 
 CEILING_BALLS = [(200, 300, 12), (420, 330, 12), (320, 280, 10), (150, 380, 14), (500, 350, 11)]
 
 
-def ceiling_samples(hazes: list[tuple[int, int, int]], seed: int) -> list[tuple[npt.NDArray[np.uint8], tuple[float, float, float, float]]]:
-    """Calibration frames: ``CEILING_BALLS`` in a robot's shadow, one haze blob each, labelled."""
-    return [
-        (shadowed_scene(ball, seed + i, haze), (float(ball[0]), float(ball[1]), 2.0 * ball[2] + 1, 2.0 * ball[2] + 1))
-        for i, (ball, haze) in enumerate(zip(CEILING_BALLS, hazes, strict=True))
-    ]
+def ceiling_samples(
+    hazes: list[tuple[int, int, int]], seed: int, *, lamp: bool = True
+) -> list[tuple[npt.NDArray[np.uint8], tuple[float, float, float, float]]]:
+    """Calibration frames: ``CEILING_BALLS`` in a robot's shadow, one haze blob each, labelled;
+    with ``lamp``, a clipped-white lamp beside each haze blob (its glare ring)."""
+    out = []
+    for i, (ball, haze) in enumerate(zip(CEILING_BALLS, hazes, strict=True)):
+        img = shadowed_scene(ball, seed + i, haze)
+        if lamp:
+            img = with_lamp(img, haze[0] + haze[2] + 8, haze[1], 4)
+        out.append((img, (float(ball[0]), float(ball[1]), 2.0 * ball[2] + 1, 2.0 * ball[2] + 1)))
+    return out
 
 
 def ball_beats_high_haze(cal: ColorCalibration, seed: int) -> bool:
@@ -246,9 +252,22 @@ def test_ceiling_rule_is_learned_from_wrong_candidates_above_every_calibration_b
     assert t.detected and abs(t.u_px - 450) < 2
 
 
+def test_a_wrong_candidate_above_the_balls_sets_the_ceiling_only_if_no_farther_ball_could_look_like_it() -> None:
+    """A farther ball on the field lies higher and looks smaller: a haze blob above the balls
+    that is smaller than the highest one (radius 9 against 10.5 px) and has no lamp beside it
+    could be one (a shirt in the audience at the field's edge), and sets no ceiling; with a
+    lamp's glare beside it (the other tests), or bigger than the highest ball (a banner), it does."""
+    small = learn_from_labels(ceiling_samples([(100 + 100 * i, 60, 9) for i in range(5)], 60, lamp=False), source="test")
+    assert small.ceiling_row_fraction == 0.0
+    big = learn_from_labels(ceiling_samples([(100 + 100 * i, 60, 13) for i in range(5)], 60, lamp=False), source="test")
+    assert 60.0 / 480 < big.ceiling_row_fraction < 268.0 / 480
+    assert ball_beats_high_haze(big, 70)
+
+
 def test_ceiling_is_also_learned_from_wrong_candidates_only_the_full_resolution_search_finds() -> None:
     """Every calibration ball is found at the coarse scale, so the pipeline's fallback search
-    never runs on those frames; their wrong candidate, a 3 px haze dot high on the wall, is lost
+    never runs on those frames; their wrong candidate, a 3 px haze dot beside a lamp high on the
+    wall, is lost
     in the shrink and only that search finds it.  The calibration runs it regardless, so the
     ceiling is learned from the dots (without it: none), and a bigger haze blob is rejected."""
     cal = learn_from_labels(ceiling_samples([(100 + 100 * i, 60, 3) for i in range(5)], 60), source="test")
