@@ -47,6 +47,22 @@ def saturate_wheels(left_mps: float, right_mps: float, max_mps: float) -> tuple[
     )
 
 
+def base_wheel_speeds(linear_mps: float, angular_radps: float, limits: DriverLimits) -> tuple[float, float, bool]:
+    """What the base itself does with a (v, ω) request: (v_L, v_R, saturated), m/s.
+
+    ω is clipped to ``max_angular_speed_radps`` on its own (v kept, unlike :func:`limit_command`,
+    which the daemon applies first and which keeps the curvature), then both wheels are scaled to
+    ``max_wheel_speed_mps``.  The QBot2 driver and the fake world's base share it, so the real and
+    the simulated base saturate alike.  Non-finite input stops the wheels.
+    """
+    if not (math.isfinite(linear_mps) and math.isfinite(angular_radps)):
+        return 0.0, 0.0, True
+    cap = limits.max_angular_speed_radps
+    clipped = max(-cap, min(cap, angular_radps))
+    left, right, scaled = saturate_wheels(*body_to_wheels(linear_mps, clipped, limits.wheel_base_m), limits.max_wheel_speed_mps)
+    return left, right, scaled or clipped != angular_radps
+
+
 @dataclass(frozen=True, slots=True)
 class LimitedCommand:
     """A body command after the base's limits: what the wheels will be asked to do."""

@@ -37,7 +37,7 @@ from qbotd.drivers.qbot2.odometry import KobukiOdometry, OdometryParams
 from qbotd.drivers.qbot2.transport import LinkStatus, SerialLink
 from qbotd.geometry import Pose2D
 from qbotd.logsetup import get_logger
-from qbotd.behaviors.diffdrive import body_to_wheels, saturate_wheels, wheels_to_body
+from qbotd.behaviors.diffdrive import base_wheel_speeds, wheels_to_body
 
 _CHARGER_NAMES: dict[int, str] = {
     p.Charger.DISCHARGING: "discharging",
@@ -216,13 +216,8 @@ class KobukiBase:
         return loop.time()
 
     def _saturate(self, linear_mps: float, angular_radps: float) -> tuple[float, float]:
-        if not (math.isfinite(linear_mps) and math.isfinite(angular_radps)):
-            return 0.0, 0.0
-        cap = self._limits.max_angular_speed_radps
-        angular_radps = max(-cap, min(cap, angular_radps))
-        b = self._limits.wheel_base_m
-        left, right, _ = saturate_wheels(*body_to_wheels(linear_mps, angular_radps, b), self._limits.max_wheel_speed_mps)
-        return wheels_to_body(left, right, b)
+        left, right, _ = base_wheel_speeds(linear_mps, angular_radps, self._limits)
+        return wheels_to_body(left, right, self._limits.wheel_base_m)
 
     def _halt(self) -> None:
         self._target = self._command = (0.0, 0.0)

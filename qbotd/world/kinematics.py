@@ -9,12 +9,11 @@ step.  Optional actuator noise and wheel slip are drawn from a seeded generator.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from qbotd.behaviors.diffdrive import body_to_wheels, integrate_arc, saturate_wheels, wheels_to_body
+from qbotd.behaviors.diffdrive import base_wheel_speeds, body_to_wheels, integrate_arc, saturate_wheels, wheels_to_body
 from qbotd.drivers.contracts import DriverLimits
 from qbotd.geometry import Pose2D
 
@@ -74,11 +73,10 @@ class DiffDrive:
         self.command = WheelState(left, right)
 
     def command_body(self, linear_mps: float, angular_radps: float) -> None:
-        """Set a (v, ω) target; ω is first limited to the base's angular-speed limit."""
-        if math.isfinite(angular_radps):
-            cap = self.limits.max_angular_speed_radps
-            angular_radps = max(-cap, min(cap, angular_radps))
-        self.command_wheels(*body_to_wheels(linear_mps, angular_radps, self.limits.wheel_base_m))
+        """Set a (v, ω) target as the real base takes it (:func:`base_wheel_speeds`: ω limited on
+        its own, then the wheels; non-finite → stop)."""
+        left, right, self.saturated = base_wheel_speeds(linear_mps, angular_radps, self.limits)
+        self.command = WheelState(left, right)
 
     def _ramp(self, dt_s: float) -> WheelState:
         """Move the achieved wheel speeds toward the command within the acceleration limits."""

@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from qbotd.behaviors.commands import VelocityCommand
 from qbotd.behaviors.diffdrive import (
+    base_wheel_speeds,
     body_to_wheels,
     integrate_arc,
     limit_command,
@@ -74,6 +75,23 @@ def test_limit_command_always_within_limits(v: float, w: float) -> None:
 def test_limit_command_passes_feasible_commands_unchanged() -> None:
     out = limit_command(VelocityCommand(0.3, 0.5), LIMITS)
     assert not out.saturated and math.isclose(out.command.linear_mps, 0.3) and math.isclose(out.command.angular_radps, 0.5)
+
+
+@given(anything, anything)
+def test_base_wheel_speeds_always_within_the_wheel_limit(v: float, w: float) -> None:
+    left, right, saturated = base_wheel_speeds(v, w, LIMITS)
+    assert max(abs(left), abs(right)) <= LIMITS.max_wheel_speed_mps
+    if not (math.isfinite(v) and math.isfinite(w)):
+        assert (left, right, saturated) == (0.0, 0.0, True)  # NaN must not become a full-rate turn
+
+
+def test_base_wheel_speeds_clip_the_turn_rate_alone() -> None:
+    """The base keeps v when it clips ω (limit_command, the daemon's, keeps the curvature)."""
+    cap = LIMITS.max_angular_speed_radps
+    left, right, saturated = base_wheel_speeds(0.1, 3.0 * cap, LIMITS)
+    v, w = wheels_to_body(left, right, LIMITS.wheel_base_m)
+    assert saturated and math.isclose(v, 0.1) and math.isclose(w, cap)
+    assert base_wheel_speeds(0.3, 0.5, LIMITS) == (*body_to_wheels(0.3, 0.5, LIMITS.wheel_base_m), False)
 
 
 @given(st.floats(-3.0, 3.0))
