@@ -119,8 +119,9 @@ class ColorCalibration(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
     least ``GLARE_MIN_PIXELS`` of it there is rejected (lens flare, glare next to a lamp)."""
     ceiling_row_fraction: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 0.0
     """Candidates whose centre lies above this row (a fraction of the image height, from the
-    top) are rejected: calibration frames' wrong candidates lay above it and every labelled
-    ball below (``_ceiling_row``); 0 = no ceiling rule."""
+    top) are rejected: calibration frames' wrong candidates lay above it (or, with none there,
+    it lies midway between the image's top edge and the highest ball) and every labelled ball
+    below (``_ceiling_row``); 0 = no ceiling rule."""
     evidence_min_contrast: Annotated[float, msgspec.Meta(ge=0.0, le=16.0)] = 0.0
     """Octaves of centre-surround colour evidence a peak needs to become a candidate of the
     full-resolution fallback (``blobs.evidence_candidates``, with ``[vision] evidence_blobs``):
@@ -686,7 +687,9 @@ def _ceiling_row(held_out: list[tuple[_FrameCounts, ColorCalibration]], settings
     farther ball on the floor — bigger than the highest labelled ball (a ball farther away on
     the field lies higher and looks smaller), or with a lamp's clipped white around it
     (``glare_pixels`` ≥ ``GLARE_MIN_PIXELS``) — the lowest bottom, as a fraction of the image
-    height, is the ceiling; 0 (no rule) if there is none.  Wrong candidates lower than every
+    height, is the ceiling; if there is none, the image's top edge is the nearest thing above the
+    balls known not to be one, and the ceiling lies midway between it and the highest ball's top
+    (0, no rule, only without a labelled ball).  Wrong candidates lower than every
     ball (a robot part) say nothing about the ceiling, and neither do small ones without glare
     above the balls (a yellow shirt in the audience at the field's edge, where the next frame's
     far ball may lie): both are ignored.  Dark RoboCup venue: the wrong candidates that count
@@ -722,7 +725,9 @@ def _ceiling_row(held_out: list[tuple[_FrameCounts, ColorCalibration]], settings
         and (c.radius_px > radius or glare_pixels(f.rgb, c.u_px, c.v_px, c.radius_px) >= GLARE_MIN_PIXELS)
     ]
     if not above:
-        return 0.0
+        # Nothing seen above the balls: the image's top edge is the nearest "not ball" above
+        # them, and the ceiling lies midway (the largest margin to both).
+        return round(top / 2.0, 4)
     return round(float(max(above)), 4)
 
 

@@ -348,8 +348,8 @@ class VisionPipeline:
             return replace(c, reason="field-coloured: most of its pixels are the field's colour (a patch of the field, not a ball on it)")
         ceiling = cal.ceiling_row_fraction * rgb.shape[0]
         if c.v_px < ceiling:
-            return replace(c, reason=f"above the field: row {c.v_px:.0f} is above row {ceiling:.0f}, where the "
-                           "calibration frames' wrong candidates end (their balls all lie below)")
+            return replace(c, reason=f"above the field: row {c.v_px:.0f} is above row {ceiling:.0f}, the "
+                           "calibration's ceiling (its balls all lie below)")
         if not cal.glare_rule:
             return c
         glare = glare_pixels(rgb, c.u_px, c.v_px, c.radius_px)

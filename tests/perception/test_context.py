@@ -68,9 +68,9 @@ def test_field_rule_is_learned_and_rejects_a_ball_coloured_disc_above_the_field(
     # Only the wall disc: no target, and the reason says why.
     only_wall = pipe.process(frame(scene([(150, 90, 18)], seed=11))).target
     assert not only_wall.detected and "not on the field" in only_wall.reason
-    # Without the field rule the same pipeline takes the wall disc.
+    # Without the field rule (and the ceiling, midway above these balls) the same pipeline takes the wall disc.
     plain = make_pipeline()
-    plain.apply_calibration(ColorCalibration(**{**_fields(cal), "field_min_fraction": 0.0}))
+    plain.apply_calibration(ColorCalibration(**{**_fields(cal), "field_min_fraction": 0.0, "ceiling_row_fraction": 0.0}))
     assert plain.process(frame(scene([(150, 90, 18)], seed=11))).target.detected
 
 
@@ -256,9 +256,12 @@ def test_a_wrong_candidate_above_the_balls_sets_the_ceiling_only_if_no_farther_b
     """A farther ball on the field lies higher and looks smaller: a haze blob above the balls
     that is smaller than the highest one (radius 9 against 10.5 px) and has no lamp beside it
     could be one (a shirt in the audience at the field's edge), and sets no ceiling; with a
-    lamp's glare beside it (the other tests), or bigger than the highest ball (a banner), it does."""
-    small = learn_from_labels(ceiling_samples([(100 + 100 * i, 60, 9) for i in range(5)], 60, lamp=False), source="test")
-    assert small.ceiling_row_fraction == 0.0
+    lamp's glare beside it (the other tests), or bigger than the highest ball (a banner), it does.
+    Without one the ceiling lies midway between the image's top edge and the highest ball's top."""
+    samples = ceiling_samples([(100 + 100 * i, 60, 9) for i in range(5)], 60, lamp=False)
+    small = learn_from_labels(samples, source="test")
+    top = min(box[1] - box[3] / 2.0 for _, box in samples) / 480
+    assert small.ceiling_row_fraction == round(top / 2.0, 4)  # not the haze's bottom (row 69)
     big = learn_from_labels(ceiling_samples([(100 + 100 * i, 60, 13) for i in range(5)], 60, lamp=False), source="test")
     assert 60.0 / 480 < big.ceiling_row_fraction < 268.0 / 480
     assert ball_beats_high_haze(big, 70)
@@ -284,11 +287,17 @@ def test_a_wrong_candidate_as_low_as_a_ball_does_not_stop_the_ceiling_learned_ab
     assert ball_beats_high_haze(cal, 90)
 
 
-def test_no_ceiling_rule_when_every_wrong_candidate_lies_as_low_as_a_ball() -> None:
+def test_ceiling_midway_above_the_balls_when_every_wrong_candidate_lies_as_low_as_a_ball() -> None:
+    """Wrong candidates below the balls' tops say nothing about the ceiling; with none above the
+    balls the image's top edge is the nearest "not ball" there, and the ceiling lies midway
+    between it and the highest ball's top."""
     # All on the floor, below the balls' tops.
-    assert learn_from_labels(ceiling_samples([(100 + 100 * i, 420, 9) for i in range(5)], 80), source="test").ceiling_row_fraction == 0.0
-    # Nor without any wrong candidate (the drawn field scenes: the field rule rejects the rest).
-    assert calibration().ceiling_row_fraction == 0.0
+    samples = ceiling_samples([(100 + 100 * i, 420, 9) for i in range(5)], 80)
+    top = min(box[1] - box[3] / 2.0 for _, box in samples) / 480
+    assert learn_from_labels(samples, source="test").ceiling_row_fraction == round(top / 2.0, 4)
+    # Nor any wrong candidate at all (the drawn field scenes: the field rule rejects the rest);
+    # the highest of their balls is (320, 260), radius 10.
+    assert calibration().ceiling_row_fraction == round((260 - 10.5) / 480 / 2.0, 4)
 
 
 def test_centre_of_a_ball_shaded_from_below_moves_towards_the_true_centre() -> None:

@@ -179,7 +179,9 @@ def test_ceiling_is_learned_from_the_fallback_searchs_wrong_candidates(monkeypat
     assert with_rule.detected and in_box(with_rule.u_px, with_rule.v_px, lab.box)
     monkeypatch.setattr(VisionPipeline, "fallback_candidates", lambda self, frame, coarse: ())
     coarse_only = learn_from_labels([(read_rgb(ROBOCUP / c.image), c.box) for c in calib["20230709/r5"]])
-    assert coarse_only.ceiling_row_fraction == 0.0
+    # No wrong candidate above the balls: the ceiling lies midway between the top edge and them.
+    tops = [b[1] - max(b[2], b[3]) / 2 for b in (c.box for c in calib["20230709/r5"]) if b is not None]
+    assert coarse_only.ceiling_row_fraction == round(min(tops) / 800 / 2.0, 4)
 
 
 @pytest.mark.slow
