@@ -719,9 +719,9 @@ def _ceiling_row(held_out: list[tuple[_FrameCounts, ColorCalibration]], settings
     # those above every labelled ball that a farther ball could look like (no bigger than the
     # highest ball, no lamp beside them).
     above = [
-        (c.v_px + c.radius_px) / f.rgb.shape[0]
+        bottom
         for f, c in wrong
-        if (c.v_px + c.radius_px) / f.rgb.shape[0] < top
+        if (bottom := (c.v_px + c.radius_px) / f.rgb.shape[0]) < top
         and (c.radius_px > radius or glare_pixels(f.rgb, c.u_px, c.v_px, c.radius_px) >= GLARE_MIN_PIXELS)
     ]
     if not above:
