@@ -175,6 +175,9 @@ class NoiseSpec(_Table, frozen=True):
     gyro_bias_std_dps: Annotated[float, msgspec.Meta(ge=0.0, le=10.0)] = 0.0
     """Per-robot constant gyro bias drawn from N(0, this), °/s (Yujin: "a couple of degrees a
     minute at worst" for a calibrated Kobuki, yujinrobot/kobuki#371)."""
+    gyro_bias_max_dps: Annotated[float, msgspec.Meta(ge=0.0, le=10.0)] = 0.0
+    """If > 0, each drawn gyro bias is clipped to ±this, °/s (0 = unbounded): a worst case to
+    hold the Gaussian's tails to, e.g. Yujin's 2°/min = 0.0333 °/s."""
     gyro_scale_std: Fraction = 0.0
     """Per-robot gyro scale-factor error drawn from N(0, this) (0.0005 = 0.05 %)."""
     seed: Seed = 0

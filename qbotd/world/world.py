@@ -166,13 +166,16 @@ class World:
             pose = Pose2D(spec.x_m, spec.y_m, wrap_angle(math.radians(spec.theta_deg)))
             # The gyro's errors come from their own stream: the encoder noise stays what it was.
             bias, scale = np.random.default_rng([int(odom_seed), 0x6C0]).normal(0.0, 1.0, 2)
+            bias_dps = scenario.noise.gyro_bias_std_dps * float(bias)
+            if scenario.noise.gyro_bias_max_dps > 0.0:
+                bias_dps = max(-scenario.noise.gyro_bias_max_dps, min(scenario.noise.gyro_bias_max_dps, bias_dps))
             self._robots[spec.name] = _Robot(
                 spec=spec,
                 drive=DiffDrive(robot_limits, pose, actuator, int(drive_seed)),
                 odom_pose=pose,
                 odom_rng=np.random.default_rng(int(odom_seed)),
                 battery_v=scenario.battery.start_v,
-                gyro_bias_radps=math.radians(scenario.noise.gyro_bias_std_dps) * float(bias),
+                gyro_bias_radps=math.radians(bias_dps),
                 gyro_scale=1.0 + scenario.noise.gyro_scale_std * float(scale),
                 gyro_theta_rad=pose.theta_rad,
             )

@@ -62,6 +62,21 @@ def test_gyro_bias_drifts_a_robot_at_rest() -> None:
     assert world.pose("qbot1").theta_rad == pytest.approx(0.0)  # the robot itself never turned
 
 
+def test_gyro_bias_max_clips_the_drawn_biases_and_leaves_the_others() -> None:
+    def drift_dps(seed: int, **noise: float) -> float:
+        world = World(scenario(noise={"seed": seed, "gyro_weight": 1.0, "gyro_bias_std_dps": 0.02, **noise}))
+        world.advance_to(60.0)
+        return math.degrees(world.odometry("qbot1").pose.theta_rad - world.pose("qbot1").theta_rad) / 60.0
+
+    free = [drift_dps(seed) for seed in range(40)]
+    bounded = [drift_dps(seed, gyro_bias_max_dps=0.0333) for seed in range(40)]
+    assert max(abs(r) for r in free) > 0.04  # the Gaussian's tail passes Yujin's worst case
+    assert max(abs(r) for r in bounded) <= 0.0333 + 1e-6
+    for f, b in zip(free, bounded):  # draws inside the bound are untouched
+        if abs(f) < 0.0333:
+            assert b == pytest.approx(f, abs=1e-9)
+
+
 def test_gyro_errors_do_not_change_the_encoder_noise_stream() -> None:
     plain = {"seed": 5, "odom_noise_std": 0.01, "slip_fraction": 0.01}
     a = _heading_error_after_spin(**plain)
