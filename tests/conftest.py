@@ -7,12 +7,23 @@ import subprocess
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 SHARED = REPO.parent / "shared"
 DATA = SHARED / "data"
+
+
+def configured_fleet_settings() -> Any:
+    """The FleetSettings ``qbotd sim`` and the daemons run: the default fleet.toml and robot.toml."""
+    from qbotd.behaviors.fleet_modes import settings_from_config
+    from qbotd.config.fleet import load_fleet_config
+    from qbotd.config.robot import load_robot_config
+
+    fleet, robot = load_fleet_config(None), load_robot_config(None)
+    return settings_from_config(fleet.encircle, fleet.formation, robot.limits.to_limits(), robot.control.max_linear_mps)
 
 
 def run_qbotd(

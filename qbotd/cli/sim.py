@@ -125,6 +125,7 @@ def sim_command(args: argparse.Namespace) -> int:
 
 def _runs(args: argparse.Namespace, settings: Any, sink: Any) -> list[dict[str, Any]]:
     """Run ``--runs`` simulations with consecutive seeds, with a progress bar on a TTY."""
+    from qbotd.estimation.fleet import JointSettings
     from qbotd.sim.fleet import FleetSim, SimOptions
     from qbotd.telemetry.progress import progress
 
@@ -138,12 +139,14 @@ def _runs(args: argparse.Namespace, settings: Any, sink: Any) -> list[dict[str, 
         bar.update(t_s - shown[0])
         shown[0] = t_s
 
+    est = _fleet(args).estimation
+    joint = JointSettings(est.joint_odometry, est.joint_max_robots)
     with bar:
         for run in range(args.runs):
             opts = SimOptions(
                 behavior=args.behavior, robots=args.robots, duration_s=args.duration, settle_s=args.settle,
                 seed=args.seed + run, scenario=args.scenario, kills=tuple(args.kill), render=args.render,
-                vision_noise=not args.no_noise,
+                vision_noise=not args.no_noise, joint=joint,
             )
             try:
                 if args.fast:

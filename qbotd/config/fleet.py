@@ -97,12 +97,21 @@ class EncircleSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=T
     target_clearance_m: Annotated[float, msgspec.Meta(gt=0.0, le=5.0)] = 0.45
 
 
+class EstimationSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    joint_odometry: bool = True
+    """Estimate every robot's odometry error together with the target (docs/fleet.md, "Estimator")."""
+    joint_max_robots: Annotated[int, msgspec.Meta(ge=1, le=64)] = 12
+    """The largest fleet estimated jointly (the filter's cost grows with its square); a larger one
+    uses the classic filter."""
+
+
 class FleetConfig(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
     robots: list[Member] = msgspec.field(default_factory=list)
     mesh: MeshSection = msgspec.field(default_factory=MeshSection)
     discovery: DiscoverySection = msgspec.field(default_factory=DiscoverySection)
     formation: FormationSection = msgspec.field(default_factory=FormationSection)
     encircle: EncircleSection = msgspec.field(default_factory=EncircleSection)
+    estimation: EstimationSection = msgspec.field(default_factory=EstimationSection)
 
     def member(self, robot_id: str) -> Member:
         for m in self.robots:

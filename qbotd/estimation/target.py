@@ -160,14 +160,34 @@ class FilterSettings:
     max_turn_rate_radps: float = 1.5
 
 
+def learned_turn_rate(
+    st: FilterSettings, rate_radps: float, vx: float, vy: float, speed_var: float, dt: float, heading_before: float
+) -> float:
+    """The turn-rate estimate after the velocity estimate (vx, vy) turned from ``heading_before``
+    over ``dt``: low-passed with ``turn_rate_tau_s``, unchanged while the speed is too small or
+    mostly noise (``speed_var``: the mean variance of one velocity component, m²/s²)."""
+    speed = math.hypot(vx, vy)
+    if st.turn_rate_tau_s <= 0.0 or dt <= 0.0 or speed < st.turn_min_speed_mps or not math.isfinite(heading_before):
+        return rate_radps
+    # A heading change of a velocity still mostly noise is no turn rate (early, after a restart).
+    if speed * speed < st.turn_min_speed_snr**2 * speed_var:
+        return rate_radps
+    heading = math.atan2(vy, vx)
+    rate = math.atan2(math.sin(heading - heading_before), math.cos(heading - heading_before)) / dt
+    alpha = min(1.0, dt / st.turn_rate_tau_s)
+    w = rate_radps + alpha * (rate - rate_radps)
+    return max(-st.max_turn_rate_radps, min(st.max_turn_rate_radps, w))
+
+
 _P_INDEX = ((0, 1, 2, 3), (1, 4, 5, 6), (2, 5, 7, 8), (3, 6, 8, 9))
 """Position of P[i][j] in the 10 stored entries of the symmetric 4×4 covariance."""
 
-_Cov = tuple[float, float, float, float, float, float, float, float, float, float]
-"""Upper triangle of P row by row: p00 p01 p02 p03 p11 p12 p13 p22 p23 p33."""
+Cov = tuple[float, float, float, float, float, float, float, float, float, float]
+"""Upper triangle of the 4×4 target covariance row by row: p00 p01 p02 p03 p11 p12 p13 p22 p23 p33."""
+_Cov = Cov
 
 
-def _transition(w: float, dt: float) -> tuple[float, float, float, float, float, float]:
+def turn_transition(w: float, dt: float) -> tuple[float, float, float, float, float, float]:
     """F = [[I, B], [0, R]] over ``dt`` as (b00, b01, b10, b11, c, s), R = [[c, −s], [s, c]]:
     constant velocity (B = dt·I, R = I) when |ω·dt| < 1e-6, else the coordinated turn at ω."""
     if abs(w * dt) < 1e-6:
@@ -182,7 +202,7 @@ def _propagate(
     """x ← F x,  P ← F P Fᵀ + Q(dt) with Q = q·[[dt³/3 I, dt²/2 I], [dt²/2 I, dt I]],
     written out on the 2×2 blocks of P (Ppp, Ppv, Pvv): the top-left block is
     Ppp + B Pvp + M Bᵀ with M = Ppv + B Pvv, the top-right M Rᵀ, the bottom-right R Pvv Rᵀ."""
-    b00, b01, b10, b11, c, s = _transition(w, dt)
+    b00, b01, b10, b11, c, s = turn_transition(w, dt)
     x0, x1, x2, x3 = x
     p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = p
     m00 = p02 + b00 * p22 + b01 * p23
@@ -209,19 +229,16 @@ def _propagate(
     )
 
 
-class TargetFilter:
-    """Constant-velocity Kalman filter on [x, y, vx, vy] with out-of-sequence updates.
+class TrackPolicy:
+    """What both target filters keep besides their state, and the rules they share: the track's
+    time and counters, when an observation (re)starts it, gate rejections and restarts, staleness.
 
-    The 4-state maths is written out in plain floats (the covariance as its 10 distinct
-    entries): numpy's per-call overhead on 2×2/4×4 arrays cost ~10× the arithmetic, and every
-    robot runs this filter on every observation of every peer.  ``x`` and ``P`` give the state
-    as arrays for inspection."""
+    Subclasses set the state; these methods only keep the books."""
 
-    def __init__(self, settings: FilterSettings = FilterSettings()) -> None:
+    def __init__(self, settings: FilterSettings) -> None:
         self.settings = settings
-        self._x: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
-        self._p: _Cov = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 1.0)
         self.t_s = -math.inf
+        """The filter's time: the newest observation it predicted to."""
         self.initialised = False
         self.updates = 0
         self.rejected = 0
@@ -230,6 +247,61 @@ class TargetFilter:
         self.started_s = -math.inf
         """Stamp of the observation the filter last (re)initialised from."""
         self._consecutive_rejects = 0
+
+    def _starts_afresh(self, stamp_s: float) -> bool:
+        """No track yet, or none for ``forget_after_s``: this observation starts one."""
+        return not self.initialised or stamp_s - self.last_update_s > self.settings.forget_after_s
+
+    def _too_late(self, stamp_s: float) -> bool:
+        """Older than ``max_lag_s`` behind the filter's time: counted and ignored."""
+        if self.t_s - stamp_s > self.settings.max_lag_s:
+            self.ignored_late += 1
+            return True
+        return False
+
+    def _lagged_noise(self, obs: WorldObservation, accel_var: float) -> tuple[float, float, float, float]:
+        """(lag, R) for an observation ``lag`` s behind the filter's time (0 when in order): R
+        grown by the white-acceleration noise ``accel_var`` accumulated over the lag."""
+        lag = max(0.0, self.t_s - obs.stamp_s)
+        extra = accel_var * (lag**3 / 3.0)
+        return lag, obs.var_xx_m2 + extra, obs.var_xy_m2, obs.var_yy_m2 + extra
+
+    def _started(self, stamp_s: float) -> None:
+        self.t_s = stamp_s
+        self.started_s = stamp_s
+        self.initialised = True
+        self.updates += 1
+        self.last_update_s = stamp_s
+        self._consecutive_rejects = 0
+
+    def _gated(self) -> bool:
+        """Count a rejected innovation; True when it is the ``reset_after``-th in a row and the
+        track should restart on it (a filter locked onto garbage, or a target that jumped)."""
+        self.rejected += 1
+        self._consecutive_rejects += 1
+        return self._consecutive_rejects >= self.settings.reset_after
+
+    def _accepted(self, stamp_s: float) -> None:
+        self.updates += 1
+        self.last_update_s = max(self.last_update_s, stamp_s)
+        self._consecutive_rejects = 0
+
+    def _stale(self, t_s: float) -> bool:
+        return not self.initialised or t_s - self.last_update_s > self.settings.stale_after_s
+
+
+class TargetFilter(TrackPolicy):
+    """Constant-velocity Kalman filter on [x, y, vx, vy] with out-of-sequence updates.
+
+    The 4-state maths is written out in plain floats (the covariance as its 10 distinct
+    entries): numpy's per-call overhead on 2×2/4×4 arrays cost ~10× the arithmetic, and every
+    robot runs this filter on every observation of every peer.  ``x`` and ``P`` give the state
+    as arrays for inspection."""
+
+    def __init__(self, settings: FilterSettings = FilterSettings()) -> None:
+        super().__init__(settings)
+        self._x: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+        self._p: _Cov = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 1.0)
         self.turn_rate_radps = 0.0
         """Estimated turn rate of the target's velocity, used for prediction (coordinated turn)."""
         self._heading_s = -math.inf
@@ -252,19 +324,9 @@ class TargetFilter:
 
     def _learn_turn_rate(self, dt: float, heading_before: float) -> None:
         """Low-pass the turn rate from the heading change of the velocity estimate."""
-        st = self.settings
-        vx, vy = self._x[2], self._x[3]
-        speed = math.hypot(vx, vy)
-        if st.turn_rate_tau_s <= 0.0 or dt <= 0.0 or speed < st.turn_min_speed_mps or not math.isfinite(heading_before):
-            return
-        # A heading change of a velocity still mostly noise is no turn rate (early, after a restart).
-        if speed * speed < st.turn_min_speed_snr**2 * 0.5 * (self._p[7] + self._p[9]):
-            return
-        heading = math.atan2(vy, vx)
-        rate = math.atan2(math.sin(heading - heading_before), math.cos(heading - heading_before)) / dt
-        alpha = min(1.0, dt / st.turn_rate_tau_s)
-        w = self.turn_rate_radps + alpha * (rate - self.turn_rate_radps)
-        self.turn_rate_radps = max(-st.max_turn_rate_radps, min(st.max_turn_rate_radps, w))
+        self.turn_rate_radps = learned_turn_rate(
+            self.settings, self.turn_rate_radps, self._x[2], self._x[3], 0.5 * (self._p[7] + self._p[9]), dt, heading_before
+        )
 
     def _predict(self, t_s: float) -> None:
         dt = t_s - self.t_s
@@ -279,32 +341,20 @@ class TargetFilter:
         self._x = (obs.x_m, obs.y_m, 0.0, 0.0)
         v = self.settings.initial_speed_std_mps**2
         self._p = (obs.var_xx_m2, obs.var_xy_m2, 0.0, 0.0, obs.var_yy_m2, 0.0, 0.0, v, 0.0, v)
-        self.t_s = obs.stamp_s
-        self.started_s = obs.stamp_s
-        self.initialised = True
-        self.updates += 1
-        self.last_update_s = obs.stamp_s
-        self._consecutive_rejects = 0
+        self._started(obs.stamp_s)
 
     def update(self, obs: WorldObservation) -> bool:
         """Fuse one observation; returns whether it was used."""
         if not all(math.isfinite(v) for v in (obs.stamp_s, obs.x_m, obs.y_m, obs.var_xx_m2, obs.var_yy_m2)):
             return False
-        if not self.initialised or obs.stamp_s - self.last_update_s > self.settings.forget_after_s:
+        if self._starts_afresh(obs.stamp_s):
             self._initialise(obs)
             return True
-        lag = self.t_s - obs.stamp_s
-        if lag > self.settings.max_lag_s:
-            self.ignored_late += 1
+        if self._too_late(obs.stamp_s):
             return False
-        # H = [I₂  −lag·I₂] (lag = 0 for an in-order measurement); R grows by the process noise
-        # accumulated over the lag.
-        r00, r01, r11 = obs.var_xx_m2, obs.var_xy_m2, obs.var_yy_m2
-        if lag > 0.0:
-            extra = self.settings.accel_std_mps2**2 * (lag**3 / 3.0)
-            r00, r11 = r00 + extra, r11 + extra
-        else:
-            lag = 0.0
+        # H = [I₂  −lag·I₂] (lag = 0 for an in-order measurement, predicted to first).
+        lag, r00, r01, r11 = self._lagged_noise(obs, self.settings.accel_std_mps2**2)
+        if lag == 0.0:
             self._predict(obs.stamp_s)
         p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = self._p
         # P Hᵀ (4×2), row by row
@@ -324,9 +374,7 @@ class TargetFilter:
         e0 = obs.x_m - (x0 - lag * x2)
         e1 = obs.y_m - (x1 - lag * x3)
         if e0 * (i00 * e0 + i01 * e1) + e1 * (i01 * e0 + i11 * e1) > self.settings.gate_chi2:
-            self.rejected += 1
-            self._consecutive_rejects += 1
-            if self._consecutive_rejects >= self.settings.reset_after:
+            if self._gated():
                 self._initialise(obs)
                 return True
             return False
@@ -348,14 +396,23 @@ class TargetFilter:
             self._learn_turn_rate(self.t_s - self._heading_s, self._heading)
             self._heading_s = self.t_s
             self._heading = math.atan2(self._x[3], self._x[2])
-        self.updates += 1
-        self.last_update_s = max(self.last_update_s, obs.stamp_s)
-        self._consecutive_rejects = 0
+        self._accepted(obs.stamp_s)
         return True
 
     def estimate(self, t_s: float) -> TargetEstimate | None:
         """The estimate predicted to ``t_s`` (state unchanged); ``None`` when none or stale."""
-        if not self.initialised or t_s - self.last_update_s > self.settings.stale_after_s:
+        if self._stale(t_s):
             return None
-        x, p = _propagate(self._x, self._p, self.turn_rate_radps, max(0.0, t_s - self.t_s), self.settings.accel_std_mps2**2)
-        return TargetEstimate(t_s, x[0], x[1], x[2], x[3], p[0], p[1], p[4], self.updates, self.last_update_s, self.started_s)
+        return predict_target(
+            self._x, self._p, self.turn_rate_radps, t_s, max(0.0, t_s - self.t_s), self.settings.accel_std_mps2**2,
+            self.updates, self.last_update_s, self.started_s,
+        )
+
+
+def predict_target(
+    x: tuple[float, float, float, float], p: _Cov, turn_rate_radps: float, t_s: float, dt: float, q: float,
+    updates: int, last_update_s: float, started_s: float,
+) -> TargetEstimate:
+    """The target state ``x`` with covariance ``p`` predicted ``dt`` ahead to ``t_s`` as an estimate."""
+    x, p = _propagate(x, p, turn_rate_radps, dt, q)
+    return TargetEstimate(t_s, x[0], x[1], x[2], x[3], p[0], p[1], p[4], updates, last_update_s, started_s)

@@ -42,7 +42,7 @@ from qbotd.behaviors.fleet_modes import (
 )
 from qbotd.config.fleet import FleetConfig
 from qbotd.drivers.contracts import Odometry
-from qbotd.estimation.fleet import FleetKnowledge, report_of_estimate
+from qbotd.estimation.fleet import FleetKnowledge, JointSettings, report_of_estimate
 from qbotd.estimation.views import EstimateView
 from qbotd.logsetup import get_logger
 from qbotd.mesh.node import LocalState, MeshNode
@@ -106,7 +106,11 @@ class FleetComponent:
             self._clock = clock
             self._stamps_on_fleet_clock = True
         rid = daemon.robot_id
-        self.knowledge = FleetKnowledge(rid, self.fleet.mesh.peer_timeout_s)
+        est = self.fleet.estimation
+        self.knowledge = FleetKnowledge(
+            rid, self.fleet.mesh.peer_timeout_s, joint=JointSettings(est.joint_odometry, est.joint_max_robots),
+            fleet_size=len(self.fleet.robots),
+        )
         self.node = MeshNode(
             rid, self.fleet, keys_dir=self.keys_dir, clock=self.now, state=self._local_state,
             on_command=self._on_command, context=self._context,
@@ -155,6 +159,8 @@ class FleetComponent:
             return
         if daemon.odometry is not None and (not self._odometry or daemon.odometry is not self._odometry[-1]):
             self._odometry.append(daemon.odometry)
+            if self.knowledge is not None and daemon.odometry.frame_id == "world":
+                self.knowledge.track(daemon.odometry.pose)
         if daemon.latest is None or daemon.latest is self._last_perception:
             return
         self._last_perception = daemon.latest
@@ -170,13 +176,14 @@ class FleetComponent:
         if daemon is None or daemon.odometry is None or self.knowledge is None:
             return None
         odom = daemon.odometry
+        report = self.knowledge.publish_report()
         est = self.knowledge.estimate(self.now())
         behavior = self.behaviors.get(daemon.mode)
         return LocalState(
             self.now(), odom.pose.x_m, odom.pose.y_m, odom.pose.theta_rad, odom.linear_mps,
             odom.angular_radps, mode=daemon.mode, frame="world" if odom.frame_id == "world" else "odom",
             point_ahead_m=behavior.point_ahead_m if behavior else 0.0,
-            target=self.knowledge.own_report, estimate=None if est is None else report_of_estimate(est),
+            target=report, estimate=None if est is None else report_of_estimate(est),
         )
 
     def snapshot(self) -> FleetSnapshot | None:
@@ -184,14 +191,16 @@ class FleetComponent:
         if daemon is None or self.knowledge is None:
             return None
         now = self.now()
-        pose = daemon.odometry.pose if daemon.odometry is not None else None
+        pose = self.knowledge.fleet_pose(daemon.odometry.pose) if daemon.odometry is not None else None
         return FleetSnapshot(now, pose, tuple(self.knowledge.peer_views(now)), self.knowledge.estimate_view(now))
 
     def _estimate_for_daemon(self) -> EstimateView | None:
         if self.knowledge is None:
             return None
         now = self.now()
-        view = self.knowledge.estimate_view(now)
+        odometry = self.daemon.odometry if self.daemon is not None else None
+        # The daemon's own modes steer on the raw odometry pose: the estimate goes into that frame.
+        view = self.knowledge.estimate_view(now) if odometry is None else self.knowledge.estimate_in_odometry(now, odometry.pose)
         if view is None:
             return None
         loop_now = asyncio.get_running_loop().time()  # behaviors compare stamps with the loop clock

@@ -31,7 +31,7 @@ from qbotd.behaviors.formation import offsets
 from qbotd.behaviors.fleet_modes import FleetController, FleetInputs, FleetKind, FleetSettings
 from qbotd.camera_model import CameraIntrinsics, CameraMount
 from qbotd.drivers.contracts import DriverLimits
-from qbotd.estimation.fleet import FleetKnowledge, report_of_estimate
+from qbotd.estimation.fleet import FleetKnowledge, JointSettings, report_of_estimate
 from qbotd.geometry import Pose2D, wrap_angle
 from qbotd.mesh.node import LocalState, make_state
 from qbotd.mesh.schema import Inbox, State, encode
@@ -74,6 +74,8 @@ class SimOptions:
     """The world's integration step (exact arcs; contacts checked per step)."""
     render: bool = False
     """Render every camera frame (synthetic Kinect) and run the real vision pipeline on it."""
+    joint: JointSettings = JointSettings()
+    """Odometry errors estimated with the target (``[estimation]`` of fleet.toml)."""
 
 
 @dataclass(slots=True)
@@ -206,7 +208,7 @@ class FleetSim:
         self.agents = {
             spec.name: _Agent(
                 spec.name,
-                FleetKnowledge(spec.name, opts.peer_timeout_s),
+                FleetKnowledge(spec.name, opts.peer_timeout_s, joint=opts.joint, fleet_size=len(self.scenario.robots)),
                 FleetController(kind, settings),
                 Inbox(spec.name),
                 make(spec.name, opts.seed * 1000 + i),
@@ -268,7 +270,9 @@ class FleetSim:
         if not agent.alive:
             return
         odom = self.world.odometry(name)
-        inputs = FleetInputs(name, t, odom.pose, agent.knowledge.peer_views(t), agent.knowledge.estimate_view(t))
+        agent.knowledge.track(odom.pose)
+        pose = agent.knowledge.fleet_pose(odom.pose)
+        inputs = FleetInputs(name, t, pose, agent.knowledge.peer_views(t), agent.knowledge.estimate_view(t))
         out = agent.controller.step(inputs)
         self._control_steps += 1
         self._barrier_steps += int(out.barrier_active)
@@ -285,11 +289,12 @@ class FleetSim:
         if not agent.alive:
             return
         odom = self.world.odometry(name)
+        report = agent.knowledge.publish_report()
         est = agent.knowledge.estimate(t)
         local = LocalState(
             t, odom.pose.x_m, odom.pose.y_m, wrap_angle(odom.pose.theta_rad), odom.linear_mps,
             odom.angular_radps, mode=self.opts.behavior, point_ahead_m=agent.controller.point_ahead_m,
-            target=agent.knowledge.own_report, estimate=None if est is None else report_of_estimate(est),
+            target=report, estimate=None if est is None else report_of_estimate(est),
         )
         agent.seq += 1
         state = make_state(local, name, agent.boot, agent.seq)
@@ -318,7 +323,9 @@ class FleetSim:
         agent.alive = True
         agent.boot += 1
         agent.seq = 0
-        agent.knowledge = FleetKnowledge(name, self.opts.peer_timeout_s)
+        agent.knowledge = FleetKnowledge(
+            name, self.opts.peer_timeout_s, joint=self.opts.joint, fleet_size=len(self.scenario.robots)
+        )
         agent.controller = FleetController(agent.controller.kind, self.settings)
 
     def _on_sample(self, t: float, _: str, __: bytes) -> None:

@@ -25,7 +25,7 @@ async def test_estimate_for_the_daemon_is_restamped_consistently(tmp_path: Path)
     comp._clock = lambda: fleet_now  # a fleet (driver) clock far from the loop's
     comp.knowledge = FleetKnowledge("qbot1")
     for k in range(20):
-        comp.knowledge.filter.update(WorldObservation(990.0 + 0.5 * k, 0.1 * k, 0.0, 1e-4, 0.0, 1e-4))
+        comp.knowledge.fuse(WorldObservation(990.0 + 0.5 * k, 0.1 * k, 0.0, 1e-4, 0.0, 1e-4, "qbot1"), (0.0, 0.0))
     fleet_view = comp.knowledge.estimate_view(fleet_now)
     view = comp._estimate_for_daemon()
     assert fleet_view is not None and view is not None
@@ -47,9 +47,11 @@ async def test_without_a_driver_clock_the_fleet_clock_is_the_wall_clock_and_own_
     frame_s = loop_now - 0.05  # the frame was taken 50 ms ago
     odom = Odometry(frame_s, Pose2D(0.0, 0.0, 0.0), 0.0, 0.0, "world")
     target = TargetObservation(True, frame_s, range_m=1.0, x_m=1.0, y_m=0.0, bearing_rad=0.0, confidence=0.9)
-    comp.daemon = SimpleNamespace(odometry=odom, latest=SimpleNamespace(perception=SimpleNamespace(target=target)))  # type: ignore[assignment]
+    comp.daemon = SimpleNamespace(odometry=odom, mode="encircle", latest=SimpleNamespace(perception=SimpleNamespace(target=target)))  # type: ignore[assignment]
     comp._on_tick(loop_now)
     report = comp.knowledge.own_report
     assert report is not None and (report.x_m, report.y_m) == pytest.approx((1.0, 0.0))
     assert report.stamp_s == pytest.approx(time.time() - 0.05, abs=0.05)
-    assert comp.knowledge.fused_own == 1
+    # Fused when published, as the peers get it: every filter in the fleet takes the same sightings.
+    assert comp.knowledge.fused_own == 0
+    assert comp._local_state() is not None and comp.knowledge.fused_own == 1

@@ -28,6 +28,7 @@ from qbotd.behaviors.encircle import (
 )
 from qbotd.behaviors.formation import FormationParams, formation_velocity, offsets
 from qbotd.world.kinematics import body_to_wheels
+from tests.conftest import configured_fleet_settings
 
 finite = st.floats(-3, 3, allow_nan=False)
 
@@ -217,16 +218,6 @@ def test_hold_range_is_the_radial_part_of_the_ring_law_only() -> None:
     assert hold_range_velocity((0.0, 0.0), (0.0, 0.0), (0.2, 0.0), p) == (0.0, 0.0)  # on top: no direction
 
 
-def _configured_settings() -> FleetSettings:
-    """What ``qbotd sim`` and the daemons run: the default fleet.toml and robot.toml."""
-    from qbotd.behaviors.fleet_modes import settings_from_config
-    from qbotd.config.fleet import load_fleet_config
-    from qbotd.config.robot import load_robot_config
-
-    fleet, robot = load_fleet_config(None), load_robot_config(None)
-    return settings_from_config(fleet.encircle, fleet.formation, robot.limits.to_limits(), robot.control.max_linear_mps)
-
-
 def test_while_acquiring_the_robot_holds_range_facing_the_target() -> None:
     """On the ring with the target 90° to its left and a peer 92° behind it: with a young
     estimate the robot stays put and turns its camera to the target (the ring law waits); with a
@@ -253,7 +244,7 @@ def test_acquiring_first_keeps_the_robots_off_the_moving_ball(seed: int) -> None
     nobody saw the ball for 3–5 s.  Acquiring first, every camera stays on it."""
     from qbotd.sim.fleet import FleetSim, SimOptions
 
-    r = FleetSim(SimOptions(seed=seed, duration_s=32.0, settle_s=20.0), _configured_settings()).run()
+    r = FleetSim(SimOptions(seed=seed, duration_s=32.0, settle_s=20.0), configured_fleet_settings()).run()
     assert r.collision_kinds.get("robot_target", 0) == 0
     assert r.min_target_distance_m > 0.45
     assert r.target_estimate_error_rms_m < 0.05
@@ -283,13 +274,13 @@ def test_turn_rate_of_the_ring_is_fed_forward() -> None:
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_moving_ball_encirclement_accuracy(seed: int) -> None:
     """3 robots, r_d = 1 m, ball circling at 0.3 m/s, vision noise: issue 6's targets (fast
-    engine, 32 s, settled after 20 s; seeds 0–2 give radius RMS 0.032–0.033 m, spacing ≤ 3.4°,
-    estimate ≤ 0.023 m — the engine is deterministic per seed).  Not every seed meets them
-    (docs/fleet.md, "Against the targets"); with reverse switches all run long, the ring was
-    0.12–0.14 m / 10–26°."""
+    engine, 32 s, settled after 20 s; seeds 0–2 give radius RMS 0.029–0.032 m, spacing ≤ 3.5°,
+    estimate ≤ 0.017 m — the engine is deterministic per seed; with the classic filter
+    0.032–0.033 m, ≤ 3.4°, ≤ 0.023 m).  Not every seed meets them (docs/fleet.md, "Against the
+    targets"); with reverse switches all run long, the ring was 0.12–0.14 m / 10–26°."""
     from qbotd.sim.fleet import FleetSim, SimOptions
 
-    r = FleetSim(SimOptions(seed=seed, duration_s=32.0, settle_s=20.0), _configured_settings()).run()
+    r = FleetSim(SimOptions(seed=seed, duration_s=32.0, settle_s=20.0), configured_fleet_settings()).run()
     assert r.collisions == 0
     assert r.min_separation_m >= 0.45
     assert r.radius_error_rms_m <= 0.05
