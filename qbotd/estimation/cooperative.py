@@ -74,8 +74,8 @@ class OdometryErrorModel:
     target_accel_std_mps2: float = 0.01
     """The target's white acceleration beyond the coordinated turn, m/s² (replaces the classic
     filter's ``accel_std_mps2``): small, so a handover between two robots' sightings measures
-    their relative error instead of moving the target (0.03 halved what the errors bought on the
-    80 s demo run, 0.005 restarted the target too often)."""
+    their relative error instead of moving the target.  80 s demo runs within 5° (seeds 0–29) at
+    0.005 / 0.01 / 0.02 / 0.03 / 0.05: 24 / 27 / 25 / 21 / 17 of 30 (docs/fleet.md)."""
     young_accel_std_mps2: float = 0.1
     young_s: float = 10.0
     """For this long after the target part (re)starts, its acceleration noise is the classic

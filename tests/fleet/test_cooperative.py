@@ -183,3 +183,24 @@ def test_the_joint_filter_is_used_up_to_joint_max_robots_and_refused_below_one()
     assert fleet.estimation.joint_odometry and fleet.estimation.joint_max_robots == 12
     with pytest.raises(ConfigError, match="joint_max_robots"):
         load_fleet_config(None, [("estimation.joint_max_robots", 0)])
+
+
+def test_the_daemons_own_modes_get_the_estimate_in_their_odometry_frame() -> None:
+    """Detection and follow steer on the raw odometry pose: the fleet-frame estimate is mapped
+    back through the robot's own estimated error, so that pose sees the target where it is."""
+    from qbotd.estimation.fleet import FleetKnowledge
+
+    joint, _, robots, _ = _fly(40.0)
+    knowledge = FleetKnowledge("qbot2")
+    knowledge.joint = joint
+    c = knowledge.correction("qbot2")
+    assert abs(c.dtheta_rad) > math.radians(1.0)
+    odom = Pose2D(robots[1].odom[0], robots[1].odom[1], 0.4)
+    fleet = knowledge.estimate_view(joint.t_s)
+    mine = knowledge.estimate_in_odometry(joint.t_s, odom)
+    assert fleet is not None and mine is not None
+    ca, sa = math.cos(c.dtheta_rad), math.sin(c.dtheta_rad)
+    qx, qy = mine.x_m - odom.x_m, mine.y_m - odom.y_m
+    assert (odom.x_m + c.dx_m + ca * qx - sa * qy, odom.y_m + c.dy_m + sa * qx + ca * qy) == pytest.approx((fleet.x_m, fleet.y_m))
+    assert (ca * mine.vx_mps - sa * mine.vy_mps, sa * mine.vx_mps + ca * mine.vy_mps) == pytest.approx((fleet.vx_mps, fleet.vy_mps))
+    assert knowledge.fleet_pose(odom) == c.pose(odom)
