@@ -76,6 +76,12 @@ class OdometryErrorModel:
     filter's ``accel_std_mps2``): small, so a handover between two robots' sightings measures
     their relative error instead of moving the target.  80 s demo runs within 5° (seeds 0–29) at
     0.005 / 0.01 / 0.02 / 0.03 / 0.05: 24 / 27 / 25 / 21 / 17 of 30 (docs/fleet.md)."""
+    turn_rate_tau_max_s: float = 5.0
+    """The target's turn rate is the classic filter's low-pass of its velocity's heading change,
+    with a growing memory: a running mean while the track is younger than this, then a low-pass
+    of this time constant.  The fixed 3 s of the classic filter left the coasts of the longest
+    gaps 5–7 cm off (with the true turn rate those seeds pass); a fixed 5 s learns too slowly
+    after a start (38/60)."""
     young_accel_std_mps2: float = 0.1
     young_s: float = 10.0
     """For this long after the target part (re)starts, its acceleration noise is the classic
@@ -338,9 +344,10 @@ class CooperativeFilter(TrackPolicy):
             self._p = 0.5 * (p + p.T)
         if self.t_s - self._velocity_s >= 0.1:
             vx, vy = x[2:4].tolist()
+            dt = self.t_s - self._velocity_s
             self.turn_rate_radps = learned_turn_rate(
                 self.settings, self.turn_rate_radps, vx, vy, 0.5 * float(self._p[2, 2] + self._p[3, 3]),
-                self.t_s - self._velocity_s, self._velocity_heading,
+                dt, self._velocity_heading, max(dt, min(self.model.turn_rate_tau_max_s, self.t_s - self.started_s)),
             )
             self._velocity_s = self.t_s
             self._velocity_heading = math.atan2(vy, vx)

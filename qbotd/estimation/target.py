@@ -161,11 +161,13 @@ class FilterSettings:
 
 
 def learned_turn_rate(
-    st: FilterSettings, rate_radps: float, vx: float, vy: float, speed_var: float, dt: float, heading_before: float
+    st: FilterSettings, rate_radps: float, vx: float, vy: float, speed_var: float, dt: float, heading_before: float,
+    tau_s: float | None = None,
 ) -> float:
     """The turn-rate estimate after the velocity estimate (vx, vy) turned from ``heading_before``
-    over ``dt``: low-passed with ``turn_rate_tau_s``, unchanged while the speed is too small or
-    mostly noise (``speed_var``: the mean variance of one velocity component, m²/s²)."""
+    over ``dt``: low-passed with ``tau_s`` (default ``turn_rate_tau_s``), unchanged while the
+    speed is too small or mostly noise (``speed_var``: the mean variance of one velocity
+    component, m²/s²)."""
     speed = math.hypot(vx, vy)
     if st.turn_rate_tau_s <= 0.0 or dt <= 0.0 or speed < st.turn_min_speed_mps or not math.isfinite(heading_before):
         return rate_radps
@@ -174,7 +176,7 @@ def learned_turn_rate(
         return rate_radps
     heading = math.atan2(vy, vx)
     rate = math.atan2(math.sin(heading - heading_before), math.cos(heading - heading_before)) / dt
-    alpha = min(1.0, dt / st.turn_rate_tau_s)
+    alpha = min(1.0, dt / (st.turn_rate_tau_s if tau_s is None else tau_s))
     w = rate_radps + alpha * (rate - rate_radps)
     return max(-st.max_turn_rate_radps, min(st.max_turn_rate_radps, w))
 

@@ -110,6 +110,8 @@ def test_a_biased_gyro_is_learnt_and_the_target_stays_where_each_robot_needs_it(
     # What the ring law uses: the classic filter's target is off by the biased robot's drift.
     assert _rms(errors["joint"]) < 0.02
     assert _rms(errors["classic"]) > 2.0 * _rms(errors["joint"])
+    # The turn rate the coasts between sightings run on (the ball turns at 0.5 rad/s).
+    assert joint.turn_rate_radps == pytest.approx(0.5, abs=0.015)
 
 
 def test_a_jump_in_a_robots_odometry_restarts_its_error_from_the_prior() -> None:
@@ -204,3 +206,14 @@ def test_the_daemons_own_modes_get_the_estimate_in_their_odometry_frame() -> Non
     assert (odom.x_m + c.dx_m + ca * qx - sa * qy, odom.y_m + c.dy_m + sa * qx + ca * qy) == pytest.approx((fleet.x_m, fleet.y_m))
     assert (ca * mine.vx_mps - sa * mine.vy_mps, sa * mine.vx_mps + ca * mine.vy_mps) == pytest.approx((fleet.vx_mps, fleet.vy_mps))
     assert knowledge.fleet_pose(odom) == c.pose(odom)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [141, 145])
+def test_long_gaps_between_sightings_coast_on_a_turn_rate_with_growing_memory(seed: int) -> None:
+    """The demo scenario, 40 s: on these seeds nobody sees the ball for seconds at a time, and a
+    turn rate low-passed at a fixed 3 s left the coasts 5–7 cm off (spacing 5.24° and 5.41°);
+    the growing memory (``turn_rate_tau_max_s``) gives 3.2° and 4.3°."""
+    r = FleetSim(SimOptions(seed=seed), configured_fleet_settings()).run()
+    assert r.spacing_error_max_deg <= 5.0
+    assert r.radius_error_rms_m <= 0.05 and r.target_estimate_error_rms_m <= 0.05 and r.collisions == 0
