@@ -55,6 +55,10 @@ class FleetSettings:
     estimate_grace_s: float = 1.0
     """Without a fresh estimate for this long, encircle asks for detection."""
     estimate_max_age_s: float = 1.0
+    search_rate_radps: float = 1.0
+    """The turn rate of the daemon's detection mode (robot.toml ``control.search_rate_radps``),
+    which a robot without the shared estimate falls back to; ``qbotd sim --fast`` turns it in
+    place at this rate."""
     forward_after_s: float = 8.0
     """Drive backward when the target is behind the direction of travel, so the forward camera
     faces it (sightings ~75 % of the time instead of ~37 %, but every switch is a half turn that
@@ -307,8 +311,10 @@ def settings_from_config(
     formation: FormationSection,
     limits: DriverLimits,
     max_linear_mps: float | None = None,
+    search_rate_radps: float = 1.0,
 ) -> FleetSettings:
-    """Build :class:`FleetSettings` from ``fleet.toml``'s ``[encircle]``/``[formation]`` tables."""
+    """Build :class:`FleetSettings` from ``fleet.toml``'s ``[encircle]``/``[formation]`` tables
+    (and, from robot.toml, the speed cap and the detection mode's search rate)."""
     wheel = min(limits.max_wheel_speed_mps, max_linear_mps or limits.max_wheel_speed_mps)
     speed = 0.9 * wheel
     return FleetSettings(
@@ -324,6 +330,7 @@ def settings_from_config(
             max_wheel_speed_mps=wheel,
             max_angular_speed_radps=limits.max_angular_speed_radps,
         ),
+        search_rate_radps=search_rate_radps,
     )
 
 

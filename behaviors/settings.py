@@ -27,7 +27,10 @@ class ControlSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, k
     obstacle_slow_m: NonNegative = 0.9
     """Start slowing and steering around obstacles at this range, m."""
     search_direction: Literal["ccw", "cw", "last_seen"] = "last_seen"
-    search_rate_radps: Annotated[float, msgspec.Meta(gt=0.0, le=3.14)] = 0.6
+    search_rate_radps: Annotated[float, msgspec.Meta(gt=0.0, le=3.14)] = 1.0
+    """Detection mode's turn in place, rad/s.  1.0 (1.9° per 30 Hz frame): a fleet whose cameras
+    all start facing away finds the ball within ~5 s instead of ~9 s at 0.6, so it encircles
+    within the 20 s settling time (docs/fleet.md, "Against the targets")."""
     tracking_zeta: Annotated[float, msgspec.Meta(gt=0.0, lt=1.0)] = 0.7
     """Trajectory tracking damping ζ (seed eq. 15–18), in (0, 1)."""
     tracking_a_radps: Positive = 1.0

@@ -23,7 +23,10 @@ def configured_fleet_settings() -> Any:
     from qbotd.config.robot import load_robot_config
 
     fleet, robot = load_fleet_config(None), load_robot_config(None)
-    return settings_from_config(fleet.encircle, fleet.formation, robot.limits.to_limits(), robot.control.max_linear_mps)
+    return settings_from_config(
+        fleet.encircle, fleet.formation, robot.limits.to_limits(), robot.control.max_linear_mps,
+        robot.control.search_rate_radps,
+    )
 
 
 def run_qbotd(

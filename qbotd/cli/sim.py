@@ -75,7 +75,10 @@ def _settings(args: argparse.Namespace) -> Any:
 
     fleet = _fleet(args)
     robot = load_robot_config(None)
-    return settings_from_config(fleet.encircle, fleet.formation, robot.limits.to_limits(), robot.control.max_linear_mps)
+    return settings_from_config(
+        fleet.encircle, fleet.formation, robot.limits.to_limits(), robot.control.max_linear_mps,
+        robot.control.search_rate_radps,
+    )
 
 
 def sim_command(args: argparse.Namespace) -> int:

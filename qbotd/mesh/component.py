@@ -290,7 +290,8 @@ def fleet_mode_specs(component: FleetComponent) -> list[ModeSpec]:
     def factory(kind: FleetKind) -> Callable[[ModeEnv], FleetBehavior]:
         def build(env: ModeEnv) -> FleetBehavior:
             settings = settings_from_config(
-                component.fleet.encircle, component.fleet.formation, env.limits, env.config.control.max_linear_mps
+                component.fleet.encircle, component.fleet.formation, env.limits, env.config.control.max_linear_mps,
+                env.config.control.search_rate_radps,
             )
             behavior = FleetBehavior(env.config.robot.id, kind, settings)
             component.behaviors[kind] = behavior

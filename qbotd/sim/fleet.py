@@ -279,7 +279,7 @@ class FleetSim:
         self.result.infeasible_steps += int(not out.feasible)
         if out.fallback is not None:
             # The daemon would switch to detection: turn in place until someone sees the target.
-            self.world.command_velocity(name, 0.0, 0.6)
+            self.world.command_velocity(name, 0.0, self.settings.search_rate_radps)
         else:
             self.world.command_velocity(name, out.command.linear_mps, out.command.angular_radps)
 

@@ -286,3 +286,20 @@ def test_moving_ball_encirclement_accuracy(seed: int) -> None:
     assert r.radius_error_rms_m <= 0.05
     assert r.spacing_error_max_deg <= 5.0
     assert r.target_estimate_error_rms_m <= 0.05
+
+
+@pytest.mark.slow
+def test_a_start_with_every_camera_facing_away_still_closes_the_ring_within_the_settling_time() -> None:
+    """Seed 295 starts with no robot seeing the ball: at the old 0.6 rad/s search the first
+    sighting came at ~7.7 s and the ring closed at 21 s (15.6° in the settled window); the
+    configured 1.0 rad/s (robot.toml ``control.search_rate_radps``) finds it in time."""
+    from dataclasses import replace
+
+    from qbotd.sim.fleet import FleetSim, SimOptions
+
+    settings = configured_fleet_settings()
+    assert settings.search_rate_radps == pytest.approx(1.0)
+    r = FleetSim(SimOptions(seed=295), settings).run()
+    assert r.spacing_error_max_deg <= 5.0 and r.radius_error_rms_m <= 0.05 and r.collisions == 0
+    slow = FleetSim(SimOptions(seed=295), replace(settings, search_rate_radps=0.6)).run()
+    assert slow.spacing_error_max_deg > 5.0
