@@ -118,8 +118,10 @@ async def test_nothing_found_for_detection_timeout_goes_to_recalibration_and_bac
     took = await h.wait_mode("recalibration", 70)
     assert took == pytest.approx(h.daemon.config.modes.detection_timeout_s, abs=1.0)
     assert h.daemon.machine is not None and h.daemon.machine.cause == "timeout: no target found"
-    # Recalibration is stationary.
-    await asyncio.sleep(0.3)
+    # Recalibration is stationary: stopped once the base has braked the search's turn (at its
+    # angular deceleration limit) and a control tick or two has passed.
+    cfg = h.daemon.config
+    await asyncio.sleep(cfg.control.search_rate_radps / cfg.limits.max_angular_accel_radps2 + 0.2)
     assert h.wheel_speeds() == pytest.approx((0.0, 0.0), abs=1e-3)
     await h.wait_mode("detection", 25)
     assert "recalibration" in h.daemon.machine.cause
