@@ -78,12 +78,11 @@ class FleetKnowledge:
         self.peer_timeout_s = peer_timeout_s
         self.noise = noise
         self.settings = filter_settings
-        self.filter = TargetFilter(filter_settings)
-        self.joint = (
+        self.filter: TargetFilter | CooperativeFilter = (
             CooperativeFilter(robot_id, filter_settings, joint.model, joint.max_robots)
-            if joint.applies_to(fleet_size) else None
+            if joint.applies_to(fleet_size) else TargetFilter(filter_settings)
         )
-        """The joint filter, when odometry errors are estimated (then ``filter`` is unused)."""
+        """The shared target filter: joint with the robots' odometry errors, or the classic one."""
         self._views: dict[str, tuple[PeerView, float]] = {}
         self.own_report: TargetReport | None = None
         self._own_unfused: tuple[WorldObservation, tuple[float, float]] | None = None
@@ -149,9 +148,15 @@ class FleetKnowledge:
         if self.fuse(world, (state.x_m, state.y_m)):
             self.fused_peer += 1
 
+    @property
+    def joint(self) -> CooperativeFilter | None:
+        """The filter when it estimates the odometry errors too, else ``None``."""
+        return self.filter if isinstance(self.filter, CooperativeFilter) else None
+
     def fuse(self, world: WorldObservation, observer: tuple[float, float]) -> bool:
         """Fuse one world-frame sighting by ``world.source`` made from odometry position ``observer``."""
-        return self.filter.update(world) if self.joint is None else self.joint.update(world, observer)
+        f = self.filter
+        return f.update(world, observer) if isinstance(f, CooperativeFilter) else f.update(world)
 
     def track(self, pose: Pose2D) -> None:
         """This robot's odometry pose now (call it every control tick): its error turns with it."""
@@ -181,7 +186,7 @@ class FleetKnowledge:
 
     def estimate(self, t_s: float) -> TargetEstimate | None:
         """The shared target estimate (fleet frame)."""
-        return self.filter.estimate(t_s) if self.joint is None else self.joint.estimate(t_s)
+        return self.filter.estimate(t_s)
 
     def estimate_view(self, t_s: float) -> EstimateView | None:
         est = self.estimate(t_s)

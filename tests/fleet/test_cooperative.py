@@ -194,7 +194,7 @@ def test_the_daemons_own_modes_get_the_estimate_in_their_odometry_frame() -> Non
 
     joint, _, robots, _ = _fly(40.0)
     knowledge = FleetKnowledge("qbot2")
-    knowledge.joint = joint
+    knowledge.filter = joint
     c = knowledge.correction("qbot2")
     assert abs(c.dtheta_rad) > math.radians(1.0)
     odom = Pose2D(robots[1].odom[0], robots[1].odom[1], 0.4)
