@@ -75,6 +75,11 @@ class Obstacle:
     vx_mps: float = 0.0
     vy_mps: float = 0.0
     clearance_m: float | None = None
+    growth_mps: float = 0.0
+    """How fast the disc's radius grows (an uncertain obstacle: a silent robot that may be
+    anywhere within top speed × time since it was heard).  With h = ‖p̃ − c‖² − r(t)², ḣ gains
+    −2 r ṙ, so the row's bound loses 2·r·ṙ: the robot must move away at least as fast as the
+    disc grows once it is near."""
 
 
 def point_ahead(x_m: float, y_m: float, theta_rad: float, d_m: float) -> Vec2:
@@ -141,7 +146,10 @@ def barrier_rows(own: Vec2, neighbours: Sequence[Vec2], obstacles: Sequence[Obst
         dx, dy = ox - ob.x_m, oy - ob.y_m
         h = dx * dx + dy * dy - dist_req**2
         rx, ry = -2.0 * dx, -2.0 * dy
-        rows.append((rx, ry, p.gamma * h**3 + (rx * ob.vx_mps + ry * ob.vy_mps)))
+        b = p.gamma * h**3 + (rx * ob.vx_mps + ry * ob.vy_mps)
+        if ob.growth_mps:
+            b -= 2.0 * dist_req * ob.growth_mps
+        rows.append((rx, ry, b))
     return rows
 
 
@@ -228,6 +236,9 @@ class SafeCommand:
     angular_radps: float
     modified: bool
     feasible: bool
+    hard_feasible: bool = True
+    """The neighbours', the hard obstacles' and the wheels' rows could be met together (when
+    not, ``u`` is zero: the caller stops and holds)."""
 
 
 def safe_unicycle_command(
@@ -236,25 +247,28 @@ def safe_unicycle_command(
     neighbours: Sequence[Vec2],
     obstacles: Sequence[Obstacle],
     p: SafetyParams,
+    hard: Sequence[Obstacle] = (),
 ) -> SafeCommand:
     """Filter ``u_nom`` (desired velocity of the point ahead, world frame) for robot ``pose``.
 
     ``neighbours`` are the peers' controlled points (each peer publishes its own signed d);
     ``p.point_ahead_m`` is this robot's (negative when it drives in reverse).
     If the obstacle constraints cannot be met together with the limits, the robot keeps the
-    inter-robot constraints and the limits and drops the obstacle rows (it is then pushed away
-    as hard as the wheels allow by the next steps); with none met, it stops.
+    inter-robot constraints, the ``hard`` obstacles (what its own depth sees, silent robots'
+    uncertainty discs) and the limits and drops the soft obstacle rows (the target: it is then
+    pushed away as hard as the wheels allow by the next steps); with none met, it stops.
     """
     x, y, th = pose
     own = point_ahead(x, y, th, p.point_ahead_m)
     act = actuator_rows(th, p)
     reach = speed_reach_mps(p) + _PRUNE_SLACK_MPS
-    bar = prune_rows(barrier_rows(own, neighbours, obstacles, p), reach)
+    bar = prune_rows(barrier_rows(own, neighbours, [*obstacles, *hard] if hard else obstacles, p), reach)
     u, feasible = solve_qp_rows(u_nom, bar + act)
+    hard_feasible = feasible
     if not feasible and obstacles:
-        bar = prune_rows(barrier_rows(own, neighbours, (), p), reach)
-        u, feasible = solve_qp_rows(u_nom, bar + act)
+        bar = prune_rows(barrier_rows(own, neighbours, hard, p), reach)
+        u, hard_feasible = solve_qp_rows(u_nom, bar + act)
         feasible = False
     v, w = to_unicycle(th, u, p.point_ahead_m)
     modified = math.hypot(u[0] - u_nom[0], u[1] - u_nom[1]) > 1e-6
-    return SafeCommand(u, v, w, modified, feasible)
+    return SafeCommand(u, v, w, modified, feasible, hard_feasible)

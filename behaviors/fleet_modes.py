@@ -25,11 +25,12 @@ from typing import Literal
 
 
 from qbotd.behaviors.barrier import Obstacle, SafetyParams, point_ahead, safe_unicycle_command
+from qbotd.behaviors.distrust import DepthPoints, DistrustSettings, DistrustState, Uncertain, hard_obstacles
 from qbotd.behaviors.encircle import EncircleParams, encircle_velocity, hold_range_velocity
 from qbotd.behaviors.formation import FormationParams, formation_velocity
 from qbotd.behaviors.commands import STOP, VelocityCommand
 from qbotd.behaviors.modes import ModeContext, ModeRequest, Step
-from qbotd.config.fleet import EncircleSection, FormationSection
+from qbotd.config.fleet import EncircleSection, FormationSection, SafetySection
 from qbotd.drivers.contracts import DriverLimits
 from qbotd.estimation.views import EstimateView, PeerView
 from qbotd.geometry import Pose2D, wrap_angle
@@ -88,6 +89,8 @@ class FleetSettings:
     turn_ff_tau_s: float = 0.5
     """Low-pass time constant of the commanded direction's turn rate (0 disables the feed-forward)."""
     turn_ff_max_radps: float = 1.0
+    distrust: DistrustSettings = DistrustSettings()
+    """Own depth, stale and silent peers, holding (:mod:`behaviors.distrust`)."""
     align_gain: float = 1.0
     """Heading alignment (1/s): adds k·(e − sin e) to the yaw rate, e the error between the
     heading and the direction of travel (reversed when driving backward).  The point-ahead map
@@ -102,6 +105,12 @@ class FleetInputs:
     pose: Pose2D
     peers: Sequence[PeerView]
     estimate: EstimateView | None
+    silent: Sequence[PeerView] = ()
+    """Peers heard before but not within the peer timeout (their last states)."""
+    depth: DepthPoints | None = None
+    """This robot's newest depth obstacle points (world frame)."""
+    last_heard_s: float | None = None
+    """When any peer was last heard (fleet clock); ``None``: never, or no peers."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -114,6 +123,8 @@ class FleetOutput:
     fallback: str | None = None
     """A mode to request and why, e.g. ``"detection"`` when the shared estimate is lost."""
     cause: str = ""
+    hold: str = ""
+    """Why the robot holds its position instead of running the law ("" = it does not)."""
 
 
 class FleetController:
@@ -132,6 +143,7 @@ class FleetController:
         self._switched_s = -math.inf
         self._dir_prev: tuple[float, float] | None = None
         self._turn_ff = 0.0
+        self._distrust = DistrustState(settings.distrust)
 
     @property
     def point_ahead_m(self) -> float:
@@ -181,6 +193,9 @@ class FleetController:
         s = self.settings
         if self._started_s is None:
             self._started_s = inputs.now_s
+        d = s.distrust
+        if d.enabled and inputs.last_heard_s is not None and inputs.now_s - inputs.last_heard_s > d.hold_after_silence_s:
+            return self._hold_still(inputs, f"heard no peer for {inputs.now_s - inputs.last_heard_s:.1f} s")
         est = self._fresh(inputs)
         if est is not None:
             self._estimate_seen_s = inputs.now_s
@@ -205,10 +220,87 @@ class FleetController:
             u = self._add_alignment(pose, u)
         u = self._add_turn_feedforward(inputs.now_s, pose, u)
         safety = self._braking_limit(pose, u, safety)
-        obstacles = [] if est is None else [Obstacle(est.x_m, est.y_m, est.vx_mps, est.vy_mps)]
-        safe = safe_unicycle_command((pose.x_m, pose.y_m, pose.theta_rad), u, peer_points, obstacles, safety)
+        obstacles, trusted_points, discs, hard = self._constraints(inputs, est, peer_points)
+        safe = safe_unicycle_command((pose.x_m, pose.y_m, pose.theta_rad), u, trusted_points, obstacles, safety, hard)
+        if not safe.hard_feasible:
+            return self._hold(pose, discs, u, trusted_points, obstacles, safety, hard[len(discs):])
         command = VelocityCommand(safe.linear_mps, safe.angular_radps)
         return FleetOutput(command, u, safe.u, safe.modified, safe.feasible)
+
+    def _constraints(
+        self, inputs: FleetInputs, est: EstimateView | None, peer_points: list[tuple[float, float]]
+    ) -> tuple[list[Obstacle], list[tuple[float, float]], list[Uncertain], list[Obstacle]]:
+        """The safety QP's inputs: the target (soft), the trusted peers' points (cooperative
+        barrier), the uncertain discs and the hard obstacles (discs and own depth points)."""
+        d = self.settings.distrust
+        obstacles = [] if est is None else [Obstacle(est.x_m, est.y_m, est.vx_mps, est.vy_mps)]
+        if not d.enabled:
+            return obstacles, peer_points, [], []
+        pose = inputs.pose
+        trusted, discs, points = self._distrust.split(
+            inputs.now_s, inputs.peers, inputs.silent, inputs.depth, self.settings.safety.safety_distance_m,
+            (pose.x_m, pose.y_m),
+        )
+        if len(trusted) != len(inputs.peers):
+            peer_points = extrapolate(trusted, inputs.now_s)[1]
+        return obstacles, peer_points, discs, hard_obstacles(discs, points, d)
+
+    def _hold_still(self, inputs: FleetInputs, reason: str) -> FleetOutput:
+        """Hold position: a zero nominal velocity through the whole safety filter (the target
+        and anything this robot sees may still push it away)."""
+        est = self._fresh(inputs)
+        pose = inputs.pose
+        points = extrapolate(inputs.peers, inputs.now_s)[1]
+        obstacles, trusted_points, discs, hard = self._constraints(inputs, est, points)
+        full = self._safety_reverse if self.reverse else self._safety_forward
+        safety = replace(full, max_angular_speed_radps=min(full.max_angular_speed_radps,
+                                                           self.settings.distrust.look_rate_radps))
+        # Turn in place to keep the target in view (or to find it): the shared estimate no
+        # longer comes from the peers, and a robot blind to the ball cannot keep away from it.
+        if est is not None:
+            bx, by = pose.to_body(est.x_m, est.y_m)
+            w = safety.max_angular_speed_radps * max(-1.0, min(1.0, 2.0 * math.atan2(by, bx)))
+        else:
+            w = safety.max_angular_speed_radps
+        u = self._turned(pose, (0.0, 0.0), w)
+        safe = safe_unicycle_command((pose.x_m, pose.y_m, pose.theta_rad), u, trusted_points, obstacles, safety, hard)
+        if not safe.hard_feasible:
+            return self._hold(pose, discs, u, trusted_points, obstacles, full, hard[len(discs):])
+        return FleetOutput(VelocityCommand(safe.linear_mps, safe.angular_radps), u, safe.u, safe.modified,
+                           safe.feasible, hold=reason)
+
+    def _hold(
+        self,
+        pose: Pose2D,
+        discs: Sequence[Uncertain],
+        u: tuple[float, float],
+        points: list[tuple[float, float]],
+        obstacles: list[Obstacle],
+        safety: SafetyParams,
+        seen: Sequence[Obstacle] = (),
+    ) -> FleetOutput:
+        """The hard constraints cannot all be met: give up the law.  Keep away from the target
+        (which is there for sure), the trusted peers and what depth sees if the wheels can —
+        uncertain discs are given up before certain obstacles — else stop translating and turn
+        in place toward the nearest disc (a pure rotation moves no part of the round body into
+        anything) so this robot's depth can resolve it."""
+        near = min(discs, key=lambda c: math.hypot(c.x_m - pose.x_m, c.y_m - pose.y_m) - c.radius_m, default=None)
+        why = ("safety constraints infeasible (depth obstacles)" if near is None else
+               f"safety constraints infeasible: {near.robot_id} not heard, within {near.radius_m:.2f} m")
+        xyt = (pose.x_m, pose.y_m, pose.theta_rad)
+        for hard in (seen, ()):
+            evade = safe_unicycle_command(xyt, (0.0, 0.0), points, obstacles, safety, hard)
+            if evade.feasible and evade.hard_feasible:
+                if math.hypot(*evade.u) > 1e-6:
+                    return FleetOutput(VelocityCommand(evade.linear_mps, evade.angular_radps), u, evade.u, True, False,
+                                       hold=why)
+                break
+        w = 0.0
+        if near is not None:
+            bx, by = pose.to_body(near.x_m, near.y_m)
+            bearing = math.atan2(by, bx)
+            w = 0.0 if abs(bearing) < 0.15 else math.copysign(self.settings.distrust.look_rate_radps, bearing)
+        return FleetOutput(VelocityCommand(0.0, w), u, feasible=False, hold=why)
 
     def _nominal(
         self,
@@ -312,11 +404,18 @@ def settings_from_config(
     limits: DriverLimits,
     max_linear_mps: float | None = None,
     search_rate_radps: float = 1.0,
+    safety: SafetySection | None = None,
 ) -> FleetSettings:
-    """Build :class:`FleetSettings` from ``fleet.toml``'s ``[encircle]``/``[formation]`` tables
-    (and, from robot.toml, the speed cap and the detection mode's search rate)."""
+    """Build :class:`FleetSettings` from ``fleet.toml``'s ``[encircle]``/``[formation]``/``[safety]``
+    tables (and, from robot.toml, the speed cap and the detection mode's search rate)."""
     wheel = min(limits.max_wheel_speed_mps, max_linear_mps or limits.max_wheel_speed_mps)
     speed = 0.9 * wheel
+    sec = safety or SafetySection()
+    distrust = DistrustSettings(
+        enabled=sec.distrust, trust_age_s=sec.trust_age_s, peer_top_speed_mps=limits.max_wheel_speed_mps,
+        robot_radius_m=limits.robot_radius_m, depth_clearance_m=sec.depth_clearance_m,
+        hold_after_silence_s=sec.hold_after_silence_s,
+    )
     return FleetSettings(
         encircle=EncircleParams(
             encircle.radius_m, encircle.angular_speed_radps, encircle.radial_gain,
@@ -331,6 +430,7 @@ def settings_from_config(
             max_angular_speed_radps=limits.max_angular_speed_radps,
         ),
         search_rate_radps=search_rate_radps,
+        distrust=distrust,
     )
 
 
@@ -350,6 +450,9 @@ class FleetSnapshot:
     pose: Pose2D | None
     peers: tuple[PeerView, ...]
     estimate: EstimateView | None
+    silent: tuple[PeerView, ...] = ()
+    depth: DepthPoints | None = None
+    last_heard_s: float | None = None
 
 
 class FleetBehavior:
@@ -363,6 +466,8 @@ class FleetBehavior:
     def __init__(self, robot_id: str, kind: FleetKind, settings: FleetSettings) -> None:
         self.robot_id = robot_id
         self.controller = FleetController(kind, settings)
+        self.hold_reason = ""
+        """Why the last step held position ("" = it ran the law); for ``qbotd status``."""
 
     @property
     def point_ahead_m(self) -> float:
@@ -375,7 +480,9 @@ class FleetBehavior:
         pose = snap.pose if snap.pose is not None else ctx.pose
         if pose is None:
             return Step(STOP)
-        out = self.controller.step(FleetInputs(self.robot_id, snap.now_s, pose, snap.peers, snap.estimate))
+        out = self.controller.step(FleetInputs(self.robot_id, snap.now_s, pose, snap.peers, snap.estimate,
+                                               snap.silent, snap.depth, snap.last_heard_s))
+        self.hold_reason = out.hold
         if out.fallback is not None:
             return Step(STOP, ModeRequest(out.fallback, out.cause))
         return Step(out.command)

@@ -105,6 +105,19 @@ class EstimationSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only
     uses the classic filter."""
 
 
+class SafetySection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """Safety that does not trust the network (docs/fleet.md, "Faults")."""
+
+    distrust: bool = True
+    """Own depth obstacles, stale/silent peers as growing discs, holding."""
+    trust_age_s: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 0.25
+    """A peer's state older than this is an uncertain disc, not a cooperating neighbour."""
+    hold_after_silence_s: Annotated[float, msgspec.Meta(gt=0.0, le=600.0)] = 1.5
+    """Heard no peer for this long (after having heard one): hold position."""
+    depth_clearance_m: Annotated[float, msgspec.Meta(gt=0.0, le=2.0)] = 0.25
+    """Centre distance kept from a point this robot's depth camera sees."""
+
+
 class FleetConfig(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
     robots: list[Member] = msgspec.field(default_factory=list)
     mesh: MeshSection = msgspec.field(default_factory=MeshSection)
@@ -112,6 +125,7 @@ class FleetConfig(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True)
     formation: FormationSection = msgspec.field(default_factory=FormationSection)
     encircle: EncircleSection = msgspec.field(default_factory=EncircleSection)
     estimation: EstimationSection = msgspec.field(default_factory=EstimationSection)
+    safety: SafetySection = msgspec.field(default_factory=SafetySection)
 
     def member(self, robot_id: str) -> Member:
         for m in self.robots:

@@ -177,12 +177,24 @@ class FleetKnowledge:
         views = [view for view, heard in self._views.values() if heard >= limit]
         if self.joint is None:
             return views
-        corrected = []
-        for v in views:
-            c = self.joint.correction(v.robot_id)
-            corrected.append(PeerView(v.robot_id, v.stamp_s, v.x_m + c.dx_m, v.y_m + c.dy_m, v.theta_rad + c.dtheta_rad,
-                                      v.linear_mps, v.angular_radps, v.point_ahead_m, v.mode))
-        return corrected
+        return [self._corrected(v) for v in views]
+
+    def silent_views(self, now_s: float) -> list[PeerView]:
+        """Peers heard before but not within the timeout: their last states (fleet frame), kept
+        until they speak again — a silent robot is still somewhere (the safety layer's discs)."""
+        limit = now_s - self.peer_timeout_s
+        views = [view for view, heard in self._views.values() if heard < limit]
+        return views if self.joint is None else [self._corrected(v) for v in views]
+
+    def last_heard_s(self) -> float | None:
+        """When any peer's state last arrived (receiving clock); ``None`` before the first."""
+        return max((heard for _, heard in self._views.values()), default=None)
+
+    def _corrected(self, v: PeerView) -> PeerView:
+        assert self.joint is not None
+        c = self.joint.correction(v.robot_id)
+        return PeerView(v.robot_id, v.stamp_s, v.x_m + c.dx_m, v.y_m + c.dy_m, v.theta_rad + c.dtheta_rad,
+                        v.linear_mps, v.angular_radps, v.point_ahead_m, v.mode)
 
     def estimate(self, t_s: float) -> TargetEstimate | None:
         """The shared target estimate (fleet frame)."""

@@ -291,7 +291,7 @@ def fleet_mode_specs(component: FleetComponent) -> list[ModeSpec]:
         def build(env: ModeEnv) -> FleetBehavior:
             settings = settings_from_config(
                 component.fleet.encircle, component.fleet.formation, env.limits, env.config.control.max_linear_mps,
-                env.config.control.search_rate_radps,
+                env.config.control.search_rate_radps, component.fleet.safety,
             )
             behavior = FleetBehavior(env.config.robot.id, kind, settings)
             component.behaviors[kind] = behavior

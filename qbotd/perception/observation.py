@@ -57,6 +57,9 @@ class ObstacleReport:
     sector_range_m: float = 0.0
     valid_fraction: float = 1.0
     """Fraction of corridor pixels with a depth reading (low = the sensor is unsure)."""
+    sector_nearest_m: tuple[float, ...] = ()
+    """Per sector, the planar distance from the robot's centre of its nearest obstacle point
+    (inf where free); empty when the producer does not measure it."""
 
 
 @dataclass(frozen=True, slots=True)

@@ -98,6 +98,14 @@ class ObstacleDetector:
         per_column = near.sum(axis=0)
         per_sector = np.bincount(self._sector_of_column, weights=per_column, minlength=s.obstacle_sectors)
         free = tuple(bool(n < k) for n in per_sector)
+        nearest_per_sector = [math.inf] * s.obstacle_sectors
+        if not all(free):
+            rows, cols = np.nonzero(near)
+            dist = np.hypot(xr[rows, cols], yr[rows, cols])
+            sector = self._sector_of_column[cols]
+            for i in (i for i, f in enumerate(free) if not f):
+                d = dist[sector == i]
+                nearest_per_sector[i] = float(np.partition(d, k - 1)[k - 1])  # the k-th: speckle is ignored
         return ObstacleReport(
             stamp_s,
             nearest_m=nearest_m,
@@ -106,4 +114,5 @@ class ObstacleDetector:
             sectors_free=free,
             sector_range_m=s.obstacle_sector_range_m,
             valid_fraction=valid_fraction,
+            sector_nearest_m=tuple(nearest_per_sector),
         )

@@ -11,7 +11,13 @@ it runs as fast as the CPU allows.
 
 Robots can be killed and restarted at given times (``kills``): a killed robot stops publishing and
 is carried off the floor, as if picked up; restarted, it is put back where it was and starts again
-with a fresh boot id and an empty filter.  Metrics (true poses, true target) are sampled at 10 Hz.
+with a fresh boot id and an empty filter.  Faults (``faults``): ``stall`` is a dead process — the
+base brakes to a stop where it is and the robot goes silent (it stays on the floor, an obstacle);
+``deaf`` keeps running its own law on its own sensing while nothing it sends or receives gets
+through (a partition of that one robot in the network model).  The network between robots is a
+seeded :class:`~qbotd.mesh.impairment.NetworkModel` (loss, bursts, delay, jitter, reordering,
+duplicates, one-way links, partitions), applied per receiver.  Metrics (true poses, true target)
+are sampled at 10 Hz.
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ from typing import Literal
 import msgspec
 import numpy as np
 
+from qbotd.behaviors.distrust import DepthPoints, depth_points
 from qbotd.behaviors.encircle import spacing_errors_rad
 from qbotd.behaviors.formation import offsets
 from qbotd.behaviors.fleet_modes import FleetController, FleetInputs, FleetKind, FleetSettings
@@ -33,16 +40,18 @@ from qbotd.camera_model import CameraIntrinsics, CameraMount
 from qbotd.drivers.contracts import DriverLimits
 from qbotd.estimation.fleet import FleetKnowledge, JointSettings, report_of_estimate
 from qbotd.geometry import Pose2D, wrap_angle
+from qbotd.mesh.impairment import Impairment, LinkRule, NetworkModel, Partition
 from qbotd.mesh.node import LocalState, make_state
 from qbotd.mesh.schema import Inbox, State, encode
-from qbotd.perception.observation import TargetObservation
+from qbotd.perception.observation import ObstacleReport, Perception, TargetObservation
 from qbotd.world.scenario import RobotSpec, Scenario, load_scenario
 from qbotd.world.scene import CameraPose, Scene
 from qbotd.world.sensor import GeometricSensor, SensorNoise
 from qbotd.world.world import World
 
 Behavior = Literal["encircle", "formation", "follow"]
-ObserveFn = Callable[[Scene, CameraPose, float], TargetObservation]
+ObserveFn = Callable[[Scene, CameraPose, float], Perception]
+FaultKind = Literal["stall", "deaf"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -52,6 +61,18 @@ class Kill:
     robot: str
     at_s: float
     back_s: float = math.inf
+
+
+@dataclass(frozen=True, slots=True)
+class Fault:
+    """``stall``: the process dies at ``at_s`` (base stops, robot silent; restarted at ``until_s``
+    with a fresh boot id).  ``deaf``: from ``at_s`` to ``until_s`` nothing it sends or receives
+    gets through, while it keeps driving on its own sensing."""
+
+    kind: FaultKind
+    robot: str
+    at_s: float
+    until_s: float = math.inf
 
 
 @dataclass(frozen=True, slots=True)
@@ -76,6 +97,19 @@ class SimOptions:
     """Render every camera frame (synthetic Kinect) and run the real vision pipeline on it."""
     joint: JointSettings = JointSettings()
     """Odometry errors estimated with the target (``[estimation]`` of fleet.toml)."""
+    net: Impairment = Impairment()
+    """Every link's impairment (``--net``)."""
+    links: tuple[LinkRule, ...] = ()
+    """Per directed link overrides (``--link A>B:loss=1`` makes a one-way link)."""
+    partitions: tuple[Partition, ...] = ()
+    faults: tuple[Fault, ...] = ()
+    depth_obstacles: bool = True
+    """Compute the depth camera's obstacle report every frame (its points are hard constraints)."""
+
+    def network(self) -> NetworkModel:
+        """The seeded network model of this run (a deaf robot is a partition of that robot)."""
+        deaf = tuple(Partition(f.robot, f.at_s, f.until_s) for f in self.faults if f.kind == "deaf")
+        return NetworkModel(self.net, links=self.links, partitions=self.partitions + deaf, seed=self.seed)
 
 
 @dataclass(slots=True)
@@ -88,7 +122,11 @@ class _Agent:
     boot: int = 0
     seq: int = 0
     alive: bool = True
+    on_floor: bool = True
     last_obs: TargetObservation | None = None
+    depth: DepthPoints | None = None
+    faulty: bool = False
+    """Stalled or deaf now (the others' separation from it is reported apart)."""
 
 
 @dataclass(slots=True)
@@ -116,9 +154,22 @@ class SimResult:
     """Each robot's mode at the end (daemon-based runs)."""
     spacing_trace: list[tuple[float, int, float]] = field(default_factory=list)
     """(t_s, robots alive, max spacing error deg) at every sample: for the kill/rejoin checks."""
+    min_separation_to_faulty_m: float = math.inf
+    """The closest any robot came to a stalled or deaf one (while it was so)."""
+    messages_lost: int = 0
+    """Messages the network model dropped (per receiver)."""
+    hold_steps: int = 0
+    """Control steps in which a robot held position (silence, infeasible hard constraints)."""
+    spacing_recovery_s: float = math.nan
+    """After the last partition or deaf window ended: how long until the spacing error was
+    within ``recovery_deg`` again (inf = never; nan = no such window)."""
 
     def as_dict(self) -> dict[str, object]:
         return {f: getattr(self, f) for f in self.__dataclass_fields__ if f != "spacing_trace"}
+
+
+RECOVERY_DEG = 10.0
+"""Spacing error the ring must be back within after a partition heals (issue 19)."""
 
 
 def start_poses(n: int, seed: int, room_half_m: float = 2.5, target: tuple[float, float] = (0.0, 0.0)) -> list[Pose2D]:
@@ -170,19 +221,39 @@ def _rendered_vision(intrinsics: CameraIntrinsics, mount: CameraMount, seed: int
     pipeline = VisionPipeline(VisionSettings(), intrinsics, mount)
     seq = 0
 
-    def observe(scene: Scene, camera: CameraPose, stamp_s: float) -> TargetObservation:
+    def observe(scene: Scene, camera: CameraPose, stamp_s: float) -> Perception:
         nonlocal seq
         seq += 1
         rgb, depth = renderer.render(scene, camera)
-        return pipeline.process(RgbdFrame(rgb, depth, stamp_s, seq, intrinsics)).target
+        return pipeline.process(RgbdFrame(rgb, depth, stamp_s, seq, intrinsics))
 
     return observe
 
 
-def _geometric_sensor(intrinsics: CameraIntrinsics, mount: CameraMount, seed: int, noisy: bool) -> ObserveFn:
-    """The renderer's rendering-free sensor: same detection rules and noise as vision on frames."""
+def _geometric_sensor(
+    intrinsics: CameraIntrinsics, mount: CameraMount, seed: int, noisy: bool, depth: bool = True
+) -> ObserveFn:
+    """The renderer's rendering-free sensor: same detection rules and noise as vision on frames
+    (and the depth camera's obstacle report, unless ``depth`` is off)."""
     sensor = GeometricSensor(intrinsics, mount, SensorNoise() if noisy else SensorNoise.ideal(), seed)
-    return sensor.observe
+    empty = ObstacleReport(0.0)
+    frames = 0
+
+    def observe(scene: Scene, camera: CameraPose, stamp_s: float) -> Perception:
+        nonlocal frames
+        frames += 1
+        target = sensor.observe(scene, camera, stamp_s)
+        if depth and frames % DEPTH_EVERY == 0:
+            return Perception(target, sensor.obstacles(scene, camera, stamp_s), frames)
+        return Perception(target, empty, frames)
+
+    return observe
+
+
+DEPTH_EVERY = 3
+"""The fast engine computes the depth obstacle report every third camera frame (10 Hz of the
+Kinect's 30): the ray casting would otherwise cost ~75 % of the run, and 0.1 s at ≤ 0.5 m/s
+moves a robot ≤ 5 cm, inside the depth clearance's margin."""
 
 
 class FleetSim:
@@ -202,8 +273,12 @@ class FleetSim:
         self.world = World(self.scenario, limits, seed=opts.seed, substep_s=opts.world_substep_s)
         self.intrinsics = CameraIntrinsics()
         self.mount = CameraMount()
-        sensor = _rendered_vision if opts.render else _geometric_sensor
-        make = sensor_factory or (lambda name, seed: sensor(self.intrinsics, self.mount, seed, opts.vision_noise))
+        def default_sensor(name: str, seed: int) -> ObserveFn:
+            if opts.render:
+                return _rendered_vision(self.intrinsics, self.mount, seed, opts.vision_noise)
+            return _geometric_sensor(self.intrinsics, self.mount, seed, opts.vision_noise, opts.depth_obstacles)
+
+        make = sensor_factory or default_sensor
         kind: FleetKind = "formation" if opts.behavior == "formation" else "encircle"
         self.agents = {
             spec.name: _Agent(
@@ -225,6 +300,8 @@ class FleetSim:
         self._formation_sq: list[float] = []
         self._barrier_steps = 0
         self._control_steps = 0
+        self.network = opts.network()
+        self._perfect = self.network.perfect
 
     # -- events -------------------------------------------------------------------------------
     def _push(self, t: float, kind: str, who: str, payload: bytes = b"") -> None:
@@ -243,6 +320,10 @@ class FleetSim:
             self._push(k.at_s, "kill", k.robot)
             if math.isfinite(k.back_s):
                 self._push(k.back_s, "revive", k.robot)
+        for f in o.faults:
+            self._push(f.at_s, f.kind, f.robot)
+            if math.isfinite(f.until_s):
+                self._push(f.until_s, "revive" if f.kind == "stall" else "hear", f.robot)
         self._push(0.0, "sample", "")
         while self._queue:
             t, _, kind, who, payload = heapq.heappop(self._queue)
@@ -259,10 +340,13 @@ class FleetSim:
         if not agent.alive:
             return
         scene = self.world.scene(for_robot=name)
-        obs = agent.observe(scene, self.world.camera_pose(name, self.mount), t)
+        perception = agent.observe(scene, self.world.camera_pose(name, self.mount), t)
+        obs = perception.target
         agent.last_obs = obs
         odom = self.world.odometry(name)
         agent.knowledge.observe(odom.pose, obs, odom.angular_radps)
+        if perception.obstacles.sectors_free or math.isfinite(perception.obstacles.nearest_m):
+            agent.depth = depth_points(perception.obstacles, agent.knowledge.fleet_pose(odom.pose))
 
     def _on_control(self, t: float, name: str, _: bytes) -> None:
         self._push(t + 1.0 / self.opts.control_hz, "control", name)
@@ -272,8 +356,11 @@ class FleetSim:
         odom = self.world.odometry(name)
         agent.knowledge.track(odom.pose)
         pose = agent.knowledge.fleet_pose(odom.pose)
-        inputs = FleetInputs(name, t, pose, agent.knowledge.peer_views(t), agent.knowledge.estimate_view(t))
+        k = agent.knowledge
+        inputs = FleetInputs(name, t, pose, k.peer_views(t), k.estimate_view(t), k.silent_views(t), agent.depth,
+                             k.last_heard_s())
         out = agent.controller.step(inputs)
+        self.result.hold_steps += int(bool(out.hold))
         self._control_steps += 1
         self._barrier_steps += int(out.barrier_active)
         self.result.infeasible_steps += int(not out.feasible)
@@ -299,7 +386,28 @@ class FleetSim:
         agent.seq += 1
         state = make_state(local, name, agent.boot, agent.seq)
         self.result.messages += 1
-        self._push(t + self.opts.mesh_latency_s, "deliver", name, encode(state))
+        payload = encode(state)
+        if self._perfect:
+            self._push(t + self.opts.mesh_latency_s, "deliver", name, payload)
+            return
+        for receiver in self.agents:
+            if receiver == name:
+                continue
+            delays = self.network.deliveries(name, receiver, t)
+            if not delays:
+                self.result.messages_lost += 1
+            for delay in delays:
+                self._push(t + self.opts.mesh_latency_s + delay, "deliver_to", receiver, payload)
+
+    def _on_deliver_to(self, t: float, receiver: str, payload: bytes) -> None:
+        """One publication reaches one robot (an impaired network decides per receiver)."""
+        agent = self.agents[receiver]
+        if not agent.alive:
+            return
+        message = agent.inbox.decode(payload)
+        accepted = agent.inbox.accept_decoded(message, expect=State) if message is not None else None
+        if isinstance(accepted, State):
+            agent.knowledge.on_state(accepted, t)
 
     def _on_deliver(self, t: float, sender: str, payload: bytes) -> None:
         """One publication reaches every other robot: decoded and validated once (the bytes are
@@ -314,13 +422,30 @@ class FleetSim:
 
     def _on_kill(self, t: float, name: str, _: bytes) -> None:
         self.agents[name].alive = False
+        self.agents[name].on_floor = False
         self.world.park(name)
+
+    def _on_stall(self, t: float, name: str, _: bytes) -> None:
+        """The process died: the base brakes to a stop where it is, nothing more is sent."""
+        agent = self.agents[name]
+        agent.alive = False
+        agent.faulty = True
+        self.world.command_velocity(name, 0.0, 0.0)
+
+    def _on_deaf(self, t: float, name: str, _: bytes) -> None:
+        self.agents[name].faulty = True  # the network model cuts its links (a partition)
+
+    def _on_hear(self, t: float, name: str, _: bytes) -> None:
+        self.agents[name].faulty = False
 
     def _on_revive(self, t: float, name: str, _: bytes) -> None:
         agent = self.agents[name]
         if not self.world.present(name):
             self.world.unpark(name, self.world.pose(name))  # where it was taken off; odometry restarts there
         agent.alive = True
+        agent.on_floor = True
+        agent.faulty = False
+        agent.depth = None
         agent.boot += 1
         agent.seq = 0
         agent.knowledge = FleetKnowledge(
@@ -330,15 +455,20 @@ class FleetSim:
 
     def _on_sample(self, t: float, _: str, __: bytes) -> None:
         self._push(t + 1.0 / self.opts.sample_hz, "sample", "")
-        alive = [n for n, a in self.agents.items() if a.alive]
-        poses = {n: self.world.pose(n) for n in alive}
+        floor = [n for n, a in self.agents.items() if a.on_floor]
+        alive = [n for n in floor if self.agents[n].alive]
+        poses = {n: self.world.pose(n) for n in floor}
         tgt = self.world.target()
         r = self.result
-        pts = [(p.x_m, p.y_m) for p in poses.values()]
-        for i, a in enumerate(pts):
+        everyone = [(n, (p.x_m, p.y_m)) for n, p in poses.items()]
+        for i, (na, a) in enumerate(everyone):
             r.min_target_distance_m = min(r.min_target_distance_m, math.hypot(a[0] - tgt.x_m, a[1] - tgt.y_m))
-            for b in pts[:i]:
-                r.min_separation_m = min(r.min_separation_m, math.dist(a, b))
+            for nb, b in everyone[:i]:
+                gap = math.dist(a, b)
+                r.min_separation_m = min(r.min_separation_m, gap)
+                if self.agents[na].faulty or self.agents[nb].faulty:
+                    r.min_separation_to_faulty_m = min(r.min_separation_to_faulty_m, gap)
+        pts = [(poses[n].x_m, poses[n].y_m) for n in alive]
         spacing = spacing_errors_rad((tgt.x_m, tgt.y_m), pts)
         r.spacing_trace.append((t, len(alive), math.degrees(max(spacing, default=0.0))))
         if t < self.opts.settle_s:
@@ -378,5 +508,18 @@ class FleetSim:
         r.collisions = sum(v for k, v in r.collision_kinds.items() if k in ("robot_robot", "robot_target"))
         r.mesh_dropped = self._wire.dropped_total + sum(a.inbox.dropped_total for a in self.agents.values())
         r.barrier_active_fraction = self._barrier_steps / max(1, self._control_steps)
+        r.spacing_recovery_s = self._recovery()
         return r
+
+    def _recovery(self) -> float:
+        """Seconds from the end of the last partition or deaf window to the first sample whose
+        spacing error is within :data:`RECOVERY_DEG` (nan without such a window)."""
+        ends = [p.end_s for p in self.network.partitions if math.isfinite(p.end_s) and p.end_s < self.opts.duration_s]
+        if not ends:
+            return math.nan
+        healed = max(ends)
+        for t, _, spacing in self.result.spacing_trace:
+            if t >= healed and spacing <= RECOVERY_DEG:
+                return t - healed
+        return math.inf
 

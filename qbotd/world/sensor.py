@@ -243,6 +243,9 @@ class GeometricSensor:
             nearest_bearing = math.atan2(float(y[i]), nearest_m)
         near = counts & (x * x + y * y <= s.obstacle_sector_range_m**2)
         blocked = np.bincount(self._sector_of_ray[near], minlength=s.obstacle_sectors) > 0
+        sector_nearest = np.full(s.obstacle_sectors, np.inf)
+        if near.any():
+            np.minimum.at(sector_nearest, self._sector_of_ray[near], np.hypot(x[near], y[near]))
         corridor_rays = np.abs(self._ray_tan) <= half_width
         valid = self._valid_share(h, e_lo, e_hi, first, first_lo, first_hi, first_wall, readable, wall_rho, wall_top)
         valid = self._minus_target_box(valid, scene, camera, e_lo, e_hi)
@@ -254,6 +257,7 @@ class GeometricSensor:
             sectors_free=tuple(not bool(b) for b in blocked),
             sector_range_m=s.obstacle_sector_range_m,
             valid_fraction=float(valid[corridor_rays].mean()) if corridor_rays.any() else 0.0,
+            sector_nearest_m=tuple(sector_nearest.tolist()),
         )
 
     def perceive(self, scene: Scene, camera: CameraPose, stamp_s: float) -> Perception:
