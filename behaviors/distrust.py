@@ -11,15 +11,14 @@ this module adds to the safety layer (all pure, state and time in, constraints o
   longer a cooperating neighbour (half of the pairwise barrier each) but an uncertain disc this
   robot avoids alone: centred where it last reported itself, radius ``safety_distance +
   top_speed × (age − trust_age_s)``, growing at ``top_speed`` (:class:`~behaviors.barrier.Obstacle`
-  with ``growth_mps``).  It grows until a fresh message or this robot's depth resolves it, or
-  until the peer has been silent for ``settled_after_s`` = ``hold_after_silence_s`` +
-  ``stop_s``: every robot runs this same law, so a silent peer is by then either dead (its base
-  stopped) or holding because it hears nobody — or it still hears us and keeps its own half of
-  the barrier, which alone keeps the pair apart while we do not move toward it.  From then on
-  the disc stops growing.  A depth point inside the disc (and not next to a fresh peer)
-  re-anchors it there, the point pushed back by the robot's radius; once the peer has settled,
-  such a sighting pins it (radius ``safety_distance + pinned_margin_m``).  Any object inside the
-  disc is taken for the peer — a wall or a box there can be mistaken for it.
+  with ``growth_mps``).  It grows until a fresh message or this robot's depth resolves it: a
+  depth point inside the disc (or within ``resolve_slack_m`` of it; not next to a peer heard
+  within the timeout) re-anchors it there, the point pushed back by the robot's radius, and its
+  growth restarts from that frame's time.  Seen standing still (two sightings ``still_after_s``
+  apart within ``still_within_m``), it grows at ``still_growth_mps`` only: a dead robot is
+  only moved by a push (the ball's), a deaf one holds and moves only to evade the ball, and the
+  next sighting re-anchors it.  Any object
+  inside the disc is taken for the peer — a wall or a box there can be mistaken for it.
 - **Holding.**  When the hard constraints cannot be met together, the robot stops translating
   and holds, turning in place toward the nearest unresolved disc so its depth can resolve it; a
   robot that has heard no peer for ``hold_after_silence_s`` holds still (it would otherwise
@@ -45,7 +44,7 @@ class DistrustSettings:
     """See the module doc; SI units."""
 
     enabled: bool = True
-    trust_age_s: float = 0.25
+    trust_age_s: float = 0.5
     """A peer's state younger than this is trusted as it is (extrapolated, cooperative barrier)."""
     peer_top_speed_mps: float = 0.5
     """How fast a peer that is not heard may be moving (the Kobuki's wheel limit)."""
@@ -59,6 +58,10 @@ class DistrustSettings:
     """Remembered points are kept one per cell of this size (the newest)."""
     depth_reach_m: float = 1.2
     """Remembered points farther than this from the robot are not used."""
+    still_after_s: float = 0.5
+    still_within_m: float = 0.1
+    still_growth_mps: float = 0.15
+    """Growth of a disc whose peer depth saw standing still (see the module doc)."""
     resolve_slack_m: float = 0.3
     """A depth point this far outside a disc (beyond the robot's radius) still re-anchors it:
     a dead robot can be pushed (by the ball, by another robot) out of where it stopped."""
@@ -67,18 +70,9 @@ class DistrustSettings:
     (neither an obstacle to remember nor a silent one)."""
     hold_after_silence_s: float = 1.5
     """Heard no peer for this long (after having heard one): hold position."""
-    stop_s: float = 0.5
-    """How long a base takes to brake to a stop from full speed."""
-    pinned_margin_m: float = 0.1
-    """Added to the safety distance around a settled silent peer that depth has seen."""
     look_rate_radps: float = 0.8
     """Turn rate while holding for an unresolved disc (toward it); also the yaw-rate cap of any
     motion while holding."""
-
-    @property
-    def settled_after_s(self) -> float:
-        """A peer silent this long is stopped, holding or keeping its own half of the barrier."""
-        return self.hold_after_silence_s + self.stop_s
 
 
 @dataclass(frozen=True, slots=True)
@@ -115,8 +109,9 @@ class _Anchor:
     """When the peer was last known to be exactly here (its state's stamp or a depth frame's)."""
     stamp_s: float
     """The stamp of the peer's state this anchor started from (a newer state replaces it)."""
-    pinned: bool = False
-    """Seen by depth after it settled: it is exactly here and stays."""
+    seen_s: float = -math.inf
+    """When depth first saw it at (about) this place."""
+    still: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -186,34 +181,35 @@ class DistrustState:
         fresh = [p.carried_to(now_s)[0] for p in peers]  # within the timeout: roughly where they are
         points = _unexplained(self.remember(now_s, depth, own, fresh), fresh, s.fresh_peer_exclusion_m)
         new = depth.points if depth is not None and depth.stamp_s == self._last_depth_s else ()
+        seen = _unexplained(new, fresh, s.fresh_peer_exclusion_m) if new else []
         discs: list[Uncertain] = []
         for p in stale:
             a = self.anchors.get(p.robot_id)
             if a is None or a.stamp_s < p.stamp_s:
                 a = _Anchor(p.x_m, p.y_m, p.stamp_s, p.stamp_s)
                 self.anchors[p.robot_id] = a
-            settled_s = a.stamp_s + s.settled_after_s
-            radius, growth = self._radius(a, now_s, settled_s, safety_distance_m)
-            seen = [q for q in new if q in points]
+            radius = self._radius(a, now_s, safety_distance_m)
             if seen and depth is not None and depth.stamp_s > a.since_s:
                 best = min(seen, key=lambda q: (q[0] - a.x_m) ** 2 + (q[1] - a.y_m) ** 2)
                 if math.dist(best, (a.x_m, a.y_m)) <= radius - safety_distance_m + s.robot_radius_m + s.resolve_slack_m:
-                    a.x_m, a.y_m = _behind(best, s.robot_radius_m, own)
+                    x, y = _behind(best, s.robot_radius_m, own)
+                    if math.hypot(x - a.x_m, y - a.y_m) > s.still_within_m or not math.isfinite(a.seen_s):
+                        a.seen_s, a.still = depth.stamp_s, False
+                    elif depth.stamp_s - a.seen_s >= s.still_after_s:
+                        a.still = True
+                    a.x_m, a.y_m = x, y
                     a.since_s = max(a.since_s, depth.stamp_s)
-                    a.pinned = depth.stamp_s >= settled_s
-                    radius, growth = self._radius(a, now_s, settled_s, safety_distance_m)
+                    radius = self._radius(a, now_s, safety_distance_m)
+            growth = s.still_growth_mps if a.still else s.peer_top_speed_mps
             discs.append(Uncertain(p.robot_id, a.x_m, a.y_m, radius, growth))
         return trusted, discs, points
 
-    def _radius(self, a: _Anchor, now_s: float, settled_s: float, safety_distance_m: float) -> tuple[float, float]:
-        """The disc's radius and growth rate now: growing at top speed from the anchor's time
-        until the peer settled, then fixed; pinned by a sighting after it settled."""
+    def _radius(self, a: _Anchor, now_s: float, safety_distance_m: float) -> float:
+        """The disc's radius now: growing at top speed from the anchor's time (after the trust age)."""
         s = self.settings
-        if a.pinned:
-            return safety_distance_m + s.pinned_margin_m, 0.0
-        t = min(now_s, settled_s)
-        grown = s.peer_top_speed_mps * max(0.0, t - a.since_s - s.trust_age_s)
-        return safety_distance_m + grown, s.peer_top_speed_mps if now_s < settled_s else 0.0
+        if a.still:
+            return safety_distance_m + s.still_growth_mps * max(0.0, now_s - a.since_s)
+        return safety_distance_m + s.peer_top_speed_mps * max(0.0, now_s - a.since_s - s.trust_age_s)
 
 
 def _unexplained(points: Sequence[Vec2], centres: Sequence[Vec2], radius_m: float) -> list[Vec2]:

@@ -127,6 +127,10 @@ class FleetOutput:
     """Why the robot holds its position instead of running the law ("" = it does not)."""
 
 
+HOLD_DISC_SCALES = (1.0, 0.5, 0.25, 0.0)
+"""While holding, the share of the silent peers' disc growth kept, tried in this order."""
+
+
 class FleetController:
     """The same law on every robot: one instance per robot, ``step`` every control period."""
 
@@ -279,27 +283,37 @@ class FleetController:
         safety: SafetyParams,
         seen: Sequence[Obstacle] = (),
     ) -> FleetOutput:
-        """The hard constraints cannot all be met: give up the law.  Keep away from the target
-        (which is there for sure), the trusted peers and what depth sees if the wheels can —
-        uncertain discs are given up before certain obstacles — else stop translating and turn
-        in place toward the nearest disc (a pure rotation moves no part of the round body into
-        anything) so this robot's depth can resolve it."""
+        """The hard constraints cannot all be met: give up the law and hold.  Holding still must
+        not leave the robot in the target's way (the target is there for sure; a disc is where a
+        silent peer *may* be), so the robot keeps the target, the trusted peers and what its
+        depth sees, and as much of the discs' growth as the wheels allow (``HOLD_DISC_SCALES``);
+        with none of that feasible it stops translating and turns in place — a pure rotation
+        moves no part of the round body into anything.  It turns toward the target (to keep the
+        shared estimate fed), or toward the nearest disc when there is no estimate, so its
+        depth can resolve it."""
         near = min(discs, key=lambda c: math.hypot(c.x_m - pose.x_m, c.y_m - pose.y_m) - c.radius_m, default=None)
         why = ("safety constraints infeasible (depth obstacles)" if near is None else
                f"safety constraints infeasible: {near.robot_id} not heard, within {near.radius_m:.2f} m")
         xyt = (pose.x_m, pose.y_m, pose.theta_rad)
-        for hard in (seen, ()):
-            evade = safe_unicycle_command(xyt, (0.0, 0.0), points, obstacles, safety, hard)
-            if evade.feasible and evade.hard_feasible:
-                if math.hypot(*evade.u) > 1e-6:
-                    return FleetOutput(VelocityCommand(evade.linear_mps, evade.angular_radps), u, evade.u, True, False,
-                                       hold=why)
-                break
+        base = self.settings.safety.safety_distance_m
+        # Keep the target in view while holding: the shared estimate needs someone's sightings,
+        # and without an estimate nobody keeps away from the target.
+        look = None if near is None else (near.x_m, near.y_m)
+        if obstacles:
+            look = (obstacles[0].x_m, obstacles[0].y_m)
         w = 0.0
-        if near is not None:
-            bx, by = pose.to_body(near.x_m, near.y_m)
+        if look is not None:
+            bx, by = pose.to_body(*look)
             bearing = math.atan2(by, bx)
             w = 0.0 if abs(bearing) < 0.15 else math.copysign(self.settings.distrust.look_rate_radps, bearing)
+        u_look = self._turned(pose, (0.0, 0.0), w)
+        for scale in HOLD_DISC_SCALES:
+            shrunk = [Obstacle(c.x_m, c.y_m, clearance_m=base + scale * (c.radius_m - base), growth_mps=scale * c.growth_mps)
+                      for c in discs]
+            evade = safe_unicycle_command(xyt, u_look, points, obstacles, safety, [*shrunk, *seen])
+            if evade.feasible:
+                return FleetOutput(VelocityCommand(evade.linear_mps, evade.angular_radps), u, evade.u,
+                                   evade.modified, False, hold=why)
         return FleetOutput(VelocityCommand(0.0, w), u, feasible=False, hold=why)
 
     def _nominal(

@@ -1,5 +1,9 @@
-"""``qbotd fleet status`` (every peer's id, mode, last-seen age and pose, heard on the mesh) and
-``qbotd fleet mode ROBOT MODE`` (a directed ``set_mode`` message over ROUTER/DEALER).
+"""``qbotd fleet status`` (every peer's id, mode, last-seen age and pose, heard on the mesh),
+``qbotd fleet mode ROBOT MODE`` (a directed ``set_mode`` message over ROUTER/DEALER) and
+``qbotd fleet stop`` / ``qbotd fleet resume`` (every robot, retried until each acked or the
+timeout; a robot relays a stop to its peers).  Commands are sent with an operator's key
+(``qbotd keys generate --operator NAME``; ``--as NAME``, default the only one in
+``keys_dir/operators``): robots refuse mode, stop and resume from any robot key.
 
 It listens to the mesh itself (no daemon needed on this machine): it subscribes to every robot's
 PUB socket for ``--listen`` seconds with a fleet key (``--as ID``: that robot's secret key from
@@ -35,10 +39,23 @@ def register(sub: Any) -> None:
     m.add_argument("robot", help="robot id")
     m.add_argument("mode", help="mode name, e.g. encircle, formation, detection, stopped")
     m.add_argument("--fleet", type=Path, default=None, help="fleet.toml (default: config/fleet.toml)")
-    m.add_argument("--as", dest="identity", default="", metavar="ID", help="whose CURVE key to send with")
+    m.add_argument("--as", dest="identity", default="", metavar="OPERATOR", help="the operator key to send with")
     m.add_argument("--timeout", type=positive_float, default=2.0, metavar="S")
     m.add_argument("--json", action="store_true")
     m.set_defaults(handler=mode_command)
+    for action, text in (("stop", "stop every robot (latched until resume; relayed robot to robot)"),
+                         ("resume", "lift a fleet stop: every robot back to the mode it had")):
+        c = fleet_sub.add_parser(action, help=text)
+        c.add_argument("--fleet", type=Path, default=None, help="fleet.toml (default: config/fleet.toml)")
+        c.add_argument("--as", dest="identity", default="", metavar="OPERATOR", help="the operator key to send with")
+        c.add_argument("--only", action="append", default=[], metavar="ROBOT",
+                       help="send to these robots only (the others hear a stop relayed)")
+        c.add_argument("--timeout", type=positive_float, default=3.0, metavar="S",
+                       help="give up on robots that have not acked by then (default 3 s)")
+        c.add_argument("--retry", type=positive_float, default=0.25, metavar="S",
+                       help="resend to a robot that has not acked within this (default 0.25 s)")
+        c.add_argument("--json", action="store_true")
+        c.set_defaults(handler=broadcast_command, kind=action)
 
 
 def _identity(fleet: FleetConfig, keys_dir: Path, wanted: str) -> str:
@@ -55,7 +72,28 @@ def _identity(fleet: FleetConfig, keys_dir: Path, wanted: str) -> str:
     raise CliError(f"no secret key in {keys_dir} for any robot (run `qbotd keys generate`)")
 
 
-def _load(args: argparse.Namespace) -> tuple[FleetConfig, Path, str]:
+def _operator(fleet: FleetConfig, keys_dir: Path, wanted: str) -> str:
+    """The operator whose key commands are sent with (plain mode: any name, default "operator")."""
+    from qbotd.mesh import keys
+
+    if fleet.mesh.security == "plain":
+        return wanted or "operator"
+    names = sorted(keys.operator_keys(keys_dir))
+    if wanted:
+        if not (keys_dir / keys.OPERATORS_DIR / f"{wanted}.key_secret").is_file():
+            raise CliError(f"--as {wanted}: no operator key {keys_dir / keys.OPERATORS_DIR / (wanted + '.key_secret')} "
+                           "(qbotd keys generate --operator NAME)", exit_code=2)
+        return wanted
+    mine = [n for n in names if (keys_dir / keys.OPERATORS_DIR / f"{n}.key_secret").is_file()]
+    if len(mine) == 1:
+        return mine[0]
+    if not mine:
+        raise CliError(f"no operator secret key in {keys_dir / keys.OPERATORS_DIR}: robots take commands only from "
+                       "operators (qbotd keys generate --operator NAME)")
+    raise CliError(f"several operator keys in {keys_dir / keys.OPERATORS_DIR} ({', '.join(mine)}): choose one with --as")
+
+
+def _load(args: argparse.Namespace, operator: bool = False) -> tuple[FleetConfig, Path, str]:
     import sys
 
     from qbotd.config.fleet import DEFAULT_FLEET_PATH, load_fleet_config
@@ -68,6 +106,8 @@ def _load(args: argparse.Namespace) -> tuple[FleetConfig, Path, str]:
     if not fleet.robots:
         raise CliError(f"{path}: no [[robots]]")
     keys_dir = resolve_keys_dir(Path(path), fleet)
+    if operator:
+        return fleet, keys_dir, _operator(fleet, keys_dir, args.identity)
     return fleet, keys_dir, _identity(fleet, keys_dir, args.identity)
 
 
@@ -82,12 +122,12 @@ def mode_command(args: argparse.Namespace) -> int:
 
     from qbotd.mesh.node import MeshNode
 
-    fleet, keys_dir, identity = _load(args)
+    fleet, keys_dir, identity = _load(args, operator=True)
     if args.robot not in {m.id for m in fleet.robots} and not fleet.discovery.enabled:
         raise CliError(f"{args.robot}: not in the fleet", exit_code=2)
 
     async def send() -> Any:
-        node = MeshNode(identity, fleet, keys_dir=keys_dir, listen_only=True)
+        node = MeshNode(identity, fleet, keys_dir=keys_dir, operator=True)
         await node.start()
         try:
             if args.robot not in node.router_endpoints:  # learn it from the robot's beacon
@@ -97,8 +137,7 @@ def mode_command(args: argparse.Namespace) -> int:
                 if args.robot not in node.router_endpoints:
                     raise CliError(f"{args.robot}: no beacon heard within {_discovery_wait_s(fleet):g} s "
                                    "(not running, another fleet_name, or its key is not in keys_dir)")
-            kind = "stop" if args.mode == "stopped" else "set_mode"
-            return await node.send_command(args.robot, kind, args.mode, timeout_s=args.timeout)
+            return await node.send_command(args.robot, "set_mode", args.mode, timeout_s=args.timeout)
         finally:
             await node.stop()
 
@@ -156,3 +195,57 @@ def status_command(args: argparse.Namespace) -> int:
         age = "-" if not math.isfinite(r["age_s"]) else f"{r['age_s']:.2f}"
         print(f"{r['id']:<10} {state:<6} {str(r['mode'] or '-'):<14} {age:>6}  {where}")
     return 0
+
+
+def broadcast_command(args: argparse.Namespace) -> int:
+    """``stop``/``resume`` to every robot (or ``--only``), resent every ``--retry`` seconds to
+    those that have not acked, until all did or ``--timeout``; one row per robot."""
+    import asyncio
+    import time
+
+    from qbotd.mesh.node import MeshNode
+
+    fleet, keys_dir, identity = _load(args, operator=True)
+    robots = [m.id for m in fleet.robots]
+    unknown = [r for r in args.only if r not in robots]
+    if unknown:
+        raise CliError(f"--only {unknown[0]}: not in the fleet (robots: {', '.join(robots)})", exit_code=2)
+    targets = args.only or robots
+    token = f"{identity}:{time.time_ns() // 1000 % 10**12}"  # one stop, however often resent
+
+    async def send() -> dict[str, dict[str, Any]]:
+        node = MeshNode(identity, fleet, keys_dir=keys_dir, operator=True)
+        await node.start()
+        start = node.now()
+        rows: dict[str, dict[str, Any]] = {r: {"robot": r, "ok": False, "detail": "no answer", "attempts": 0,
+                                                "ack_ms": None} for r in targets}
+
+        async def attempt(robot: str) -> None:
+            row = rows[robot]
+            row["attempts"] += 1
+            ack = await node.send_command(robot, args.kind, token, timeout_s=args.retry)
+            if ack is not None:
+                row.update(ok=ack.ok, detail=ack.detail, ack_ms=round(1000.0 * (node.now() - start), 1), acked=True)
+
+        try:
+            while node.now() - start < args.timeout:
+                pending = [r for r, row in rows.items() if not row.get("acked")]
+                if not pending:
+                    break
+                await asyncio.gather(*(attempt(r) for r in pending))
+        finally:
+            await node.stop()
+        for row in rows.values():
+            row.pop("acked", None)
+        return rows
+
+    rows = asyncio.run(send())
+    ok = all(r["ok"] for r in rows.values())
+    if args.json:
+        print_json({"action": args.kind, "as": identity, "token": token, "all_acked": ok, "robots": list(rows.values())})
+    else:
+        for r in rows.values():
+            when = "" if r["ack_ms"] is None else f" after {r['ack_ms']:.0f} ms"
+            state = "ok" if r["ok"] else ("refused" if r["ack_ms"] is not None else "NO ANSWER")
+            print(f"{r['robot']:<10} {state:<9} {r['detail']}{when} ({r['attempts']} sent)")
+    return 0 if ok else 1

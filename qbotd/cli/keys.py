@@ -4,7 +4,9 @@ Writes ``<keys_dir>/<id>.key`` (public) and ``<id>.key_secret`` (mode 0600) with
 ``zmq.auth.create_certificates``.  Copy every robot's ``.key`` to every robot, and each robot's
 own ``.key_secret`` only to that robot (or paste the public keys into ``fleet.toml``).  With
 ``[discovery] enabled`` ``--robot`` may name robots the fleet file does not list (discovery trusts
-every ``<id>.key`` in ``keys_dir``).
+every ``<id>.key`` in ``keys_dir``).  ``--operator NAME`` writes an operator's pair instead, under
+``<keys_dir>/operators/`` (robots take mode/stop/resume commands only from operator keys): copy
+its ``.key`` to every robot's ``keys_dir/operators/`` and keep the ``.key_secret`` with the operator.
 """
 
 from __future__ import annotations
@@ -25,6 +27,8 @@ def register(sub: Any) -> None:
     g.add_argument("--fleet", type=Path, default=None, help="fleet.toml (default: config/fleet.toml)")
     g.add_argument("--out", type=Path, default=None, help="key directory (default: mesh.keys_dir next to fleet.toml)")
     g.add_argument("--robot", action="append", default=[], metavar="ID", help="only these robots (repeatable)")
+    g.add_argument("--operator", default="", metavar="NAME",
+                   help="write an operator's key pair (keys_dir/operators/NAME.key*) instead of the robots'")
     g.add_argument("--force", action="store_true", help="replace existing keys")
     g.add_argument("--json", action="store_true", help="print what was written as JSON")
     g.set_defaults(handler=generate_command)
@@ -38,6 +42,8 @@ def generate_command(args: argparse.Namespace) -> int:
     fleet_path = args.fleet or DEFAULT_FLEET_PATH
     fleet = load_fleet_config(fleet_path)
     ids = [m.id for m in fleet.robots]
+    if args.operator:
+        return _operator(args, keys.resolve_keys_dir(Path(fleet_path), fleet), ids)
     # With discovery, a robot need not be listed: its key in keys_dir is what makes it trusted.
     unknown = [r for r in args.robot if r not in ids and not fleet.discovery.enabled]
     if unknown:
@@ -61,4 +67,28 @@ def generate_command(args: argparse.Namespace) -> int:
     else:
         for rid, key in publics.items():
             print(f"{rid}: {out / (rid + '.key_secret')} (public {key})")
+    return 0
+
+
+def _operator(args: argparse.Namespace, keys_dir: Path, robot_ids: list[str]) -> int:
+    from qbotd.config.loader import ConfigError
+    from qbotd.mesh import keys
+
+    if args.robot:
+        raise CliError("--operator and --robot: one or the other", exit_code=2)
+    if args.operator in robot_ids:
+        raise CliError(f"--operator {args.operator}: a robot of the fleet has that name", exit_code=2)
+    out = args.out or keys_dir
+    try:
+        written = keys.generate_operator(out, args.operator, force=args.force)
+    except ConfigError as exc:
+        raise CliError(str(exc), exit_code=2) from None
+    except OSError as exc:
+        raise CliError(f"{out}: cannot write keys ({exc.strerror or exc})") from None
+    public = keys.load_operator_pair(out, args.operator).public.decode()
+    if args.json:
+        print_json({"dir": str(out / keys.OPERATORS_DIR), "files": [str(p) for p in written],
+                    "public_keys": {args.operator: public}})
+    else:
+        print(f"operator {args.operator}: {out / keys.OPERATORS_DIR / (args.operator + '.key_secret')} (public {public})")
     return 0

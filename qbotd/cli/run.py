@@ -76,7 +76,8 @@ def build_extensions(args: argparse.Namespace, fleet: FleetConfig | None) -> tup
     from qbotd.mesh.component import fleet_extension
     from qbotd.mesh.keys import resolve_keys_dir
 
-    component, specs = fleet_extension(fleet, resolve_keys_dir(args.fleet, fleet), auto_mode=args.fleet_mode)
+    component, specs = fleet_extension(fleet, resolve_keys_dir(args.fleet, fleet), auto_mode=args.fleet_mode,
+                                       impairment=_test_network())
     return [component], specs
 
 
@@ -173,3 +174,34 @@ async def _main(
         notifier.stopping()
         notifier.close()
     return 0
+
+
+TEST_NET_ENV = "QBOTD_TEST_NET"
+"""Test-only: ``SPEC[;partition=ROBOT@T1:T2 …][;link=A>B:SPEC …][;seed=N]`` impairs what this
+daemon's mesh node receives (docs/fleet.md, "Mesh hygiene"); the integration tests' hook into
+real processes.  Never set on a robot."""
+
+
+def _test_network() -> Any:
+    import os
+
+    text = os.environ.get(TEST_NET_ENV, "")
+    if not text:
+        return None
+    from qbotd.mesh import impairment as imp
+
+    default, links, partitions, seed = imp.Impairment(), [], [], 0
+    try:
+        for part in filter(None, (p.strip() for p in text.split(";"))):
+            key, _, value = part.partition("=")
+            if key == "partition":
+                partitions.append(imp.parse_partition(value))
+            elif key == "link":
+                links.append(imp.parse_link(value))
+            elif key == "seed":
+                seed = int(value)
+            else:
+                default = imp.parse_impairment(part)
+    except (imp.ImpairmentError, ValueError) as exc:
+        raise CliError(f"{TEST_NET_ENV}: {exc}", exit_code=2) from None
+    return imp.NetworkModel(default, links=links, partitions=partitions, seed=seed)

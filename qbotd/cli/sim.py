@@ -28,6 +28,31 @@ def _kill(text: str) -> Any:
         raise argparse.ArgumentTypeError(f"expected ROBOT@T or ROBOT@T:T2, got {text!r}") from None
 
 
+def _fault(text: str) -> Any:
+    """``stall:ROBOT@T[:T2]`` or ``deaf:ROBOT@T[:T2]``."""
+    from qbotd.sim.fleet import Fault
+
+    kind, colon, rest = text.partition(":")
+    if kind not in ("stall", "deaf") or not colon:
+        raise argparse.ArgumentTypeError(f"expected stall:ROBOT@T[:T2] or deaf:ROBOT@T[:T2], got {text!r}")
+    k = _kill(rest)
+    if not (k.at_s >= 0.0 and k.back_s > k.at_s):
+        raise argparse.ArgumentTypeError(f"{text!r}: T must be ≥ 0 and T2 after it")
+    return Fault(kind, k.robot, k.at_s, k.back_s)  # type: ignore[arg-type]
+
+
+def _net(parse: Any) -> Any:
+    def convert(text: str) -> Any:
+        from qbotd.mesh.impairment import ImpairmentError
+
+        try:
+            return parse(text)
+        except ImpairmentError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    return convert
+
+
 def register(sub: Any) -> None:
     p: argparse.ArgumentParser = sub.add_parser(
         "sim", help="simulate the fleet (encircle, formation, follow) faster than real time",
@@ -48,6 +73,20 @@ def register(sub: Any) -> None:
     p.add_argument("--no-noise", action="store_true", help="ideal sensing (no vision noise)")
     p.add_argument("--kill", type=_kill, action="append", default=[], metavar="ROBOT@T[:T2]",
                    help="take a robot off at T (and back at T2), e.g. qbot3@30:50")
+    from qbotd.mesh import impairment
+
+    p.add_argument("--net", type=_net(impairment.parse_impairment), default=None, metavar="SPEC",
+                   help="impair every link, e.g. loss=0.2,burst_s=1,delay_s=0.1,jitter_s=0.05 "
+                        "(also reorder, reorder_s, duplicate, dup_gap_s); seeded")
+    p.add_argument("--link", type=_net(impairment.parse_link), action="append", default=[], metavar="A>B:SPEC",
+                   help="impair one direction only, e.g. qbot1>qbot2:loss=1 (a one-way link)")
+    p.add_argument("--partition", type=_net(impairment.parse_partition), action="append", default=[],
+                   metavar="ROBOT@T1:T2", help="cut a robot off from every other between T1 and T2 s")
+    p.add_argument("--fault", type=_fault, action="append", default=[], metavar="KIND:ROBOT@T[:T2]",
+                   help="stall:ROBOT@T (dead process: base stops, robot silent) or deaf:ROBOT@T[:T2] "
+                        "(keeps driving on its own sensing, nothing sent or received gets through)")
+    p.add_argument("--jobs", type=positive_int, default=1, metavar="N",
+                   help="run the --runs seeds in N processes (--fast; results identical for any N)")
     p.add_argument("--fast", action="store_true",
                    help="the lightweight simulator (same fleet code, no daemon machinery): for many runs or robots")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
@@ -98,6 +137,14 @@ def sim_command(args: argparse.Namespace) -> int:
     for k in args.kill:
         if k.robot not in names:
             raise CliError(f"--kill {k.robot}: no such robot (qbot1..qbot{args.robots})", exit_code=2)
+    if any(f.kind == "stall" for f in args.fault) and not args.fast:
+        raise CliError("--fault stall needs --fast (the daemon engine cannot stop one daemon's process yet)", exit_code=2)
+    if args.jobs > 1 and not args.fast:
+        raise CliError("--jobs needs --fast (the daemon engine runs one world per process already)", exit_code=2)
+    for what, robot in ([("--fault", f.robot) for f in args.fault] + [("--partition", p.robot) for p in args.partition]
+                        + [("--link", r) for link in args.link for r in (link.sender, link.receiver)]):
+        if robot not in names:
+            raise CliError(f"{what} {robot}: no such robot (qbot1..qbot{args.robots})", exit_code=2)
     recording = args.record is not None or args.foxglove is not None
     if recording and (args.fast or args.runs > 1):
         raise CliError("--record/--foxglove record one run of the daemon engine (drop --fast and --runs)", exit_code=2)
@@ -142,30 +189,42 @@ def _runs(args: argparse.Namespace, settings: Any, sink: Any) -> list[dict[str, 
         bar.update(t_s - shown[0])
         shown[0] = t_s
 
+    from qbotd.mesh.impairment import Impairment
+
     est = _fleet(args).estimation
     joint = JointSettings(est.joint_odometry, est.joint_max_robots)
-    with bar:
-        for run in range(args.runs):
-            opts = SimOptions(
-                behavior=args.behavior, robots=args.robots, duration_s=args.duration, settle_s=args.settle,
-                seed=args.seed + run, scenario=args.scenario, kills=tuple(args.kill), render=args.render,
-                vision_noise=not args.no_noise, joint=joint,
-            )
-            try:
-                if args.fast:
-                    result = FleetSim(opts, settings).run()
-                else:
-                    from qbotd.sim.daemons import run_daemons
+    runs = [
+        SimOptions(
+            behavior=args.behavior, robots=args.robots, duration_s=args.duration, settle_s=args.settle,
+            seed=args.seed + run, scenario=args.scenario, kills=tuple(args.kill), render=args.render,
+            vision_noise=not args.no_noise, joint=joint, net=args.net or Impairment(), links=tuple(args.link),
+            partitions=tuple(args.partition), faults=tuple(args.fault),
+        )
+        for run in range(args.runs)
+    ]
 
-                    result = run_daemons(opts, _fleet(args), sink, on_sample if single else None)
-                results.append(result.as_dict())
-            except (KeyError, ValueError) as exc:
-                raise CliError(f"qbotd sim: {exc}") from None
-            if args.runs > 1 and not args.json:
-                r = results[-1]
-                print(f"seed {opts.seed}: collisions {r['collisions']}, min separation {r['min_separation_m']:.3f} m", file=sys.stderr)
-            if not single:
-                bar.update(1)
+    def report(r: dict[str, Any]) -> None:
+        results.append(r)
+        if args.runs > 1 and not args.json:
+            print(f"seed {r['seed']}: collisions {r['collisions']}, min separation {r['min_separation_m']:.3f} m",
+                  file=sys.stderr)
+        if not single:
+            bar.update(1)
+
+    with bar:
+        try:
+            if args.fast:
+                from qbotd.sim.sweep import sweep
+
+                for r in sweep(runs, settings, jobs=args.jobs):
+                    report(r)
+            else:
+                from qbotd.sim.daemons import run_daemons
+
+                for opts in runs:
+                    report(run_daemons(opts, _fleet(args), sink, on_sample if single else None).as_dict())
+        except (KeyError, ValueError) as exc:
+            raise CliError(f"qbotd sim: {exc}") from None
     return results
 
 
@@ -182,6 +241,11 @@ def _aggregate(results: list[dict[str, Any]]) -> dict[str, Any]:
         "duration_s": results[0]["duration_s"],
         "settle_s": results[0]["settle_s"],
         "collisions": sum(r["collisions"] for r in results),
+        "collisions_of_dead": sum(r.get("collisions_of_dead", 0) for r in results),
+        "messages_lost": sum(r.get("messages_lost", 0) for r in results),
+        "hold_steps": sum(r.get("hold_steps", 0) for r in results),
+        "min_separation_to_faulty_m": worst("min_separation_to_faulty_m", min),
+        "spacing_recovery_s": worst("spacing_recovery_s", max),
         "runs_with_collisions": sum(1 for r in results if r["collisions"]),
         "min_separation_m": worst("min_separation_m", min),
         "min_target_distance_m": worst("min_target_distance_m", min),
@@ -207,7 +271,7 @@ def _within_encircle_targets(r: dict[str, Any]) -> bool:
 
 def _values(results: list[dict[str, Any]], key: str) -> list[float]:
     """``key`` of every run that has a number for it (NaN = not measured, e.g. no estimate)."""
-    return [r[key] for r in results if isinstance(r[key], (int, float)) and not math.isnan(r[key])]
+    return [r[key] for r in results if isinstance(r.get(key), (int, float)) and not math.isnan(r[key])]
 
 
 def _mean(results: list[dict[str, Any]], key: str) -> float:

@@ -110,7 +110,7 @@ class SafetySection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=Tru
 
     distrust: bool = True
     """Own depth obstacles, stale/silent peers as growing discs, holding."""
-    trust_age_s: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 0.25
+    trust_age_s: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 0.5
     """A peer's state older than this is an uncertain disc, not a cooperating neighbour."""
     hold_after_silence_s: Annotated[float, msgspec.Meta(gt=0.0, le=600.0)] = 1.5
     """Heard no peer for this long (after having heard one): hold position."""

@@ -173,6 +173,10 @@ class Daemon:
         """Control-socket commands; a component may add its own in ``start`` (e.g. ``fleet``)."""
         self.on_ready: list[Callable[[str], object]] = []
         """Called once with the first mode after startup passed."""
+        self.mode_gates: list[Callable[[str], str | None]] = []
+        """Extensions' vetoes on requested modes (e.g. the fleet stop: nothing but ``stopped``
+        until an operator resumes); each returns why ``mode`` may not be entered, or ``None``.
+        Safety faults do not go through them: they outrank everything."""
         self.on_mode: list[Callable[[str, str, str], object]] = []
         """Called with (mode, previous, cause) on every mode change."""
         self.on_tick: list[Callable[[float], object]] = []
@@ -357,6 +361,10 @@ class Daemon:
             return "camera fault: no frames"
         if self.vision_stalled and mode not in SAFE_MODES - {"recalibration"}:
             return "vision fault: the pipeline is not returning results"
+        for gate in self.mode_gates:
+            veto = gate(mode)
+            if veto is not None:
+                return veto
         spec = next((s for s in self.mode_specs if s.name == mode), None)
         if spec is not None and spec.entry_check is not None:
             return spec.entry_check(self)

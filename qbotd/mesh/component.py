@@ -9,7 +9,10 @@
   (on the daemon's tick) and every peer state the node accepts;
 - gives the daemon ``estimate_source`` (so ``follow`` can pursue the fleet's estimate too) and
   ``ctx.extras["fleet"]`` (:class:`~qbotd.behaviors.fleet_modes.FleetSnapshot`) for the fleet modes;
-- answers directed ``set_mode``/``stop`` commands from fleet members by requesting the mode;
+- answers directed commands: ``set_mode`` from operators; the fleet-wide ``stop`` (from an
+  operator, or relayed by a peer robot with the operator's token) latches ``stopped`` — no other
+  mode may be entered until an operator's ``resume`` (only safety faults outrank it) — and is
+  relayed once to every peer, so one reachable robot is enough;
 - after a fleet mode fell back to detection (shared estimate lost), requests it again as soon as a
   fresh estimate exists; ``auto_mode`` enters a fleet mode once startup has passed.
 
@@ -33,6 +36,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from qbotd.behaviors.distrust import DepthPoints, depth_points
 from qbotd.behaviors.fleet_modes import (
     FLEET_EXTRA,
     FleetBehavior,
@@ -45,6 +49,7 @@ from qbotd.drivers.contracts import Odometry
 from qbotd.estimation.fleet import FleetKnowledge, JointSettings, report_of_estimate
 from qbotd.estimation.views import EstimateView
 from qbotd.logsetup import get_logger
+from qbotd.mesh.impairment import NetworkModel
 from qbotd.mesh.node import LocalState, MeshNode
 from qbotd.mesh.schema import VERSION, Ack, Command
 from qbotd.world.kinematics import integrate_arc
@@ -70,8 +75,11 @@ class FleetComponent:
         *,
         auto_mode: str = "",
         context: zmq.asyncio.Context | None = None,
+        impairment: NetworkModel | None = None,
     ) -> None:
         self.fleet = fleet
+        self.impairment = impairment
+        """Test-only network model for the node (``qbotd sim --net``, ``QBOTD_TEST_NET``)."""
         self.keys_dir = keys_dir
         self.auto_mode = auto_mode
         self._context = context
@@ -83,6 +91,13 @@ class FleetComponent:
         self._odometry: deque[Odometry] = deque(maxlen=64)
         """Recent odometry (one per control tick), to look up the pose at a frame's stamp."""
         self._resume: str = ""
+        self.fleet_stop: dict[str, object] | None = None
+        """The fleet stop in force: who stopped the robot, through which peer, its token, when."""
+        self._stop_tokens: set[str] = set()
+        self._before_stop = ""
+        self._relays: set[asyncio.Task[None]] = set()
+        self.relay_attempts = 3
+        self.relay_timeout_s = 0.3
         self._clock: Callable[[], float] = time.time
         self._stamps_on_fleet_clock = False
         """Whether the driver stamps on the fleet clock (it has one) or on the loop's."""
@@ -113,13 +128,16 @@ class FleetComponent:
         )
         self.node = MeshNode(
             rid, self.fleet, keys_dir=self.keys_dir, clock=self.now, state=self._local_state,
-            on_command=self._on_command, context=self._context,
+            on_command=self._on_command, context=self._context, impairment=self.impairment,
         )
         self.node.listeners.append(lambda state, _heard: self._on_peer(state))
         await self.node.start()
         daemon.estimate_source = self._estimate_for_daemon
         daemon.context_sources[FLEET_EXTRA] = self.snapshot
         daemon.status_sections["peers"] = self._peers_status
+        daemon.status_sections["hold_reason"] = self.hold_reason
+        daemon.status_sections["fleet_stop"] = lambda: self.fleet_stop
+        daemon.mode_gates.append(self._stop_gate)
         daemon.socket_commands["fleet"] = lambda req: self.status()
         daemon.on_tick.append(self._on_tick)
         daemon.on_mode.append(self._on_mode)
@@ -140,6 +158,8 @@ class FleetComponent:
                 await node_task
 
     async def stop(self) -> None:
+        for task in list(self._relays):
+            task.cancel()
         if self.node is not None:
             await self.node.stop()
 
@@ -191,8 +211,22 @@ class FleetComponent:
         if daemon is None or self.knowledge is None:
             return None
         now = self.now()
-        pose = self.knowledge.fleet_pose(daemon.odometry.pose) if daemon.odometry is not None else None
-        return FleetSnapshot(now, pose, tuple(self.knowledge.peer_views(now)), self.knowledge.estimate_view(now))
+        k = self.knowledge
+        pose = k.fleet_pose(daemon.odometry.pose) if daemon.odometry is not None else None
+        return FleetSnapshot(now, pose, tuple(k.peer_views(now)), k.estimate_view(now), tuple(k.silent_views(now)),
+                             self._depth(), k.last_heard_s())
+
+    def _depth(self) -> DepthPoints | None:
+        """This robot's newest depth obstacle points in the fleet frame, at the frame's pose."""
+        daemon = self.daemon
+        if daemon is None or daemon.latest is None or self.knowledge is None:
+            return None
+        report = daemon.latest.perception.obstacles
+        odom = pose_at(self._odometry, report.stamp_s)
+        if odom is None or odom.frame_id != "world":
+            return None
+        points = depth_points(report, self.knowledge.fleet_pose(odom.pose))
+        return dataclasses.replace(points, stamp_s=self.to_fleet(report.stamp_s))
 
     def _estimate_for_daemon(self) -> EstimateView | None:
         if self.knowledge is None:
@@ -231,23 +265,105 @@ class FleetComponent:
         mode, self._resume = self._resume, ""
         daemon.request_mode(mode, "event: shared target estimate available")
 
-    def _on_command(self, command: Command) -> Ack:
+    def _on_command(self, command: Command, origin: str) -> Ack:
+        """``origin``: ``operator:NAME``, ``robot:ID`` (CURVE-proved) or ``plain:SENDER``; the
+        node has already refused operator-only kinds from robot keys."""
         daemon = self.daemon
         rid = daemon.robot_id if daemon else ""
         if daemon is None:
             return Ack(VERSION, rid, command.seq, False, "not started")
+        if command.kind in ("stop", "relay_stop"):
+            return self._fleet_stopped(command, origin)
+        if command.kind == "resume":
+            return self._fleet_resumed(command, origin)
         try:
-            mode = daemon.request_mode(command.mode if command.kind == "set_mode" else "stopped",
-                                       f"mesh: {command.sender}")
+            mode = daemon.request_mode(command.mode, f"mesh: {origin}")
         except Exception as exc:  # RequestError: the reason goes back to the sender
             return Ack(VERSION, rid, command.seq, False, str(exc)[:256])
         return Ack(VERSION, rid, command.seq, True, mode)
+
+    # -- fleet-wide stop --------------------------------------------------------------------------
+    def _stop_gate(self, mode: str) -> str | None:
+        if self.fleet_stop is None or mode == "stopped":
+            return None
+        return f"fleet stop by {self.fleet_stop['by']} in force (qbotd fleet resume)"
+
+    def _fleet_stopped(self, command: Command, origin: str) -> Ack:
+        """Latch ``stopped``; relay a stop heard for the first time to every other peer."""
+        daemon = self.daemon
+        assert daemon is not None
+        token = command.mode or f"{command.sender}:{command.seq}"
+        operator = token.split(":", 1)[0] if command.kind == "relay_stop" else command.sender
+        first = token not in self._stop_tokens
+        if not first and self.fleet_stop is None:
+            return Ack(VERSION, daemon.robot_id, command.seq, True, "already resumed after this stop")
+        self._stop_tokens.add(token)
+        if self.fleet_stop is None:
+            self._before_stop = daemon.mode
+            via = origin.split(":", 1)[1] if origin.startswith("robot:") else ""
+            self.fleet_stop = {"by": operator, "via": via, "token": token, "at_s": self.now()}
+            self._log.warning("fleet_stop", by=operator, via=via, token=token)
+        try:
+            daemon.request_mode("stopped", f"fleet stop by {operator}")
+        except Exception as exc:  # e.g. in a fault: latched all the same, the fault outranks it
+            detail = f"stop latched ({exc})"
+        else:
+            detail = "stopped"
+        if first:
+            skip = origin.split(":", 1)[1] if origin.startswith("robot:") else ""
+            self._relay(token, skip)
+        return Ack(VERSION, daemon.robot_id, command.seq, True, detail[:256])
+
+    def _relay(self, token: str, skip: str) -> None:
+        node, daemon = self.node, self.daemon
+        if node is None or daemon is None:
+            return
+        for peer in sorted(node.router_endpoints):
+            if peer in (daemon.robot_id, skip):
+                continue
+            task = asyncio.ensure_future(self._relay_to(peer, token))
+            self._relays.add(task)
+            task.add_done_callback(self._relays.discard)
+
+    async def _relay_to(self, peer: str, token: str) -> None:
+        assert self.node is not None
+        for _ in range(self.relay_attempts):
+            try:
+                ack = await self.node.send_command(peer, "relay_stop", token, timeout_s=self.relay_timeout_s)
+            except Exception as exc:  # ConfigError, ZMQError: log and give up on this peer
+                self._log.warning("fleet_stop_relay_failed", peer=peer, error=str(exc))
+                return
+            if ack is not None:
+                return
+
+    def _fleet_resumed(self, command: Command, origin: str) -> Ack:
+        """An operator lifts the stop: back to the mode before it (or wait for an estimate)."""
+        daemon = self.daemon
+        assert daemon is not None
+        if self.fleet_stop is None:
+            return Ack(VERSION, daemon.robot_id, command.seq, True, f"not stopped ({daemon.mode})")
+        self._log.warning("fleet_resume", by=command.sender, stopped_by=self.fleet_stop["by"])
+        self.fleet_stop = None
+        mode = self._before_stop if self._before_stop not in ("", "fault", "startup") else "stopped"
+        try:
+            daemon.request_mode(mode, f"fleet resume by {command.sender}")
+        except Exception as exc:
+            if mode in FLEET_MODES:
+                self._resume = mode  # entered as soon as a shared estimate exists
+                return Ack(VERSION, daemon.robot_id, command.seq, True, f"resumed; {mode} when possible ({exc})"[:256])
+            return Ack(VERSION, daemon.robot_id, command.seq, True, f"resumed; stays stopped ({exc})"[:256])
+        return Ack(VERSION, daemon.robot_id, command.seq, True, mode)
 
     # -- status -------------------------------------------------------------------------------
     def _peers_status(self) -> list[dict[str, object]]:
         if self.node is None:
             return []
         return self.node.peers.snapshot(self.node.now())
+
+    def hold_reason(self) -> str:
+        """Why the running fleet mode holds position ("" = it runs its law, or no fleet mode)."""
+        behavior = self.behaviors.get(self.daemon.mode) if self.daemon is not None else None
+        return behavior.hold_reason if behavior is not None else ""
 
     def status(self) -> dict[str, Any]:
         est = self.knowledge.estimate(self.now()) if self.knowledge else None
@@ -267,6 +383,7 @@ class FleetComponent:
                 "beacons_dropped": dict(node.discovery.filter.dropped),
             },
             "published": node.stats.published if node else 0,
+            "hold_reason": self.hold_reason(),
             "security": self.fleet.mesh.security,
         }
 
@@ -311,10 +428,11 @@ def fleet_mode_specs(component: FleetComponent) -> list[ModeSpec]:
 
 
 def fleet_extension(
-    fleet: FleetConfig, keys_dir: Path, auto_mode: str = "", context: Any = None
+    fleet: FleetConfig, keys_dir: Path, auto_mode: str = "", context: Any = None,
+    impairment: NetworkModel | None = None,
 ) -> tuple[FleetComponent, list[ModeSpec]]:
     """The component and mode specs to pass to ``Daemon(components=[c], modes=specs)``."""
-    component = FleetComponent(fleet, keys_dir, auto_mode=auto_mode, context=context)
+    component = FleetComponent(fleet, keys_dir, auto_mode=auto_mode, context=context, impairment=impairment)
     return component, fleet_mode_specs(component)
 
 

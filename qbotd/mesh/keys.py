@@ -4,6 +4,11 @@
 trusted public keys are those written in ``fleet.toml`` (``public_key``) or, when that field is
 empty, read from ``<keys_dir>/<id>.key`` — the directory is the distribution channel, so
 ``qbotd keys generate`` followed by copying the public files is the whole workflow.
+
+Operators (the people and tools that command the fleet) have their own pairs in
+``<keys_dir>/operators/<name>.key`` and ``.key_secret`` (``qbotd keys generate --operator NAME``).
+Every robot admits them (ZAP) and takes mode, stop and resume commands only from them — a
+robot's own key can command nothing but a relayed stop.
 """
 
 from __future__ import annotations
@@ -40,6 +45,31 @@ def generate(keys_dir: Path, robot_ids: list[str], force: bool = False) -> list[
         os.chmod(secret, 0o600)
         written += [Path(public), Path(secret)]
     return written
+
+
+OPERATORS_DIR = "operators"
+OPERATOR_PREFIX = "operator/"
+"""The ZAP ``User-Id`` of an operator key is this plus the operator's name (a robot's is its id)."""
+
+
+def generate_operator(keys_dir: Path, name: str, force: bool = False) -> list[Path]:
+    """Write the key pair of operator ``name`` under ``keys_dir/operators``."""
+    if not _ROBOT_ID.fullmatch(name):
+        raise ConfigError(f"operator {name!r}: not a name (a lower-case letter, then up to 31 of a-z0-9_-)")
+    return generate(keys_dir / OPERATORS_DIR, [name], force)
+
+
+def operator_keys(keys_dir: Path) -> dict[str, bytes]:
+    """Operator name → Z85 public key for every ``operators/<name>.key`` in ``keys_dir``."""
+    folder = keys_dir / OPERATORS_DIR
+    if not folder.is_dir():
+        return {}
+    return {p.stem: _load(p)[0] for p in sorted(folder.glob("*.key")) if _ROBOT_ID.fullmatch(p.stem)}
+
+
+def load_operator_pair(keys_dir: Path, name: str) -> KeyPair:
+    """Operator ``name``'s own key pair."""
+    return load_pair(keys_dir / OPERATORS_DIR, name)
 
 
 def _load(path: Path) -> tuple[bytes, bytes | None]:

@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import zmq
 import zmq.asyncio
 
@@ -47,6 +48,7 @@ from qbotd.logsetup import get_logger
 from qbotd.mesh import keys as keyfiles
 from qbotd.mesh.beacon import BEACON_VERSION, Beacon, BeaconFilter, Sighting
 from qbotd.mesh.discovery import Discovery
+from qbotd.mesh.impairment import NetworkModel
 from qbotd.mesh.peers import PeerTable
 from qbotd.mesh.schema import (
     SHORT_MAX,
@@ -66,6 +68,18 @@ HARD_MAX_BYTES = 1 << 16
 """ZMQ_MAXMSGSIZE: beyond this libzmq drops the connection; below it the inbox counts."""
 MAX_LINKS_PER_PEER = 3
 """SUB sockets kept per peer while its endpoint moves (see ``_SubLink``)."""
+STATE_HWM = 8
+"""Messages queued per connection (was libzmq's 1000): at 20 Hz, 0.4 s of states."""
+HEARTBEAT_IVL_MS = 500
+HEARTBEAT_TIMEOUT_MS = 2000
+"""ZMTP PING every 0.5 s; a connection silent for 2 s is closed (and re-dialled by the client)."""
+RECONNECT_IVL_MS = 100
+RECONNECT_IVL_MAX_MS = 1000
+"""Re-dial a lost peer after 0.1 s, backing off to 1 s (a partition that heals reconnects within a second)."""
+MAX_STATE_AGE_S = 2.0
+"""A state stamped longer ago than this (fleet clock) is dropped as ``stale``: a peer's queue
+flushed after a stall, or a clock far off, must not move anyone's picture of the fleet.  Only a
+node given the fleet clock checks it (a listener such as ``qbotd fleet status`` has none)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,7 +101,12 @@ class LocalState:
 
 StateProvider = Callable[[], LocalState | None]
 StateListener = Callable[[State, float], None]
-CommandHandler = Callable[[Command], Awaitable[Ack] | Ack]
+CommandHandler = Callable[[Command, str], Awaitable[Ack] | Ack]
+"""Called with the command and who sent it: ``operator:NAME``, ``robot:ID`` (both proved by
+their CURVE keys) or ``plain:SENDER`` (plain mode: the claim, unchecked)."""
+
+OPERATOR_KINDS = frozenset({"set_mode", "stop", "resume"})
+"""Command kinds a robot takes only from an operator key."""
 
 
 @dataclass(slots=True)
@@ -168,9 +187,17 @@ class MeshNode:
         on_command: CommandHandler | None = None,
         context: zmq.asyncio.Context | None = None,
         listen_only: bool = False,
+        operator: bool = False,
+        impairment: NetworkModel | None = None,
     ) -> None:
         self.robot_id = robot_id
         self.fleet = fleet
+        self.operator = operator
+        """``robot_id`` names an operator: its key pair is ``keys_dir/operators/<name>`` (listen only)."""
+        self.impairment = impairment
+        """Test-only: a network model applied to every received state (loss, delay, partitions …)
+        before it is handled, on the fleet clock — real sockets and CURVE, an impaired network."""
+        listen_only = listen_only or operator
         self.listen_only = listen_only
         self.member = None if listen_only else fleet.member(robot_id)
         self.curve = fleet.mesh.security == "curve"
@@ -211,7 +238,7 @@ class MeshNode:
         self._pair: keyfiles.KeyPair | None = None
         self._public: dict[str, bytes] = {}
         self._log = get_logger("mesh")
-        self._dealer_lock = asyncio.Lock()
+        self._peer_locks: dict[str, asyncio.Lock] = {}
 
     # -- clocks -------------------------------------------------------------------------------
     def now(self) -> float:
@@ -226,6 +253,16 @@ class MeshNode:
     def _secure(self, sock: zmq.asyncio.Socket, server: bool, server_key: bytes | None = None) -> None:
         sock.setsockopt(zmq.LINGER, 0)
         sock.setsockopt(zmq.MAXMSGSIZE, HARD_MAX_BYTES)
+        # Hygiene: only fresh poses matter, so queues stay short (a stalled peer must not get a
+        # burst of stale states when it wakes), and ZMTP heartbeats find a dead peer's
+        # connection and make libzmq drop and re-dial it (reconnects are automatic).
+        sock.setsockopt(zmq.SNDHWM, STATE_HWM)
+        sock.setsockopt(zmq.RCVHWM, STATE_HWM)
+        sock.setsockopt(zmq.HEARTBEAT_IVL, HEARTBEAT_IVL_MS)
+        sock.setsockopt(zmq.HEARTBEAT_TIMEOUT, HEARTBEAT_TIMEOUT_MS)
+        sock.setsockopt(zmq.HEARTBEAT_TTL, HEARTBEAT_TIMEOUT_MS)
+        sock.setsockopt(zmq.RECONNECT_IVL, RECONNECT_IVL_MS)
+        sock.setsockopt(zmq.RECONNECT_IVL_MAX, RECONNECT_IVL_MAX_MS)
         if not self.curve:
             return
         assert self._pair is not None
@@ -246,8 +283,14 @@ class MeshNode:
         ctx = self._context
         if self.curve:
             self._public = keyfiles.trusted_keys(self.fleet, self._keys_dir)
-            self._pair = keyfiles.load_pair(self._keys_dir, self.robot_id)
-            self._auth = _make_authenticator(ctx, {k: rid for rid, k in self._public.items()})
+            self._pair = (keyfiles.load_operator_pair(self._keys_dir, self.robot_id) if self.operator
+                          else keyfiles.load_pair(self._keys_dir, self.robot_id))
+            users = {k: rid for rid, k in self._public.items()}
+            for name, key in keyfiles.operator_keys(self._keys_dir).items():
+                if key in users:
+                    raise ConfigError(f"{self._keys_dir}: operator {name!r} has the key of robot {users[key]!r}")
+                users[key] = keyfiles.OPERATOR_PREFIX + name
+            self._auth = _make_authenticator(ctx, users)
         try:
             for member in self.fleet.robots:
                 if (member.id == self.robot_id and not self.listen_only) or is_wildcard(member.pub):
@@ -431,6 +474,9 @@ class MeshNode:
             if decoded.robot_id not in self.members:
                 self.inbox.dropped["unexpected"] += 1
                 return None
+        if isinstance(decoded, State) and self._clock is not None and self.stamp() - decoded.stamp_s > MAX_STATE_AGE_S:
+            self.inbox.dropped["stale"] += 1
+            return None
         message = self.inbox.accept_decoded(decoded, expect=State) if decoded is not None else None
         if not isinstance(message, State):
             return None
@@ -478,12 +524,29 @@ class MeshNode:
                     frames = raw.recv_multipart(zmq.NOBLOCK)
                 except zmq.ZMQError:  # Again (nothing after all) or closing: wait for the next signal
                     return
+                if self.impairment is not None:
+                    self._impaired(loop, link, frames)
+                    continue
                 now_s = loop.time()
                 if self.handle_state_frames(frames, now_s, peer) is not None:
                     link.heard_s = now_s
 
         loop.add_reader(link.fd, drain)
         drain()  # anything queued before the reader was registered signals no new edge
+
+    def _impaired(self, loop: asyncio.AbstractEventLoop, link: _SubLink, frames: list[bytes]) -> None:
+        """Test hook: hand ``frames`` on after the network model's delays (none: lost)."""
+        assert self.impairment is not None
+        sender = link.peer or _claimed_sender(frames)
+        for delay in self.impairment.deliveries(sender, self.robot_id, self.stamp()):
+            def deliver(frames: list[bytes] = frames) -> None:
+                now_s = loop.time()
+                if link.raw is not None and self.handle_state_frames(frames, now_s, link.peer) is not None:
+                    link.heard_s = now_s
+            if delay <= 0.0:
+                deliver()
+            else:
+                loop.call_later(delay, deliver)
 
     def _detach(self, link: _SubLink) -> None:
         """Stop reading ``link`` (before its socket is closed: the plain view must not outlive it)."""
@@ -521,14 +584,25 @@ class MeshNode:
             self.command_inbox.dropped["malformed"] += 1
             return None
         decoded = self.command_inbox.decode(frames[1].bytes)
-        if self.curve and isinstance(decoded, Command):  # before the inbox records the claimed sender's seq
-            try:
-                user = str(frames[1].get("User-Id"))
-            except zmq.ZMQError:
-                user = ""
-            if user != decoded.sender:
-                self.command_inbox.dropped["unexpected"] += 1
-                return Ack(VERSION, self.robot_id, decoded.seq, False, "sender does not match key")
+        origin = ""
+        if isinstance(decoded, Command):  # before the inbox records the claimed sender's seq
+            if self.curve:
+                try:
+                    user = str(frames[1].get("User-Id"))
+                except zmq.ZMQError:
+                    user = ""
+                is_operator = user.startswith(keyfiles.OPERATOR_PREFIX)
+                name = user[len(keyfiles.OPERATOR_PREFIX):] if is_operator else user
+                if name != decoded.sender:
+                    self.command_inbox.dropped["unexpected"] += 1
+                    return Ack(VERSION, self.robot_id, decoded.seq, False, "sender does not match key")
+                origin = f"operator:{name}" if is_operator else f"robot:{name}"
+            else:
+                origin = f"plain:{decoded.sender}"
+            if decoded.kind in OPERATOR_KINDS and origin.startswith("robot:"):
+                self.command_inbox.dropped["unauthorised"] += 1
+                return Ack(VERSION, self.robot_id, decoded.seq, False,
+                           f"{decoded.kind} needs an operator key (qbotd keys generate --operator NAME)")
         message = self.command_inbox.accept_decoded(decoded, expect=Command) if decoded is not None else None
         if not isinstance(message, Command):
             return None
@@ -537,7 +611,7 @@ class MeshNode:
             return Ack(VERSION, self.robot_id, message.seq, True, "pong")
         if self._on_command is None:
             return Ack(VERSION, self.robot_id, message.seq, False, "no command handler")
-        result = self._on_command(message)
+        result = self._on_command(message, origin)
         if not isinstance(result, Ack):
             result = await result
         return result
@@ -552,7 +626,9 @@ class MeshNode:
         router = self.router_endpoints.get(peer_id)
         if router is None:
             raise ConfigError(f"mesh: no ROUTER endpoint known for {peer_id!r} (not in the fleet, or not discovered yet)")
-        async with self._dealer_lock:
+        # One command at a time per peer (a DEALER's replies are read in order), any number of
+        # peers at once: a fleet-wide stop must not wait for one unreachable robot's timeout.
+        async with self._peer_locks.setdefault(peer_id, asyncio.Lock()):
             dealer = self._dealers.get(peer_id)
             if dealer is None:
                 dealer = self._context.socket(zmq.DEALER)
@@ -573,3 +649,15 @@ class MeshNode:
             dealer.close(linger=0)
             del self._dealers[peer_id]
             return None
+
+
+def _claimed_sender(frames: list[bytes]) -> str:
+    """The robot id a state message claims (plain mode's shared SUB link), "" if unreadable."""
+    if len(frames) == 2:
+        try:
+            head = msgspec.msgpack.decode(frames[1])
+        except msgspec.DecodeError:
+            return ""
+        if isinstance(head, list) and len(head) > 2 and isinstance(head[2], str):
+            return head[2]
+    return ""

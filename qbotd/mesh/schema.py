@@ -91,14 +91,17 @@ class State(msgspec.Struct, frozen=True, array_like=True, tag="state"):
 class Command(msgspec.Struct, frozen=True, array_like=True, tag="cmd"):
     """A directed message (ROUTER/DEALER), e.g. an operator asking one robot to change mode.
 
-    ``kind``: ``"set_mode"`` (``mode`` names the mode), ``"stop"``, or ``"ping"``.
+    ``kind``: ``"set_mode"`` (``mode`` names the mode), ``"stop"`` and ``"resume"`` (fleet-wide
+    stop: ``mode`` carries the stop's token, ``OPERATOR:N``, so relays are recognised), both
+    from operators only; ``"relay_stop"`` (a robot passing an operator's stop on to its peers,
+    same token), or ``"ping"``.
     """
 
     version: int
     sender: RobotName
     seq: Seq
     stamp_s: Stamp
-    kind: Literal["set_mode", "stop", "ping"]
+    kind: Literal["set_mode", "stop", "resume", "relay_stop", "ping"]
     mode: Short = ""
 
 

@@ -96,6 +96,9 @@ async def _run(
     from qbotd.drivers.fake.link import LoopClock
     from qbotd.mesh.component import FleetComponent, fleet_extension
 
+    network = None if opts.network().perfect else opts.network()  # one model: every link its own stream
+    if any(f.kind == "stall" for f in opts.faults):
+        raise ValueError("--fault stall needs --fast (the daemon engine cannot stop a daemon's process yet)")
     first = robot_config("qbot1", opts)
     limits = first.limits.to_limits()
     scenario = build_scenario(opts, limits)
@@ -121,7 +124,7 @@ async def _run(
             )
         driver = FakeDriver.in_world(config, world, clock, renderer)
         auto = "" if opts.behavior == "follow" else opts.behavior  # follow: the daemon's own modes
-        component, specs = fleet_extension(fleet, Path("."), auto_mode=auto, context=ctx)
+        component, specs = fleet_extension(fleet, Path("."), auto_mode=auto, context=ctx, impairment=network)
         components.append(component)
         daemons.append(
             Daemon(config, driver, sink=sink, components=[component], modes=specs, pipeline=pipeline,

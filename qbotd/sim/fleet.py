@@ -158,6 +158,8 @@ class SimResult:
     """The closest any robot came to a stalled or deaf one (while it was so)."""
     messages_lost: int = 0
     """Messages the network model dropped (per receiver)."""
+    collisions_of_dead: int = 0
+    """Of ``collisions``, the target running into a stalled robot (a dead base cannot evade)."""
     hold_steps: int = 0
     """Control steps in which a robot held position (silence, infeasible hard constraints)."""
     spacing_recovery_s: float = math.nan
@@ -506,10 +508,14 @@ class FleetSim:
         kinds = dict(self.world.counters)
         r.collision_kinds = {k: v for k, v in kinds.items() if k.startswith("robot_")}
         r.collisions = sum(v for k, v in r.collision_kinds.items() if k in ("robot_robot", "robot_target"))
+        r.collisions_of_dead = sum(1 for e in self.world.events if e.kind == "robot_target" and self._dead(e.robot, e.t_s))
         r.mesh_dropped = self._wire.dropped_total + sum(a.inbox.dropped_total for a in self.agents.values())
         r.barrier_active_fraction = self._barrier_steps / max(1, self._control_steps)
         r.spacing_recovery_s = self._recovery()
         return r
+
+    def _dead(self, robot: str, t_s: float) -> bool:
+        return any(f.kind == "stall" and f.robot == robot and f.at_s <= t_s < f.until_s for f in self.opts.faults)
 
     def _recovery(self) -> float:
         """Seconds from the end of the last partition or deaf window to the first sample whose

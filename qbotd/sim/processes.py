@@ -26,6 +26,9 @@ from typing import IO, Any
 
 from qbotd.behaviors.encircle import spacing_errors_rad
 from qbotd.mesh import keys
+
+OPERATOR = "operator"
+"""The operator key a run's ``qbotd fleet`` commands are sent with (keys/operators/operator.key*)."""
 from qbotd.mesh.standalone import free_ports
 from qbotd.world.scenario import load_scenario
 from qbotd.world.target import TargetPath
@@ -66,8 +69,11 @@ class FleetProcesses:
         fleet_mode: str = "encircle",
         extra_sets: Sequence[str] = SMALL_CAMERA,
         security: str = "curve",
+        robot_env: dict[str, str] | None = None,
     ) -> None:
         self.run_dir = run_dir
+        self.robot_env = dict(robot_env or {})
+        """Extra environment of the robots' daemons (tests: ``QBOTD_TEST_NET``)."""
         self.robots = list(robots)
         self.scenario = scenario
         self.fleet_mode = fleet_mode
@@ -90,14 +96,15 @@ class FleetProcesses:
         path.write_text("\n".join(lines))
         if self.security == "curve":
             keys.generate(self.run_dir / "keys", self.robots, force=True)
+            keys.generate_operator(self.run_dir / "keys", OPERATOR, force=True)  # `qbotd fleet mode/stop`
         return path
 
-    def _spawn(self, name: str, argv: list[str]) -> subprocess.Popen[str]:
+    def _spawn(self, name: str, argv: list[str], extra_env: dict[str, str] | None = None) -> subprocess.Popen[str]:
         log = self._logs.get(name)
         if log is None or log.closed:
             log = open(self.run_dir / f"{name}.log", "a")  # noqa: SIM115 - closed in close()
             self._logs[name] = log
-        env = {**os.environ, "PYTHONUNBUFFERED": "1", "QBOTD_RUNTIME_DIR": str(self.run_dir)}
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", "QBOTD_RUNTIME_DIR": str(self.run_dir), **(extra_env or {})}
         proc = subprocess.Popen(
             [sys.executable, "-m", "qbotd", *argv], stdout=log, stderr=subprocess.STDOUT, text=True,
             env=env, start_new_session=True,  # Ctrl-C in the terminal reaches only us; we stop them
@@ -120,7 +127,7 @@ class FleetProcesses:
             argv += ["--fleet-mode", self.fleet_mode]
         for item in self.extra_sets:
             argv += ["--set", item]
-        self._spawn(rid, [*argv, *extra])
+        self._spawn(rid, [*argv, *extra], self.robot_env)
 
     def start(self) -> None:
         self.start_world()

@@ -48,7 +48,7 @@ async def test_fuzz_sub_and_router(tmp_path: Path, mesh_tools: Any) -> None:
     kd = tmp_path / "keys"
     executed: list[Command] = []
 
-    def on_command(cmd: Command) -> Ack:
+    def on_command(cmd: Command, origin: str) -> Ack:
         executed.append(cmd)
         return Ack(VERSION, "qbot1", cmd.seq, True)
 
