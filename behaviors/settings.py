@@ -13,7 +13,8 @@ Positive = Annotated[float, msgspec.Meta(gt=0.0)]
 class ControlSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
     """Gains and set-points of the vision-based laws (SI units)."""
 
-    rate_hz: Annotated[float, msgspec.Meta(gt=0.0, le=1000.0)] = 50.0
+    rate_hz: Annotated[float, msgspec.Meta(ge=10.0, le=1000.0)] = 50.0
+    """Control ticks per second; below 10 Hz a command is held too long between decisions."""
     turn_gain: NonNegative = 1.5
     """Turn-in-place gain (seed eq. 3–4): wheel speed per unit of normalised bearing, m/s."""
     k_omega: NonNegative = 2.0

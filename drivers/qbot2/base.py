@@ -13,8 +13,10 @@ write, not up to 20 ms).  On top of that:
 - safety: on the feedback packet where a bumper, cliff or wheel-drop bit *rises*, the base zeroes its
   command and sends a stop before anything else, then calls the safety listeners; later commands are
   obeyed again (so the daemon can back away in manual mode);
-- link loss (no bytes for ``serial.link_timeout_s``): command zeroed, a stop is attempted, the link
-  reconnects with backoff; the state is in :meth:`KobukiBase.info`.
+- link loss (no *valid* packet for ``serial.link_timeout_s``: bytes with bad checksums, truncated
+  packets or noise keep nothing alive): command zeroed, a stop is attempted, the link reconnects
+  with backoff; the state is in :meth:`KobukiBase.info`.  While the link is down the bumpers are
+  unknown, so nothing but stops is sent.
 
 On every (re)connect it asks for hardware/firmware version and unique id (re-asked each second until
 answered) and logs them.  Odometry: :mod:`qbotd.drivers.qbot2.odometry`.
@@ -33,8 +35,9 @@ from qbotd.drivers.contracts import (
     SafetyState,
 )
 from qbotd.drivers.qbot2 import protocol as p
+from qbotd.drivers.qbot2.guard import GuardLink
 from qbotd.drivers.qbot2.odometry import KobukiOdometry, OdometryParams
-from qbotd.drivers.qbot2.transport import LinkStatus, SerialLink
+from qbotd.drivers.qbot2.transport import DEFAULT_DEVICE, LinkStatus, SerialLink, resolve_device
 from qbotd.geometry import Pose2D
 from qbotd.logsetup import get_logger
 from qbotd.behaviors.diffdrive import base_wheel_speeds, wheels_to_body
@@ -98,8 +101,14 @@ class KobukiBase:
         start_pose: Pose2D = Pose2D(),
         link_timeout_s: float = 0.1,
         startup_timeout_s: float = 2.0,
+        guard_timeout_s: float | None = None,
     ) -> None:
+        """``guard_timeout_s``: spawn the base guard (:mod:`qbotd.drivers.qbot2.guard`), which
+        stops the base when this process stops beating for that long; ``None`` = no guard."""
         self._limits = limits
+        self._device = device
+        self._guard_timeout_s = guard_timeout_s
+        self._guard: GuardLink | None = None
         self._startup_timeout_s = startup_timeout_s
         self._link = SerialLink(device, self._on_data, self._on_status, link_timeout_s=link_timeout_s)
         self._parser = p.PacketParser()
@@ -134,13 +143,24 @@ class KobukiBase:
         After it returns, odometry, battery and safety hold real readings.
         """
         self._loop = asyncio.get_running_loop()
+        if self._guard_timeout_s is not None and self._guard is None:
+            try:
+                device = resolve_device(self._device)
+            except FileNotFoundError:
+                device = DEFAULT_DEVICE  # the guard keeps trying to open it, as the link does
+            self._guard = GuardLink(device, self._guard_timeout_s)
+            self._guard.start()
         await self._link.start()
         try:
             await asyncio.wait_for(self._first_sample.wait(), self._startup_timeout_s)
         except TimeoutError:
             info = self._link.info
             await self._link.close()
-            detail = info.last_error or ("bytes but no valid packet" if info.status is LinkStatus.UP else "no feedback bytes")
+            await self._close_guard()
+            if info.bytes_received:
+                detail = f"{info.bytes_received} bytes but no valid packet: wrong device or baud rate, or a noisy cable"
+            else:
+                detail = info.last_error or "no feedback bytes"
             raise KobukiUnavailable(
                 f"no Kobuki answered on {info.device or 'the serial port'} within "
                 f"{self._startup_timeout_s:g} s ({detail}); check the cable, the power switch and serial.device"
@@ -188,6 +208,7 @@ class KobukiBase:
             "safety_stops": self._safety_stops,
             "command_linear_mps": self._command[0],
             "command_angular_radps": self._command[1],
+            **(self._guard.info() if self._guard is not None else {"guard_pid": None, "guard_alive": False}),
         }
 
     async def close(self) -> None:
@@ -198,6 +219,12 @@ class KobukiBase:
         self._halt()
         await asyncio.sleep(0.005)  # let the stop reach the wire before the port goes
         await self._link.close()
+        await self._close_guard()
+
+    async def _close_guard(self) -> None:
+        guard, self._guard = self._guard, None
+        if guard is not None:
+            await asyncio.to_thread(guard.close)  # it writes its last stops and exits
 
     # ------------------------------------------------------------------ extras
 
@@ -227,6 +254,8 @@ class KobukiBase:
     def _write_command(self) -> None:
         v, w = self._command
         self._link.write(p.velocity_packet(v, w, self._limits.wheel_base_m))
+        if self._guard is not None:
+            self._guard.beat()  # this loop is alive: the guard keeps out of the way
 
     def _send(self, now: float) -> None:
         """Ramp the command toward the target, apply the watchdog, write it.
@@ -249,16 +278,17 @@ class KobukiBase:
 
     def _on_status(self, status: LinkStatus) -> None:
         if status is LinkStatus.UP:
-            self._parser.reset()
             self._odometry.reset()
             self._extra_requested_s = -math.inf
             self._log.info("kobuki_link_up", device=self._link.info.device)
         elif status is LinkStatus.LOST:
             self._halt()
-            self._log.warning("kobuki_link_lost", device=self._link.info.device)
+            self._parser.reset()  # the next connection starts on a packet boundary
+            self._log.debug("kobuki_link_lost", device=self._link.info.device)
 
     def _on_data(self, data: bytes, arrival_s: float) -> None:
         for payload in self._parser.feed(data):
+            self._link.packet_received(arrival_s)  # checksum verified: the link is alive
             self._on_feedback(p.decode_feedback(payload), arrival_s)
 
     def _on_feedback(self, fb: p.Feedback, arrival_s: float) -> None:

@@ -3,7 +3,7 @@
 Built from a :class:`~qbotd.config.robot.RobotConfig`:
 
 - base: ``serial.device`` ("" = ``/dev/kobuki``, else the first ``/dev/ttyUSB*``),
-  ``serial.link_timeout_s``, ``limits.*`` (wheel base, speed/acceleration limits, command timeout);
+  ``serial.link_timeout_s``, ``serial.guard``/``guard_timeout_s`` (the base guard process), ``limits.*`` (wheel base, speed/acceleration limits, command timeout);
 - odometry in the shared ``world`` frame from ``start_pose``: the robot is assumed to be switched
   on (or the daemon started) exactly at the configured start pose in that frame (with ``--fleet``,
   its ``[[robots]] start_pose``), so dead-reckoned poses are world poses until wheel slip and gyro
@@ -42,6 +42,7 @@ class QBot2Driver:
             config.limits.to_limits(),
             start_pose=Pose2D(start.x_m, start.y_m, math.radians(start.theta_deg)),
             link_timeout_s=config.serial.link_timeout_s,
+            guard_timeout_s=config.serial.guard_timeout_s if config.serial.guard else None,
         )
         cam = config.camera
         if cam.kind == "fake":

@@ -5,10 +5,15 @@ can block on USB), reads and writes are non-blocking on the event loop's reader/
 115200 8N1, no flow control, opened exclusively (a second daemon on the same port fails instead of
 interleaving commands).
 
-The link is *up* while bytes keep arriving.  The Kobuki streams feedback every 20 ms, so no byte
-for ``link_timeout_s`` (0.1 s) means the link is lost: the owner is told first (so it can still
-try to send a stop), then the port is closed and reopened with exponential backoff
-(``backoff_initial_s`` doubling to ``backoff_max_s``; reset once a connection delivers data).
+The link is *up* while valid packets keep arriving — bytes alone prove nothing: noise, a
+wrong baud rate or a stream of packets with bad checksums is a link that tells us nothing about
+the bumpers.  The owner decodes the stream and calls :meth:`SerialLink.packet_received` for every
+packet whose checksum verified.  The Kobuki streams feedback every 20 ms, so no valid packet for
+``link_timeout_s`` (0.1 s) means the link is lost: the owner is told first (so it can still try to
+send a stop), then the port is closed and reopened with exponential backoff
+(``backoff_initial_s`` doubling to ``backoff_max_s``; reset once a connection delivers a valid
+packet).  Loss reports are rate-limited (the first, then one summary per
+:data:`LOSS_LOG_PERIOD_S`) so a flapping cable cannot flood the journal.
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ import asyncio
 import contextlib
 import enum
 import glob
+import math
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -28,6 +34,8 @@ import serial_asyncio_fast
 from qbotd.logsetup import get_logger
 
 DEFAULT_DEVICE = "/dev/kobuki"
+LOSS_LOG_PERIOD_S = 5.0
+"""At most one ``serial_link_lost`` warning per this period (the others are counted in it)."""
 
 
 class LinkStatus(enum.Enum):
@@ -46,6 +54,10 @@ class LinkInfo:
     connects: int = 0
     losses: int = 0
     last_error: str = ""
+    bytes_received: int = 0
+    """Bytes read in the current connection (valid or not)."""
+    packets: int = 0
+    """Valid packets in the current connection."""
 
 
 def resolve_device(configured: str) -> str:
@@ -110,6 +122,8 @@ class SerialLink:
         self._loop: asyncio.AbstractEventLoop | None = None
         self.info = LinkInfo(device=device)
         self.supervisor_errors = 0
+        self._loss_logged_s = -math.inf
+        self._losses_unlogged = 0
         """Unexpected failures the supervisor survived (logged with their traceback)."""
         self._log = get_logger("qbot2.serial")
 
@@ -124,7 +138,7 @@ class SerialLink:
             self._task = asyncio.create_task(self._supervise(), name="qbot2-serial")
 
     async def wait_up(self, timeout_s: float) -> bool:
-        """Wait until bytes are flowing; False on timeout."""
+        """Wait until valid packets are flowing; False on timeout."""
         try:
             await asyncio.wait_for(self._up.wait(), timeout_s)
         except TimeoutError:
@@ -162,13 +176,20 @@ class SerialLink:
             self._up.clear()
         self._on_status(status)
 
-    def _received(self, data: bytes) -> None:
-        assert self._loop is not None
-        now = self._loop.time()
-        self._last_rx_s = now
+    def packet_received(self, arrival_s: float) -> None:
+        """The owner decoded a valid (checksum-verified) packet that arrived at ``arrival_s``:
+        the only thing that keeps the link up."""
+        if self._transport is None:
+            return  # a chunk delivered after the port was closed proves nothing about the next one
+        self._last_rx_s = arrival_s
+        self.info.packets += 1
         if self.info.status is not LinkStatus.UP:
             self._set_status(LinkStatus.UP)
-        self._on_data(data, now)
+
+    def _received(self, data: bytes) -> None:
+        assert self._loop is not None
+        self.info.bytes_received += len(data)
+        self._on_data(data, self._loop.time())
 
     async def _open(self) -> None:
         device = resolve_device(self._configured)
@@ -202,7 +223,8 @@ class SerialLink:
                 await asyncio.wait_for(protocol.lost.wait(), 1.0)
 
     async def _watch(self, opened_s: float) -> str:
-        """Return why the connection ended: "disconnected", "silent" or "no data"."""
+        """Why the connection ended: "disconnected", "silent" (valid packets stopped), "no data"
+        (nothing ever arrived) or "no valid packet" (bytes arrived, none of them a packet)."""
         assert self._protocol is not None and self._loop is not None
         lost = self._protocol.lost
         period = self._timeout_s / 4.0
@@ -214,7 +236,7 @@ class SerialLink:
             now = self._loop.time()
             if self._last_rx_s is None:
                 if now - opened_s > self._first_timeout_s:
-                    return "no data"
+                    return "no valid packet" if self.info.bytes_received else "no data"
             elif now - self._last_rx_s > self._timeout_s:
                 return "silent"
 
@@ -252,10 +274,11 @@ class SerialLink:
             return min(2.0 * backoff, self._backoff_max_s)
         assert self._loop is not None
         self._last_rx_s = None
+        self.info.bytes_received = self.info.packets = 0
         reason = await self._watch(self._loop.time())
         had_data = self._last_rx_s is not None
         self.info.losses += 1 if had_data else 0
-        self._log.warning("serial_link_lost", device=self.info.device, reason=reason, retry_s=backoff)
+        self._log_loss(reason, backoff)
         # Owner first (it may still write a stop), then the port.
         self._set_status(LinkStatus.LOST)
         await self._close_transport()
@@ -264,6 +287,19 @@ class SerialLink:
         await asyncio.sleep(backoff)
         return min(2.0 * backoff, self._backoff_max_s)
 
+    def _log_loss(self, reason: str, retry_s: float) -> None:
+        """Warn about the first loss and then at most once per :data:`LOSS_LOG_PERIOD_S`."""
+        assert self._loop is not None
+        now = self._loop.time()
+        self._losses_unlogged += 1
+        if now - self._loss_logged_s < LOSS_LOG_PERIOD_S:
+            return
+        self._log.warning(
+            "serial_link_lost", device=self.info.device, reason=reason, retry_s=retry_s,
+            since_last_report=self._losses_unlogged,
+        )
+        self._loss_logged_s, self._losses_unlogged = now, 0
+
     def extra(self) -> dict[str, Any]:
         """Link facts for ``Base.info()``."""
         return {
@@ -271,6 +307,8 @@ class SerialLink:
             "device": self.info.device,
             "connects": self.info.connects,
             "link_losses": self.info.losses,
+            "link_bytes": self.info.bytes_received,
+            "link_packets": self.info.packets,
             "last_error": self.info.last_error,
             "supervisor_errors": self.supervisor_errors,
         }

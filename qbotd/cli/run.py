@@ -129,7 +129,7 @@ async def _main(
 
     from qbotd.config.loader import ConfigError
     from qbotd.daemon.app import Daemon, DaemonCrashed
-    from qbotd.daemon.control_socket import SocketInUseError
+    from qbotd.daemon.control_socket import SocketInUseError, SocketPathError
     from qbotd.daemon.notify import Notifier
     from qbotd.drivers.registry import DriverRegistryError, create_driver
     from qbotd.logsetup import get_logger
@@ -153,7 +153,7 @@ async def _main(
     try:
         try:
             await daemon.start()
-        except (ConfigError, SocketInUseError) as exc:
+        except (ConfigError, SocketInUseError, SocketPathError) as exc:
             raise CliError(str(exc), exit_code=2) from None
         except OSError as exc:
             raise CliError(f"cannot start: {exc}") from None

@@ -53,7 +53,7 @@ class Member(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
 
 class MeshSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
     rate_hz: Annotated[float, msgspec.Meta(gt=0.0, le=200.0)] = 20.0
-    peer_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=60.0)] = 1.0
+    peer_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 1.0
     security: Literal["curve", "plain"] = "curve"
     keys_dir: str = "keys"
     """Directory holding ``<id>.key_secret`` and ``<id>.key`` (relative to fleet.toml)."""

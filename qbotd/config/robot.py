@@ -17,7 +17,6 @@ from qbotd.drivers.contracts import DriverLimits
 from qbotd.perception.settings import VisionSettings
 
 Positive = Annotated[float, msgspec.Meta(gt=0.0)]
-NonNegative = Annotated[float, msgspec.Meta(ge=0.0)]
 ROBOT_ID_PATTERN = r"^[a-z][a-z0-9_-]{0,31}$"
 """A robot id (config, mesh messages, key files): a lower-case letter, then up to 31 of ``a-z0-9_-``."""
 RobotId = Annotated[str, msgspec.Meta(pattern=ROBOT_ID_PATTERN)]
@@ -61,8 +60,11 @@ class CameraSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=Tru
     height_m: Annotated[float, msgspec.Meta(gt=0.0, lt=2.0)] = 0.30
     forward_m: Annotated[float, msgspec.Meta(ge=-0.5, le=0.5)] = 0.10
     tilt_deg: Annotated[float, msgspec.Meta(ge=-45.0, le=45.0)] = 0.0
-    rate_hz: Annotated[float, msgspec.Meta(gt=0.0, le=60.0)] = 30.0
-    frame_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 0.5
+    rate_hz: Annotated[float, msgspec.Meta(ge=1.0, le=60.0)] = 30.0
+    """Frames per second the camera is run at; the stall timeout is never less than two periods,
+    so the lower bound keeps that at most 2 s."""
+    frame_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=2.0)] = 0.5
+    """No frame for this long is a camera fault (at 0.7 m/s, 2 s is 1.4 m driven blind: the bound)."""
 
     def intrinsics(self) -> CameraIntrinsics:
         return CameraIntrinsics(
@@ -76,11 +78,12 @@ class CameraSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=Tru
 class ModesSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
     """Mode-machine timing (seed §4.3), seconds on the event loop's clock."""
 
-    detection_timeout_s: Positive = 60.0
-    target_lost_s: Positive = 2.0
-    manual_command_expiry_s: Positive = 0.5
-    startup_frame_timeout_s: Positive = 5.0
-    min_frame_rate_hz: NonNegative = 5.0
+    detection_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=600.0)] = 60.0
+    target_lost_s: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 2.0
+    manual_command_expiry_s: Annotated[float, msgspec.Meta(gt=0.0, le=2.0)] = 0.5
+    """The manual dead-man: a drive command is obeyed for this long (bounded: it is a safety stop)."""
+    startup_frame_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=60.0)] = 5.0
+    min_frame_rate_hz: Annotated[float, msgspec.Meta(ge=0.0, le=60.0)] = 5.0
     min_battery_percent: Annotated[float, msgspec.Meta(ge=0.0, le=100.0)] = 10.0
     initial_mode: Literal["detection", "stopped", "manual"] = "detection"
 
@@ -101,7 +104,12 @@ class SerialSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=Tru
     device: str = ""
     """"" = ``/dev/kobuki``, else the first ``/dev/ttyUSB*``."""
     baud: Literal[115200] = 115200
-    link_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=5.0)] = 0.1
+    link_timeout_s: Annotated[float, msgspec.Meta(ge=0.04, le=1.0)] = 0.1
+    """No valid feedback packet for this long = link lost (the Kobuki streams one every 20 ms)."""
+    guard: bool = True
+    """Run the base guard process, which stops the base when the daemon stops beating."""
+    guard_timeout_s: Annotated[float, msgspec.Meta(ge=0.05, le=0.5)] = 0.15
+    """The guard stops the base after this long without a heartbeat (the daemon beats at 50 Hz)."""
 
 
 class StartPose(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
@@ -136,6 +144,11 @@ class RobotConfig(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True)
             raise ConfigError(
                 f"{source}: control.max_linear_mps: expected <= limits.max_wheel_speed_mps "
                 f"({self.limits.max_wheel_speed_mps}), got {self.control.max_linear_mps}"
+            )
+        if self.camera.kind != "none" and self.modes.min_frame_rate_hz > self.camera.rate_hz:
+            raise ConfigError(
+                f"{source}: modes.min_frame_rate_hz: expected <= camera.rate_hz ({self.camera.rate_hz}), "
+                f"got {self.modes.min_frame_rate_hz}"
             )
         if self.control.obstacle_stop_m > self.control.obstacle_slow_m:
             raise ConfigError(

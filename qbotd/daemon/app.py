@@ -50,6 +50,17 @@ SAFE_MODES = frozenset({"stopped", "manual", "recalibration"})
 """Modes that may be entered while a safety sensor is active (they never drive forward on their own)."""
 
 
+def _finite_float(value: object) -> float | None:
+    """``value`` as a finite float, or ``None`` (booleans, strings, NaN, ±inf, ints beyond float)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    try:
+        number = float(value)
+    except OverflowError:
+        return None
+    return number if math.isfinite(number) else None
+
+
 class Component(Protocol):
     """An extension the daemon supervises (e.g. the fleet mesh).
 
@@ -93,6 +104,9 @@ class DaemonOptions:
     """Recalibration ignores frames for this long after entry (the robot is still braking)."""
     calibration_out: Path | None = None
     """Where recalibration saves; default ``vision.calibration_file`` or next to the socket."""
+    status_rate_limit_hz: float = 50.0
+    """``status`` requests answered per second, all clients together (a reply costs ~1 ms of the
+    loop; more requests than this get a cheap "rate limit" error instead)."""
     vision_stall_s: float = 1.0
     """A frame in the vision pipeline for longer than this (it takes ~1 ms) is a vision fault:
     the behaviors would otherwise keep driving on the last perception."""
@@ -103,6 +117,7 @@ class _Counters:
     safety_events: int = 0
     recalibrations: int = 0
     nonfinite_commands: int = 0
+    calibration_save_errors: int = 0
 
 
 class Daemon:
@@ -155,6 +170,8 @@ class Daemon:
         """The newest perception the control loop took (``.perception``, ``.local``, ``.arrival_s``)."""
         self.vision_stalled = False
         """The vision pipeline has held one frame longer than ``options.vision_stall_s``."""
+        self.calibration_save_error = ""
+        """Why the last recalibration could not be saved ("" = it was, or none ran)."""
         self.memory = TargetMemory()
         self.odometry: Odometry | None = None
         self.safety = SafetyState()
@@ -217,7 +234,9 @@ class Daemon:
             await self.driver.start()
             self.driver.base.add_safety_listener(self._on_safety)
             if self.options.serve_socket:
-                self._server = ControlServer(self.socket_path, self.socket_commands)
+                self._server = ControlServer(
+                    self.socket_path, self.socket_commands, rate_limits={"status": self.options.status_rate_limit_hz}
+                )
                 await self._server.start()
             for component in self.components:
                 await component.start(self)
@@ -571,8 +590,14 @@ class Daemon:
         path = self.calibration_path()
         try:
             await vision.call(save_calibration, cal, path)
-        except OSError as exc:
+        except (ConfigError, OSError) as exc:
+            # A full disk must not crash the daemon (recalibration recurs by itself): the new
+            # thresholds are in use, only the file is stale; status says so.
+            self.counters.calibration_save_errors += 1
+            self.calibration_save_error = str(exc)
             self.log.warning("calibration not saved", path=str(path), error=str(exc))
+        else:
+            self.calibration_save_error = ""
         self.log.info("recalibrated", frames=recal.frames, path=str(path))
         self.machine.request(PREVIOUS, f"event: recalibrated from {recal.frames} frames")
 
@@ -679,18 +704,23 @@ class Daemon:
         values = []
         for key in ("linear_mps", "angular_radps"):
             value = req.get(key, 0.0)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise RequestError(f"drive: {key} must be a finite number, got {value!r}")
-            values.append(float(value))
+            number = _finite_float(value)
+            if number is None:
+                shown = repr(value) if len(repr(value)) <= 40 else f"{repr(value)[:40]}…"
+                raise RequestError(f"drive: {key} must be a finite number, got {shown}")
+            values.append(number)
         if self.mode != "manual":
             raise RequestError(f"drive: not in manual mode (mode is {self.mode}; run `qbotd mode manual` first)")
+        link = self.driver.base.info().get("link", "up")
+        if link != "up":
+            raise RequestError(f"drive: the base link is {link}: the wheels are held stopped until it is up")
         asked = VelocityCommand(values[0], values[1])
-        limited = limit_command(asked, self.limits).command
-        self.manual = ManualCommand(limited, asyncio.get_running_loop().time())
+        limited = limit_command(asked, self.limits)
+        self.manual = ManualCommand(limited.command, asyncio.get_running_loop().time())
         return {
-            "linear_mps": limited.linear_mps,
-            "angular_radps": limited.angular_radps,
-            "limited": limited != asked,
+            "linear_mps": limited.command.linear_mps,
+            "angular_radps": limited.command.angular_radps,
+            "limited": limited.saturated,
             "expires_s": self.config.modes.manual_command_expiry_s,
         }
 

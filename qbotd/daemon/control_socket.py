@@ -12,8 +12,14 @@ An optional ``"id"`` in a request is echoed in its reply.  A request line may be
 :data:`MAX_REQUEST_BYTES`; a longer one is answered with an error and the connection closed.  A
 client that sends nothing for :data:`IDLE_TIMEOUT_S` is disconnected, replies that cannot be
 written within :data:`WRITE_TIMEOUT_S` drop the client, and at most :data:`MAX_CLIENTS` connections
-are served at once — so no client can block or exhaust the daemon.  Handlers run on the event loop
-and must be quick (they read state and queue requests; they never wait for the robot).
+are held at once — so no client can block or exhaust the daemon.  The way in is never closed to
+a new client, though (``qbotd mode stop`` must always get through): when all slots are taken, the
+connection that has been waiting longest for its next request is closed to make room (it is told
+why); only if every held client is in the middle of a request is the newcomer refused.  Commands
+may be rate-limited (``rate_limits``: the daemon caps ``status``, whose reply is the expensive one,
+so a status flood cannot load the loop); a request over its limit is answered at once with an
+error, without running the handler.  Handlers run on the event loop and must be quick (they read
+state and queue requests; they never wait for the robot).
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import math
 import os
 import socket
 import stat
@@ -46,6 +53,10 @@ class RequestError(Exception):
 
 class SocketInUseError(Exception):
     """Another live daemon already serves the socket path."""
+
+
+class SocketPathError(Exception):
+    """The socket path cannot be used (too long for AF_UNIX, a file where a directory must be, …)."""
 
 
 def encode(obj: Mapping[str, Any]) -> bytes:
@@ -75,6 +86,14 @@ def dispatch(handlers: Mapping[str, Handler], line: bytes) -> dict[str, Any]:
     return {**reply, "ok": True, "result": dict(result)}
 
 
+def _command_of(line: bytes) -> object:
+    try:
+        request = json.loads(line)
+    except (ValueError, RecursionError):
+        return None
+    return request.get("cmd") if isinstance(request, dict) else None
+
+
 def _claim_path(path: Path) -> None:
     """Remove a stale socket file; refuse when a live daemon answers on it."""
     if not path.exists() and not path.is_symlink():
@@ -99,27 +118,64 @@ def _claim_path(path: Path) -> None:
     raise SocketInUseError(f"another qbotd is already serving {path}")
 
 
+class RateLimit:
+    """A token bucket: ``rate_per_s`` sustained, bursts of up to ``burst`` (default one second's)."""
+
+    def __init__(self, rate_per_s: float, burst: float | None = None) -> None:
+        self.rate_per_s = rate_per_s
+        self.burst = burst if burst is not None else max(1.0, rate_per_s)
+        self._tokens = self.burst
+        self._at = -math.inf
+        self.refused = 0
+
+    def allow(self, now: float) -> bool:
+        self._tokens = min(self.burst, self._tokens + (now - self._at) * self.rate_per_s) if self._at > -math.inf else self.burst
+        self._at = now
+        if self._tokens >= 1.0:
+            self._tokens -= 1.0
+            return True
+        self.refused += 1
+        return False
+
+
+class _Client:
+    __slots__ = ("writer", "active_s", "busy")
+
+    def __init__(self, writer: asyncio.StreamWriter, now: float) -> None:
+        self.writer = writer
+        self.active_s = now
+        self.busy = False
+
+
 class ControlServer:
     """Serves :data:`Handler` s on ``path`` until :meth:`close`."""
 
-    def __init__(self, path: Path, handlers: Mapping[str, Handler]) -> None:
+    def __init__(
+        self, path: Path, handlers: Mapping[str, Handler], rate_limits: Mapping[str, float] | None = None
+    ) -> None:
         self.path = path
         self.handlers = handlers
+        self.rate_limits = {cmd: RateLimit(rate) for cmd, rate in (rate_limits or {}).items()}
         self._server: asyncio.AbstractServer | None = None
-        self._clients: set[asyncio.StreamWriter] = set()
+        self._clients: dict[asyncio.StreamWriter, _Client] = {}
         self.requests = 0
         self.errors = 0
         self.refused_clients = 0
+        self.evicted_clients = 0
         self._bound = False
         self._log = get_logger("control_socket", path=str(path))
 
     async def start(self) -> None:
-        """Bind the socket (0600).  Raises :class:`SocketInUseError` if a live daemon owns it."""
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        _claim_path(self.path)
-        self._server = await asyncio.start_unix_server(
-            self._serve, path=str(self.path), limit=MAX_REQUEST_BYTES + 1
-        )
+        """Bind the socket (0600).  Raises :class:`SocketInUseError` if a live daemon owns it,
+        :class:`SocketPathError` (naming the path) if the path cannot hold a socket."""
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            _claim_path(self.path)
+            self._server = await asyncio.start_unix_server(
+                self._serve, path=str(self.path), limit=MAX_REQUEST_BYTES + 1
+            )
+        except OSError as exc:
+            raise SocketPathError(f"control socket {self.path}: {exc.strerror or exc}") from None
         self._bound = True
         os.chmod(self.path, 0o600)
 
@@ -131,6 +187,7 @@ class ControlServer:
     async def close(self) -> None:
         for writer in list(self._clients):
             writer.close()
+        self._clients.clear()
         if self._server is not None:
             self._server.close()
             with contextlib.suppress(asyncio.TimeoutError):
@@ -146,14 +203,36 @@ class ControlServer:
         writer.write(encode(reply))
         await asyncio.wait_for(writer.drain(), WRITE_TIMEOUT_S)
 
+    def _make_room(self) -> bool:
+        """Close the client idle the longest to make room for a new one; False if all are busy."""
+        idle = [c for c in self._clients.values() if not c.busy]
+        if not idle:
+            return False
+        oldest = min(idle, key=lambda c: c.active_s)
+        self._clients.pop(oldest.writer, None)
+        self.evicted_clients += 1
+        with contextlib.suppress(Exception):
+            oldest.writer.write(encode({"ok": False, "error": "closed: idle while the daemon was full (reconnect)"}))
+        oldest.writer.close()
+        return True
+
+    def _limited(self, line: bytes, now: float) -> dict[str, Any] | None:
+        """The refusal for a request over its command's rate limit, else ``None`` (cheap: no JSON
+        parse unless the line names a limited command)."""
+        for cmd, limit in self.rate_limits.items():
+            if cmd.encode() in line and _command_of(line) == cmd and not limit.allow(now):
+                return {"ok": False, "error": f"{cmd}: rate limit ({limit.rate_per_s:g} per second) exceeded; try again shortly"}
+        return None
+
     async def _serve(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        if len(self._clients) >= MAX_CLIENTS:
+        loop = asyncio.get_running_loop()
+        if len(self._clients) >= MAX_CLIENTS and not self._make_room():
             self.refused_clients += 1
             with contextlib.suppress(Exception):
                 await self._write(writer, {"ok": False, "error": "too many clients"})
             writer.close()
             return
-        self._clients.add(writer)
+        client = self._clients[writer] = _Client(writer, loop.time())
         try:
             while True:
                 try:
@@ -171,20 +250,26 @@ class ControlServer:
                     return
                 if not line.strip():
                     continue
+                if writer not in self._clients:
+                    return  # evicted while waiting
+                client.busy = True
                 self.requests += 1
-                try:
-                    reply = dispatch(self.handlers, line)
-                except Exception:
-                    # A handler bug must not take the daemon down; report it and keep serving.
-                    self._log.exception("control handler failed")
-                    reply = {"ok": False, "error": "internal error (see the daemon's log)"}
+                reply = self._limited(line, loop.time())
+                if reply is None:
+                    try:
+                        reply = dispatch(self.handlers, line)
+                    except Exception:
+                        # A handler bug must not take the daemon down; report it and keep serving.
+                        self._log.exception("control handler failed")
+                        reply = {"ok": False, "error": "internal error (see the daemon's log)"}
                 if not reply.get("ok"):
                     self.errors += 1
                 await self._write(writer, reply)
+                client.busy, client.active_s = False, loop.time()
         except (asyncio.TimeoutError, ConnectionError, BrokenPipeError):
             return
         finally:
-            self._clients.discard(writer)
+            self._clients.pop(writer, None)
             writer.close()
 
 

@@ -197,7 +197,8 @@ class ModeMachine:
         if mode is not None:
             return mode
         known = ", ".join(sorted(a for a, m in self._aliases.items() if m in self.specs))
-        raise KeyError(f"unknown mode {name!r} (known: {known})")
+        shown = repr(name) if len(name) <= 32 else f"{name[:32]!r}… ({len(name)} characters)"
+        raise KeyError(f"unknown mode {shown} (known: {known})")
 
     def request(self, mode: str, cause: str, source: str | None = None) -> bool:
         """Queue a mode change (never blocks; a full queue drops and counts the request).

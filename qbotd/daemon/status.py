@@ -99,6 +99,11 @@ def build_status(d: Daemon) -> dict[str, Any]:
         "base": d.driver.base.info(),
         "dropped_frames": camera["dropped_frames"],
         "recalibrations": d.counters.recalibrations,
+        "calibration": {
+            "path": str(d.calibration_path()),
+            "save_errors": d.counters.calibration_save_errors,
+            "last_save_error": d.calibration_save_error,
+        },
     }
     for key, provider in d.status_sections.items():
         result[key] = provider()

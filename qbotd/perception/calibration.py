@@ -43,9 +43,12 @@ the key and what was expected, like every other config problem.
 from __future__ import annotations
 
 import base64
+import contextlib
 import datetime as _dt
 import math
+import os
 import statistics
+import tempfile
 import zlib
 from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
@@ -201,16 +204,34 @@ def _toml_value(value: object) -> str:
 
 
 def save_calibration(cal: ColorCalibration, path: Path) -> None:
-    """Write ``cal`` as TOML (atomically: a temporary file renamed over ``path``)."""
+    """Write ``cal`` as TOML, atomically and without following planted links.
+
+    The text goes to a fresh file in the target's directory whose name nobody can predict
+    (``mkstemp``: ``O_CREAT | O_EXCL``, so neither an existing file nor a symlink at that name is
+    ever opened), is flushed to disk, and is renamed over ``path`` (``rename`` replaces a link at
+    ``path`` itself, never its target).  On any failure the temporary file is removed, ``path`` is
+    left as it was, and a :class:`ConfigError` says why (a full disk, a missing directory, …).
+    """
     lines = ["# qbotd colour calibration (qbotd vision calibrate / recalibration mode)"]
     for name in cal.__struct_fields__:
         lines.append(f"{name} = {_toml_value(getattr(cal, name))}")
-    tmp = path.with_name(path.name + ".tmp")
+    data = ("\n".join(lines) + "\n").encode("utf-8")
+    tmp: str | None = None
     try:
-        tmp.write_text("\n".join(lines) + "\n", encoding="utf-8")
-        tmp.replace(path)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        with os.fdopen(fd, "wb") as fh:
+            os.fchmod(fh.fileno(), 0o644)  # as a plain write would leave it (mkstemp makes 0600)
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+        tmp = None
     except OSError as exc:
-        raise ConfigError(f"{path}: cannot write calibration: {exc.strerror}") from None
+        raise ConfigError(f"{path}: cannot write calibration: {exc.strerror or exc}") from None
+    finally:
+        if tmp is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
 
 
 def _ellipse_masks(shape: tuple[int, int], box: Box) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:

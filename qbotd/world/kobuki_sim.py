@@ -10,7 +10,9 @@ the default 77-byte packet.  Hardware/firmware version, unique id and controller
 when requested, as the firmware does.  Like the firmware it has no command timeout.
 
 Faults to inject: bumper/cliff/wheel-drop bits, battery voltage and charger state, going silent
-(link loss), raw garbage or truncated packets in the stream.
+(link loss), raw garbage or truncated packets in the stream, and a stream that keeps flowing with
+no valid packet in it (:meth:`SimulatedKobuki.set_corrupt`: bad checksums, truncated packets or
+header-less noise — bytes that must not keep the link alive).
 
 The production driver opens :attr:`SimulatedKobuki.device` (the pty's slave) exactly like
 ``/dev/kobuki``.  The simulator runs in its own thread (``select`` on the master, real time), so it
@@ -101,6 +103,7 @@ class SimulatedKobuki:
         self._charger = p.Charger.DISCHARGING
         self._battery_v = s.battery_v
         self._silent = False
+        self._corrupt = ""
         self._garbage = bytearray()
         self._extras = 0
         self._send_controller_info = False
@@ -179,6 +182,14 @@ class SimulatedKobuki:
         """Stop (or resume) sending anything: a dead USB link as the host sees it."""
         with self._lock:
             self._silent = silent
+
+    def set_corrupt(self, kind: str) -> None:
+        """Keep streaming, but every packet broken: "checksum" (last byte flipped), "truncate"
+        (the last third cut off), "noise" (the same number of bytes with no header); "" = healthy."""
+        if kind not in CORRUPTIONS:
+            raise ValueError(f"unknown corruption {kind!r} (known: {', '.join(sorted(CORRUPTIONS))})")
+        with self._lock:
+            self._corrupt = kind
 
     def inject(self, data: bytes) -> None:
         """Put raw bytes (garbage, a truncated packet) in the stream before the next packet."""
@@ -286,7 +297,7 @@ class SimulatedKobuki:
             if self._silent:
                 self._garbage.clear()
                 return
-            data = bytes(self._garbage) + packet
+            data = bytes(self._garbage) + _corrupted(packet, self._corrupt)
             self._garbage.clear()
         try:
             os.write(self._master, data)
@@ -346,6 +357,20 @@ class SimulatedKobuki:
         self._extras = 0
         self._send_controller_info = False
         return parts
+
+
+CORRUPTIONS = frozenset({"", "checksum", "truncate", "noise"})
+
+
+def _corrupted(packet: bytes, kind: str) -> bytes:
+    """``packet`` broken as :meth:`SimulatedKobuki.set_corrupt` describes."""
+    if kind == "checksum":
+        return packet[:-1] + bytes((packet[-1] ^ 0xFF,))
+    if kind == "truncate":
+        return packet[: 2 * len(packet) // 3]
+    if kind == "noise":
+        return bytes((0x55 + 7 * i) & 0xFF for i in range(len(packet))).replace(b"\xaa", b"\xab")
+    return packet
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -97,15 +97,49 @@ async def test_a_silent_client_does_not_block_others(server: ControlServer) -> N
         writer.close()
 
 
-async def test_too_many_clients_are_refused_not_queued(server: ControlServer) -> None:
+async def test_a_full_daemon_makes_room_for_a_new_client_instead_of_refusing_it(server: ControlServer) -> None:
+    """16 idle clients once locked the operator out of ``qbotd mode stop``: now the client idle
+    the longest is closed (and told why) so the newcomer is served."""
     held = [await asyncio.open_unix_connection(str(server.path)) for _ in range(cs.MAX_CLIENTS)]
     await asyncio.sleep(0.05)
-    reader, writer = await asyncio.open_unix_connection(str(server.path))
-    line = await asyncio.wait_for(reader.readline(), 5)
-    assert json.loads(line) == {"ok": False, "error": "too many clients"}
-    writer.close()
+    for _ in range(3):  # again and again: the way in stays open
+        reply = await roundtrip(server.path, b'{"cmd": "echo", "value": 5}\n')
+        assert reply == {"ok": True, "result": {"echo": 5, "nan": None}}
+    first_reader = held[0][0]
+    line = await asyncio.wait_for(first_reader.readline(), 5)
+    assert json.loads(line) == {"ok": False, "error": "closed: idle while the daemon was full (reconnect)"}
+    assert server.evicted_clients >= 1 and server.refused_clients == 0
     for _, w in held:
         w.close()
+
+
+async def test_a_rate_limited_command_is_refused_cheaply_and_others_still_pass(tmp_path: Path) -> None:
+    calls = 0
+
+    def counted(req: Mapping[str, Any]) -> Mapping[str, Any]:
+        nonlocal calls
+        calls += 1
+        return {"n": calls}
+
+    srv = ControlServer(tmp_path / "rl.sock", {**handlers(), "status": counted}, rate_limits={"status": 5.0})
+    await srv.start()
+    task = asyncio.create_task(srv.serve_forever())
+    try:
+        reader, writer = await asyncio.open_unix_connection(str(srv.path))
+        replies = []
+        for _ in range(40):
+            writer.write(b'{"cmd": "status"}\n{"cmd": "echo", "value": 1}\n')
+            await writer.drain()
+            replies.append(json.loads(await reader.readline()))
+            echo = json.loads(await reader.readline())
+            assert echo["ok"] and echo["result"]["echo"] == 1  # other commands are never limited
+        refused = [r for r in replies if not r["ok"]]
+        assert refused and all("rate limit (5 per second)" in r["error"] for r in refused)
+        assert calls == len(replies) - len(refused) and calls <= 10  # the handler did not run for those
+        writer.close()
+    finally:
+        task.cancel()
+        await srv.close()
 
 
 async def test_blocking_client_helper(server: ControlServer, tmp_path: Path) -> None:
@@ -209,3 +243,18 @@ async def test_a_socket_we_may_not_connect_to_is_not_removed(tmp_path: Path, mon
         assert path.exists()
     finally:
         live.close()
+
+
+@pytest.mark.parametrize("make", [lambda tmp: tmp / ("a" * 120 + ".sock"), lambda tmp: tmp / "file" / "q.sock"])
+def test_a_daemon_on_an_unusable_socket_path_names_it_and_exits_2(tmp_path: Path, make: Any) -> None:
+    import subprocess
+    import sys
+
+    (tmp_path / "file").write_text("")
+    path = make(tmp_path)
+    proc = subprocess.run(
+        [sys.executable, "-m", "qbotd", "run", "--driver", "fake", "--socket", str(path)],
+        capture_output=True, text=True, timeout=60,
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert str(path) in proc.stderr and "Traceback" not in proc.stderr

@@ -221,7 +221,13 @@ async def test_an_unexpected_failure_does_not_end_the_serial_supervisor(sim: Sim
     documents) is logged and survived; ended silently, the link would stay down with nobody
     retrying."""
     statuses: list[LinkStatus] = []
-    link = SerialLink(sim.device, lambda _data, _t: None, statuses.append, backoff_max_s=0.2)
+    parser = p.PacketParser()
+
+    def on_data(data: bytes, arrival_s: float) -> None:
+        for _ in parser.feed(data):
+            link.packet_received(arrival_s)
+
+    link = SerialLink(sim.device, on_data, statuses.append, backoff_max_s=0.2)
     real_open = link._open
     calls = 0
 
