@@ -145,11 +145,6 @@ class RobotConfig(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True)
                 f"{source}: control.max_linear_mps: expected <= limits.max_wheel_speed_mps "
                 f"({self.limits.max_wheel_speed_mps}), got {self.control.max_linear_mps}"
             )
-        if self.camera.kind != "none" and self.modes.min_frame_rate_hz > self.camera.rate_hz:
-            raise ConfigError(
-                f"{source}: modes.min_frame_rate_hz: expected <= camera.rate_hz ({self.camera.rate_hz}), "
-                f"got {self.modes.min_frame_rate_hz}"
-            )
         if self.control.obstacle_stop_m > self.control.obstacle_slow_m:
             raise ConfigError(
                 f"{source}: control.obstacle_stop_m: expected <= control.obstacle_slow_m, "

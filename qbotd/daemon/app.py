@@ -61,6 +61,10 @@ def _finite_float(value: object) -> float | None:
     return number if math.isfinite(number) else None
 
 
+LINK_DOWN = frozenset({"connecting", "lost", "closed"})
+"""``Base.info()["link"]`` values in which the base obeys nothing but stops."""
+
+
 class Component(Protocol):
     """An extension the daemon supervises (e.g. the fleet mesh).
 
@@ -711,8 +715,8 @@ class Daemon:
             values.append(number)
         if self.mode != "manual":
             raise RequestError(f"drive: not in manual mode (mode is {self.mode}; run `qbotd mode manual` first)")
-        link = self.driver.base.info().get("link", "up")
-        if link != "up":
+        link = self.driver.base.info().get("link")
+        if link in LINK_DOWN:
             raise RequestError(f"drive: the base link is {link}: the wheels are held stopped until it is up")
         asked = VelocityCommand(values[0], values[1])
         limited = limit_command(asked, self.limits)

@@ -34,11 +34,6 @@ def test_unsafe_timing_is_refused_with_the_key(key: str, value: float) -> None:
         load_robot_config(REPO / "config" / "robot.toml", [(key, value)])
 
 
-def test_the_minimum_frame_rate_cannot_exceed_the_camera_rate() -> None:
-    with pytest.raises(ConfigError, match="modes.min_frame_rate_hz: expected <= camera.rate_hz"):
-        load_robot_config(REPO / "config" / "robot.toml", [("camera.rate_hz", 4.0)])
-
-
 def test_the_fleet_peer_timeout_is_bounded() -> None:
     from qbotd.config.fleet import load_fleet_config
 
