@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING, Any
 
 from qbotd.daemon.control_loop import percentile
 from qbotd.daemon.machine import FAULT
+from qbotd.logsetup import log_stats
 from qbotd.perception.observation import ObstacleReport, TargetObservation
 
 if TYPE_CHECKING:
@@ -99,6 +100,7 @@ def build_status(d: Daemon) -> dict[str, Any]:
         "base": d.driver.base.info(),
         "dropped_frames": camera["dropped_frames"],
         "recalibrations": d.counters.recalibrations,
+        "log": log_stats(),
         "calibration": {
             "path": str(d.calibration_path()),
             "save_errors": d.counters.calibration_save_errors,

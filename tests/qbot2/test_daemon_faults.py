@@ -133,3 +133,67 @@ def test_idle_and_keep_alive_clients_cannot_lock_the_operator_out_of_stop(daemon
     finally:
         for s in held:
             s.close()
+
+
+@pytest.mark.slow
+def test_a_stdout_nobody_reads_does_not_freeze_the_daemon(tmp_path: Path, sim: SimulatedKobuki) -> None:
+    """``qbotd run | less`` paused: the pipe fills (64 KiB) and every further write would block.
+    The loop must go on — mode changes answered, the base commanded — and count what it dropped."""
+    import json
+    import socket
+    import subprocess
+    import sys
+
+    from tests.qbot2.test_daemon_qbot2 import REPO
+
+    sock_path = tmp_path / "q.sock"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "qbotd", "run", "--driver", "qbot2", "--serial", sim.device, "--camera", "none",
+         "--socket", str(sock_path), "--robot-id", "qbot9", "--log-level", "debug"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, cwd=REPO,
+    )
+
+    def request(cmd: str, **fields: object) -> dict[str, object]:
+        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
+            s.settimeout(5.0)  # on a frozen loop this times out
+            s.connect(str(sock_path))
+            s.sendall((json.dumps({"cmd": cmd, **fields}) + "\n").encode())
+            data = b""
+            while not data.endswith(b"\n"):
+                chunk = s.recv(65536)
+                assert chunk, "connection closed"
+                data += chunk
+        reply: dict[str, object] = json.loads(data)
+        return reply
+
+    try:
+        deadline = time.monotonic() + 30.0
+        while True:
+            assert proc.poll() is None
+            try:
+                if request("status")["ok"]:
+                    break
+            except OSError:
+                pass
+            assert time.monotonic() < deadline, "daemon never answered"
+            time.sleep(0.1)
+        # each mode change logs a line (~250 bytes): far more than the pipe holds
+        for i in range(1500):
+            reply = request("mode", mode="manual" if i % 2 == 0 else "stop")
+            assert reply["ok"], reply
+        assert request("mode", mode="stop")["ok"]
+        t0 = time.monotonic()
+        status = request("status")["result"]
+        assert isinstance(status, dict)
+        assert status["mode"] == "stopped"
+        assert status["log"]["dropped"] > 0
+        ticks = status["loop"]["ticks"]
+        time.sleep(0.3)
+        later = request("status")["result"]
+        assert isinstance(later, dict) and later["loop"]["ticks"] > ticks  # the control loop runs on
+        assert any(c.arrival_s > t0 for c in sim.base_controls())  # and so does the base's stream
+    finally:
+        proc.kill()
+        proc.wait(10)
+        assert proc.stdout is not None
+        proc.stdout.close()
