@@ -167,6 +167,9 @@ class FakeBase:
             await self.stop()
 
 
+CAMERA_FAULTS = frozenset({"", "repeat", "invalid"})
+
+
 class FakeCamera:
     """The synthetic Kinect: frames on the world's ``1/rate_hz`` ticks, rendered off the loop."""
 
@@ -181,10 +184,20 @@ class FakeCamera:
         self._seq = 0
         self._last_tick = -1
         self._lock = asyncio.Lock()
+        self._fault = ""
+        self._last_frame: RgbdFrame | None = None
 
     @property
     def intrinsics(self) -> CameraIntrinsics:
         return self._intrinsics
+
+    def inject_fault(self, kind: str) -> None:
+        """Make the camera misbehave as real ones do (tests, ``qbotd bench faults``): "repeat"
+        delivers the last frame again and again (same ``seq`` and ``stamp_s``) at the frame rate,
+        "invalid" delivers frames whose depth image does not match the RGB one; "" = healthy."""
+        if kind not in CAMERA_FAULTS:
+            raise ValueError(f"unknown camera fault {kind!r} (known: {', '.join(sorted(CAMERA_FAULTS))})")
+        self._fault = kind
 
     def _get_renderer(self) -> FrameRenderer:
         if self._renderer is None:
@@ -200,9 +213,15 @@ class FakeCamera:
             scene, pose = await self._link.view(self.name, self._mount)
             self._last_tick = max(tick, math.floor(scene.stamp_s / self._period_s + 1e-9))
             renderer = self._get_renderer()
+            if self._fault == "repeat" and self._last_frame is not None:
+                return self._last_frame
             rgb, depth = await asyncio.to_thread(renderer.render, scene, pose)
             self._seq += 1
-            return RgbdFrame(rgb, depth, scene.stamp_s, self._seq, self._intrinsics)
+            if self._fault == "invalid":
+                depth = depth[: depth.shape[0] // 2]
+            frame = RgbdFrame(rgb, depth, scene.stamp_s, self._seq, self._intrinsics)
+            self._last_frame = frame
+            return frame
 
 
 class FakeDriver:

@@ -168,6 +168,9 @@ class Daemon:
                 thread_name=f"vision-{self.robot_id}",
                 on_perception=self._perceived,
                 after_frame=self._recalibrate_step,
+                invalid_limit=config.camera.max_invalid_frames,
+                on_invalid=self._camera_invalid,
+                on_valid=self._camera_valid,
             )
             self.vision.pipeline = pipeline
         self.latest: Processed | None = None
@@ -445,9 +448,15 @@ class Daemon:
         except (ConfigError, OSError, ValueError) as exc:
             return f"calibration/vision setup failed: {exc}"
         deadline = loop.time() + modes.startup_frame_timeout_s
-        while capture.received == 0:
+        while capture.received == 0 or vision.processed == 0:
             if loop.time() >= deadline:
-                return f"camera delivered no frame within {modes.startup_frame_timeout_s:g} s"
+                if capture.received == 0:
+                    repeated = f" ({capture.repeated} repeated frames dropped)" if capture.repeated else ""
+                    return f"camera delivered no frame within {modes.startup_frame_timeout_s:g} s{repeated}"
+                return (
+                    f"camera delivered no valid frame within {modes.startup_frame_timeout_s:g} s "
+                    f"({vision.frame_errors} rejected; last: {vision.last_frame_error})"
+                )
             await asyncio.sleep(0.01)
         first, t0 = capture.received, loop.time()
         await asyncio.sleep(self.options.startup_rate_window_s)
@@ -502,7 +511,9 @@ class Daemon:
 
     @property
     def camera_stalled(self) -> bool:
-        return self.capture is not None and self.capture.stalled
+        """No usable frames: none at all for the stall timeout, or only invalid ones."""
+        stalled = self.capture is not None and self.capture.stalled
+        return stalled or (self.vision is not None and self.vision.invalid)
 
     @property
     def pipeline(self) -> PerceptionPipeline | None:
@@ -529,7 +540,15 @@ class Daemon:
         self._sensing_fault("camera", reason)
 
     def _camera_resumed(self) -> None:
-        self._sensing_resumed("camera", "camera frames resumed")
+        if not self.camera_stalled:
+            self._sensing_resumed("camera", "camera frames resumed")
+
+    def _camera_invalid(self, reason: str) -> None:
+        self._sensing_fault("camera", reason)
+
+    def _camera_valid(self) -> None:
+        if not self.camera_stalled:
+            self._sensing_resumed("camera", "camera frames valid again")
 
     def _watch_vision(self, now: float, fresh: bool) -> None:
         """Fault when the pipeline hangs on a frame; leave the fault when results return."""

@@ -6,6 +6,11 @@ No frame for the frame timeout (never less than two frame periods: a slow camera
 one; the first frame gets the start-up limit) or an error from the device is a *stall*: reported
 once through ``on_stall(reason)`` while capture keeps retrying; the next frame calls
 ``on_resume()``.
+
+Stale data never looks fresh: a frame whose ``stamp_s`` does not advance past the previous one's,
+or that repeats its ``seq``, is not a frame — it is counted (``repeated``) and dropped, and it does
+not hold off the stall timeout (a camera that replays one image at 30 Hz stalls like a silent one).
+A ``seq`` that goes back with a newer stamp is a restarted camera, and accepted.
 """
 
 from __future__ import annotations
@@ -45,26 +50,42 @@ class CameraCapture:
         self._on_stall = on_stall
         self._on_resume = on_resume
         self.received = 0
+        self.repeated = 0
+        """Frames dropped because their stamp or sequence number did not advance."""
         self.errors = 0
         self.stalls = 0
         self.stalled = False
+        self._last: tuple[int, float] | None = None
+
+    def _advances(self, frame: RgbdFrame) -> bool:
+        last = self._last
+        return last is None or (frame.stamp_s > last[1] and frame.seq != last[0])
 
     async def run(self) -> None:
         loop = asyncio.get_running_loop()
         timeout = self.first_frame_timeout_s
+        deadline = loop.time() + timeout
         while True:
             try:
-                async with asyncio.timeout(timeout):
+                async with asyncio.timeout_at(deadline):
                     frame = await self.camera.read_frame()
             except TimeoutError:
-                self._stall(f"no frame for {timeout:g} s")
+                repeated = f" ({self.repeated} repeated frames dropped)" if self.repeated else ""
+                self._stall(f"no new frame for {timeout:g} s{repeated}")
+                deadline = loop.time() + self.frame_timeout_s
                 continue
             except Exception as exc:
                 self.errors += 1
                 self._stall(f"camera error: {exc!r}")
                 await asyncio.sleep(self.frame_timeout_s)
+                deadline = loop.time() + self.frame_timeout_s
                 continue
+            if not self._advances(frame):
+                self.repeated += 1
+                continue
+            self._last = (frame.seq, frame.stamp_s)
             timeout = self.frame_timeout_s
+            deadline = loop.time() + timeout
             self.received += 1
             self.frames.put(CapturedFrame(frame, loop.time()))
             if self.stalled:

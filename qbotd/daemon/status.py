@@ -48,6 +48,8 @@ def _camera(d: Daemon) -> dict[str, Any]:
         "frames": capture.received if capture else 0,
         "dropped_frames": capture.frames.dropped if capture else 0,
         "frame_errors": vision.frame_errors if vision else 0,
+        "repeated_frames": capture.repeated if capture else 0,
+        "invalid_streak": vision.invalid_streak if vision else 0,
         "camera_errors": capture.errors if capture else 0,
         "stalls": capture.stalls if capture else 0,
         "stalled": d.camera_stalled,

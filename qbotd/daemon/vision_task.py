@@ -3,7 +3,10 @@
 The pipeline runs in a single-thread executor (OpenCV/numpy release the GIL, the event loop stays
 free), or inline on the loop with ``inline=True`` — for fast-forwarded clocks (looptime,
 ``qbotd sim``), which cannot skip ahead while a thread future is pending.  A bad frame
-(``FrameError``) is logged (rate-limited), counted and skipped, never fatal.  Everything that
+(``FrameError``) is logged (rate-limited), counted and skipped, never fatal; but
+``invalid_limit`` of them in a row is a camera that delivers nothing usable, reported once through
+``on_invalid(reason)`` (the daemon faults, as for a silent camera) until a valid frame calls
+``on_valid()``.  Everything that
 touches the pipeline (``process``, ``apply_calibration``, the recalibrator) goes through
 :meth:`VisionWorker.call` so it runs on the same thread, one call at a time.
 """
@@ -78,6 +81,9 @@ class VisionWorker:
         thread_name: str,
         on_perception: Callable[[Processed, RgbdFrame], None],
         after_frame: AfterFrame | None = None,
+        invalid_limit: int = 10,
+        on_invalid: Callable[[str], None] | None = None,
+        on_valid: Callable[[], None] | None = None,
     ) -> None:
         self.frames = frames
         self.perceptions: LatestSlot[Processed] = LatestSlot()
@@ -88,6 +94,14 @@ class VisionWorker:
         self._log = get_logger("vision")
         self.processed = 0
         self.frame_errors = 0
+        self.invalid_streak = 0
+        """Frames rejected in a row (0 after each valid one)."""
+        self.invalid_limit = invalid_limit
+        self.invalid = False
+        """``invalid_limit`` frames in a row were rejected and no valid one came since."""
+        self.last_frame_error = ""
+        self._on_invalid = on_invalid
+        self._on_valid = on_valid
         self.maintenance_errors = 0
         self.vision_ms: deque[float] = deque(maxlen=500)
         """Pipeline processing time per frame (its own measure), ms."""
@@ -114,12 +128,15 @@ class VisionWorker:
             try:
                 perception: Perception = await self.call(pipeline.process, captured.frame)
             except FrameError as exc:
-                self.frame_errors += 1
-                if self.frame_errors <= 5 or self.frame_errors % 100 == 0:
-                    self._log.warning("bad frame skipped", error=str(exc), count=self.frame_errors)
+                self._rejected(str(exc))
                 continue
             finally:
                 self._busy_since_s = None
+            self.invalid_streak = 0
+            if self.invalid:
+                self.invalid = False
+                if self._on_valid is not None:
+                    self._on_valid()
             done = loop.time()
             self.processed += 1
             self.vision_ms.append(perception.target.processing_ms)
@@ -130,6 +147,17 @@ class VisionWorker:
             self._maintain(pipeline)
             if self._after_frame is not None:
                 await self._after_frame(captured.frame, processed)
+
+    def _rejected(self, error: str) -> None:
+        self.frame_errors += 1
+        self.invalid_streak += 1
+        self.last_frame_error = error
+        if self.frame_errors <= 5 or self.frame_errors % 100 == 0:
+            self._log.warning("bad frame skipped", error=error, count=self.frame_errors)
+        if not self.invalid and self.invalid_streak >= self.invalid_limit:
+            self.invalid = True
+            if self._on_invalid is not None:
+                self._on_invalid(f"{self.invalid_streak} invalid frames in a row (last: {error})")
 
     def _maintain(self, pipeline: PerceptionPipeline) -> None:
         """Queue the pipeline's deferred work behind the published frame without waiting for it:
