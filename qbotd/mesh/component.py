@@ -267,6 +267,7 @@ class FleetComponent:
                 "beacons_dropped": dict(node.discovery.filter.dropped),
             },
             "published": node.stats.published if node else 0,
+            "redials": node.stats.redials if node else 0,
             "security": self.fleet.mesh.security,
         }
 

@@ -31,7 +31,6 @@ import asyncio
 import contextlib
 import math
 import random
-import time
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -66,6 +65,8 @@ HARD_MAX_BYTES = 1 << 16
 """ZMQ_MAXMSGSIZE: beyond this libzmq drops the connection; below it the inbox counts."""
 MAX_LINKS_PER_PEER = 3
 """SUB sockets kept per peer while its endpoint moves (see ``_SubLink``)."""
+REDIAL_MAX_S = 5.0
+"""Longest wait between two re-dials of a silent peer (the first comes after ``peer_timeout_s``)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -97,6 +98,8 @@ class MeshStats:
     published: int = 0
     received: int = 0
     commands: int = 0
+    redials: int = 0
+    """Times a silent peer's endpoint was disconnected and dialled again (see ``_redial_silent``)."""
     events: list[tuple[float, str, str]] = field(default_factory=list)
 
 
@@ -118,6 +121,8 @@ class _SubLink:
     raw: zmq.Socket[bytes] | None = None
     """A plain view of ``sock`` while the event loop reads it (see ``MeshNode._attach``)."""
     fd: int = -1
+    redial: dict[str, tuple[float, float]] = field(default_factory=dict)
+    """Endpoint → (when it was last re-dialled, the wait before the next re-dial), loop clock s."""
 
 
 class _FleetKeys:
@@ -188,9 +193,10 @@ class MeshNode:
         self.listeners: list[StateListener] = []
         self.boot_id = random.SystemRandom().getrandbits(62)
         self._seq = 0
-        # Commands carry no boot id: start from the wall clock in µs so a restarted sender (or
-        # a new ``qbotd fleet mode`` process) is never taken for a replay.
-        self._cmd_seq = time.time_ns() // 1000
+        # Commands are ordered per (sender, boot_id) by this counter: no clock involved, so a
+        # sender whose wall clock ran ahead cannot block later commands (a new ``qbotd fleet
+        # mode`` process is a new boot and starts a fresh sequence).
+        self._cmd_seq = 0
         self._pub: zmq.asyncio.Socket | None = None
         self._router: zmq.asyncio.Socket | None = None
         self._dealers: dict[str, zmq.asyncio.Socket] = {}
@@ -504,6 +510,45 @@ class MeshNode:
                 self.inbox.forget(peer_id)
                 self._log.warning("peer_lost", peer=peer_id, timeout_s=self.peers.timeout_s)
             self._prune_links(now)
+            self._redial_silent(now)
+
+    def _redial_silent(self, now_s: float) -> None:
+        """Dial a silent peer's endpoint again.
+
+        libzmq gives up on a connection for good after a protocol error — a frame over
+        ``MAXMSGSIZE``, or one byte flipped on the wire so CURVE cannot decrypt it — and never
+        reconnects by itself.  So every peer whose endpoint has been silent for
+        ``peer_timeout_s`` is disconnected and connected again, then again after a wait that
+        doubles up to :data:`REDIAL_MAX_S` for as long as it stays silent (a robot that is off
+        costs one reconnect every 5 s).  A re-dial of a healthy but quiet peer costs nothing
+        but the handshake.
+        """
+        for peer, endpoint in list(self.pub_endpoints.items()):
+            for link in self._links:
+                if endpoint not in link.endpoints or link.peer not in (None, peer):
+                    continue
+                if link.peer is None:
+                    known = self.peers.peers.get(peer)
+                    heard = known.heard_s if known is not None else -math.inf
+                else:
+                    heard = link.heard_s
+                last_redial, wait = link.redial.get(endpoint, (-math.inf, self.peers.timeout_s))
+                if heard > last_redial:
+                    wait = self.peers.timeout_s  # it spoke since: start the backoff afresh
+                if now_s - max(heard, link.opened_s, last_redial) <= wait:
+                    continue
+                try:
+                    link.sock.disconnect(endpoint)
+                except zmq.ZMQError:
+                    pass  # libzmq already forgot the endpoint
+                try:
+                    link.sock.connect(endpoint)
+                except zmq.ZMQError as exc:
+                    self._log.warning("peer_redial_failed", peer=peer, endpoint=endpoint, error=str(exc))
+                link.redial[endpoint] = (now_s, min(2.0 * wait, REDIAL_MAX_S))
+                self.stats.redials += 1
+                if wait == self.peers.timeout_s:  # once per silence, not at every retry
+                    self._log.info("peer_redial", peer=peer, endpoint=endpoint, silent_s=round(now_s - heard, 3))
 
     # -- directed messages ----------------------------------------------------------------------
     async def _serve_commands(self) -> None:
@@ -560,7 +605,7 @@ class MeshNode:
                 dealer.connect(router)
                 self._dealers[peer_id] = dealer
             self._cmd_seq += 1
-            command = Command(VERSION, self.robot_id, self._cmd_seq, self.stamp(), kind, mode)  # type: ignore[arg-type]
+            command = Command(VERSION, self.robot_id, self._cmd_seq, self.stamp(), kind, mode, self.boot_id)  # type: ignore[arg-type]
             await dealer.send(encode(command))
             deadline = self.now() + timeout_s
             while (remaining := deadline - self.now()) > 0:

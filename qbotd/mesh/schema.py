@@ -91,7 +91,11 @@ class State(msgspec.Struct, frozen=True, array_like=True, tag="state"):
 class Command(msgspec.Struct, frozen=True, array_like=True, tag="cmd"):
     """A directed message (ROUTER/DEALER), e.g. an operator asking one robot to change mode.
 
-    ``kind``: ``"set_mode"`` (``mode`` names the mode), ``"stop"``, or ``"ping"``.
+    ``kind``: ``"set_mode"`` (``mode`` names the mode), ``"stop"``, or ``"ping"``.  ``seq`` counts
+    up from 1 per sender session and ``boot_id`` names the session (random per node, like a
+    state's), so a receiver orders one sender's commands by its own counter, never by a clock: a
+    sender whose clock ran ahead cannot make later commands (from it or anyone reusing its id)
+    look old.  ``boot_id`` 0 is a sender of the earlier schema (ordered by ``seq`` alone).
     """
 
     version: int
@@ -100,6 +104,7 @@ class Command(msgspec.Struct, frozen=True, array_like=True, tag="cmd"):
     stamp_s: Stamp
     kind: Literal["set_mode", "stop", "ping"]
     mode: Short = ""
+    boot_id: Seq = 0
 
 
 class Ack(msgspec.Struct, frozen=True, array_like=True, tag="ack"):
@@ -154,8 +159,9 @@ class Inbox:
     """Decode, validate and de-duplicate incoming messages; count everything dropped.
 
     ``accept`` returns the message, or ``None`` after counting the reason in ``dropped``.
-    Order is tracked per sender id and boot: a ``seq`` at or below the last accepted one from the
-    same boot is dropped as ``out_of_order``; a new ``boot_id`` starts a fresh sequence.
+    Order is tracked per sender id and boot (states and commands: a session id random per
+    sender process): a ``seq`` at or below the last accepted one from the same boot is dropped as
+    ``out_of_order``; a new ``boot_id`` starts a fresh sequence.
     """
 
     def __init__(self, own_id: str, max_bytes: int = 4096) -> None:
@@ -201,6 +207,9 @@ class Inbox:
             return None
         if isinstance(message, State):
             sender = message.robot_id
+            boot = message.boot_id
+        elif isinstance(message, Command):
+            sender = message.sender
             boot = message.boot_id
         else:
             sender = message.sender
