@@ -65,9 +65,9 @@ class CameraSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=Tru
     so the lower bound keeps that at most 2 s."""
     frame_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=2.0)] = 0.5
     """No frame for this long is a camera fault (at 0.7 m/s, 2 s is 1.4 m driven blind: the bound)."""
-    max_invalid_frames: Annotated[int, msgspec.Meta(ge=1, le=90)] = 10
-    """This many frames in a row rejected by vision (wrong size, type, …) is a camera fault, as
-    if no frame came (10 = 0.33 s at 30 Hz)."""
+    max_invalid_frames: Annotated[int, msgspec.Meta(ge=1, le=90)] = 8
+    """This many frames in a row rejected by vision (wrong size, type, …), or repeating the last
+    frame's seq/stamp, is a camera fault, as if no frame came (8 = 0.27 s at 30 Hz)."""
 
     def intrinsics(self) -> CameraIntrinsics:
         return CameraIntrinsics(

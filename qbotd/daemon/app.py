@@ -161,6 +161,7 @@ class Daemon:
                 first_frame_timeout_s=config.modes.startup_frame_timeout_s,
                 on_stall=self._camera_stall,
                 on_resume=self._camera_resumed,
+                max_repeats=config.camera.max_invalid_frames,
             )
             self.vision = VisionWorker(
                 self.capture.frames,
@@ -662,7 +663,9 @@ class Daemon:
         if not command.is_finite():
             self.counters.nonfinite_commands += 1
             command = STOP
-        hard_stop = mode in (STARTUP, FAULT) or (self.safety.triggered and mode != "manual")
+        # "stopped" stops at once as well: it is what the operator's `qbotd mode stop` asks for,
+        # and a stop ramped down at the acceleration limit still drives 0.6 s from 0.3 m/s.
+        hard_stop = mode in (STARTUP, FAULT, "stopped") or (self.safety.triggered and mode != "manual")
         limited = limit_command(STOP if hard_stop else command, self.limits)
         if hard_stop:
             await base.stop()  # at once, not ramped down at the acceleration limit

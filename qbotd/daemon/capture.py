@@ -9,8 +9,9 @@ once through ``on_stall(reason)`` while capture keeps retrying; the next frame c
 
 Stale data never looks fresh: a frame whose ``stamp_s`` does not advance past the previous one's,
 or that repeats its ``seq``, is not a frame — it is counted (``repeated``) and dropped, and it does
-not hold off the stall timeout (a camera that replays one image at 30 Hz stalls like a silent one).
-A ``seq`` that goes back with a newer stamp is a restarted camera, and accepted.
+not hold off the stall timeout; ``max_repeats`` of them in a row is a stall at once (a camera that
+replays one image at 30 Hz is broken, not slow).  A ``seq`` that goes back with a newer stamp is a
+restarted camera, and accepted.
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ class CameraCapture:
         first_frame_timeout_s: float,
         on_stall: Callable[[str], None],
         on_resume: Callable[[], None],
+        max_repeats: int = 8,
     ) -> None:
         self.camera = camera
         self.frames: LatestSlot[CapturedFrame] = LatestSlot()
@@ -56,6 +58,8 @@ class CameraCapture:
         self.stalls = 0
         self.stalled = False
         self._last: tuple[int, float] | None = None
+        self.max_repeats = max_repeats
+        self._repeat_streak = 0
 
     def _advances(self, frame: RgbdFrame) -> bool:
         last = self._last
@@ -82,7 +86,11 @@ class CameraCapture:
                 continue
             if not self._advances(frame):
                 self.repeated += 1
+                self._repeat_streak += 1
+                if self._repeat_streak >= self.max_repeats:
+                    self._stall(f"{self._repeat_streak} repeated frames in a row (seq {frame.seq}, stamp {frame.stamp_s:.3f} s)")
                 continue
+            self._repeat_streak = 0
             self._last = (frame.seq, frame.stamp_s)
             timeout = self.frame_timeout_s
             deadline = loop.time() + timeout

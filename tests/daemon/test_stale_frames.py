@@ -44,7 +44,7 @@ async def _following(tmp_path: Path) -> Any:
 
 
 @pytest.mark.looptime
-@pytest.mark.parametrize(("fault", "cause"), [("repeat", "no new frame"), ("invalid", "invalid frames in a row")])
+@pytest.mark.parametrize(("fault", "cause"), [("repeat", "repeated frames"), ("invalid", "invalid frames in a row")])
 async def test_a_camera_that_repeats_or_only_sends_invalid_frames_is_a_fault(tmp_path: Path, fault: str, cause: str) -> None:
     h = await _following(tmp_path)
     camera(h).inject_fault(fault)
