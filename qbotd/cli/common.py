@@ -29,7 +29,7 @@ def print_json(payload: Any) -> None:
 
 def add_config_options(parser: argparse.ArgumentParser) -> None:
     """``--config FILE`` and repeatable ``--set KEY.PATH=VALUE`` overrides."""
-    parser.add_argument("--config", type=Path, default=None, help="robot.toml (default: $QBOTD_CONFIG, /etc/qbotd/robot.toml, config/robot.toml)")
+    parser.add_argument("--config", type=Path, default=None, help="robot.toml (default: $QBOTD_CONFIG, /etc/qbotd/robot.toml, the packaged robot.toml)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help="override a config value, e.g. control.standoff_m=1.0")
 
 

@@ -1,4 +1,5 @@
-"""``qbotd config check|show``: validate a robot or fleet config and print the effective values."""
+"""``qbotd config check|show|init``: validate a robot or fleet config, print the effective values, or
+write editable copies of the packaged defaults."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from typing import Any
 import msgspec
 
 from qbotd.cli.common import CliError, add_config_options, print_json
-from qbotd.config import load_fleet_config, load_robot_config, parse_override
+from qbotd.config import defaults, load_fleet_config, load_robot_config, parse_override
 
 
 def register(sub: Any) -> None:
@@ -21,6 +22,11 @@ def register(sub: Any) -> None:
         add_config_options(p)
         p.add_argument("--fleet", type=Path, default=None, help="also validate this fleet.toml (--set fleet.KEY=VALUE overrides it)")
         p.set_defaults(handler=_show if name == "show" else _check)
+    p = config_sub.add_parser("init", help="write editable copies of the default robot.toml, fleet.toml and scenarios")
+    p.add_argument("dir", type=Path, metavar="DIR", help="destination directory (created), e.g. /etc/qbotd")
+    p.add_argument("--force", action="store_true", help="overwrite files that exist")
+    p.add_argument("--json", action="store_true", help="print the files written as JSON")
+    p.set_defaults(handler=_init)
 
 
 def _load(args: argparse.Namespace) -> dict[str, Any]:
@@ -39,7 +45,25 @@ def _load(args: argparse.Namespace) -> dict[str, Any]:
 
 def _check(args: argparse.Namespace) -> int:
     _load(args)
-    print("config OK")
+    used = [str(args.config or defaults.robot_config_path())]
+    if args.fleet is not None:
+        used.append(str(args.fleet))
+    print(f"config OK: {', '.join(used)}")
+    return 0
+
+
+def _init(args: argparse.Namespace) -> int:
+    try:
+        written = defaults.write_defaults(args.dir, force=args.force)
+    except FileExistsError as exc:
+        raise CliError(f"{exc}; nothing written (--force overwrites)", exit_code=2) from None
+    except OSError as exc:
+        raise CliError(f"{args.dir}: cannot write the defaults ({exc.strerror or exc})") from None
+    if args.json:
+        print_json({"dir": str(args.dir), "files": [str(p) for p in written]})
+    else:
+        for path in written:
+            print(path)
     return 0
 
 

@@ -26,7 +26,7 @@ def register(sub: Any) -> None:
     fleet_sub = p.add_subparsers(dest="fleet_command", metavar="ACTION", parser_class=type(p))
     fleet_sub.required = True
     s = fleet_sub.add_parser("status", help="every peer's id, mode, last-seen age and pose")
-    s.add_argument("--fleet", type=Path, default=None, help="fleet.toml (default: config/fleet.toml)")
+    s.add_argument("--fleet", type=Path, default=None, help="fleet.toml (default: $QBOTD_FLEET, /etc/qbotd/fleet.toml, the packaged fleet.toml)")
     s.add_argument("--as", dest="identity", default="", metavar="ID", help="whose CURVE key to listen with")
     s.add_argument("--listen", type=positive_float, default=1.5, metavar="S", help="how long to listen (default 1.5 s)")
     s.add_argument("--json", action="store_true")
@@ -34,7 +34,7 @@ def register(sub: Any) -> None:
     m = fleet_sub.add_parser("mode", help="ask one robot to switch mode (directed message, ROUTER/DEALER)")
     m.add_argument("robot", help="robot id")
     m.add_argument("mode", help="mode name, e.g. encircle, formation, detection, stopped")
-    m.add_argument("--fleet", type=Path, default=None, help="fleet.toml (default: config/fleet.toml)")
+    m.add_argument("--fleet", type=Path, default=None, help="fleet.toml (default: $QBOTD_FLEET, /etc/qbotd/fleet.toml, the packaged fleet.toml)")
     m.add_argument("--as", dest="identity", default="", metavar="ID", help="whose CURVE key to send with")
     m.add_argument("--timeout", type=positive_float, default=2.0, metavar="S")
     m.add_argument("--json", action="store_true")
@@ -58,12 +58,12 @@ def _identity(fleet: FleetConfig, keys_dir: Path, wanted: str) -> str:
 def _load(args: argparse.Namespace) -> tuple[FleetConfig, Path, str]:
     import sys
 
-    from qbotd.config.fleet import DEFAULT_FLEET_PATH, load_fleet_config
+    from qbotd.config.fleet import default_fleet_config_path, load_fleet_config
     from qbotd.logsetup import configure
     from qbotd.mesh.keys import resolve_keys_dir
 
     configure("fleet-cli", "warning", stream=sys.stderr)  # stdout is for the answer
-    path = args.fleet or DEFAULT_FLEET_PATH
+    path = args.fleet or default_fleet_config_path()
     fleet = load_fleet_config(path)
     if not fleet.robots:
         raise CliError(f"{path}: no [[robots]]")

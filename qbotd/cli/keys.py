@@ -22,7 +22,7 @@ def register(sub: Any) -> None:
     keys_sub = p.add_subparsers(dest="keys_command", metavar="ACTION", parser_class=type(p))
     keys_sub.required = True
     g = keys_sub.add_parser("generate", help="write one CURVE key pair per robot")
-    g.add_argument("--fleet", type=Path, default=None, help="fleet.toml (default: config/fleet.toml)")
+    g.add_argument("--fleet", type=Path, default=None, help="fleet.toml (default: $QBOTD_FLEET, /etc/qbotd/fleet.toml, the packaged fleet.toml)")
     g.add_argument("--out", type=Path, default=None, help="key directory (default: mesh.keys_dir next to fleet.toml)")
     g.add_argument("--robot", action="append", default=[], metavar="ID", help="only these robots (repeatable)")
     g.add_argument("--force", action="store_true", help="replace existing keys")
@@ -31,11 +31,12 @@ def register(sub: Any) -> None:
 
 
 def generate_command(args: argparse.Namespace) -> int:
-    from qbotd.config.fleet import DEFAULT_FLEET_PATH, load_fleet_config
+    from qbotd.config import defaults
+    from qbotd.config.fleet import default_fleet_config_path, load_fleet_config
     from qbotd.config.robot import ROBOT_ID_PATTERN
     from qbotd.mesh import keys
 
-    fleet_path = args.fleet or DEFAULT_FLEET_PATH
+    fleet_path = args.fleet or default_fleet_config_path()
     fleet = load_fleet_config(fleet_path)
     ids = [m.id for m in fleet.robots]
     # With discovery, a robot need not be listed: its key in keys_dir is what makes it trusted.
@@ -51,6 +52,11 @@ def generate_command(args: argparse.Namespace) -> int:
     if not chosen:
         raise CliError(f"{fleet_path}: no [[robots]] to make keys for")
     out = args.out or keys.resolve_keys_dir(Path(fleet_path), fleet)
+    if defaults.is_packaged(out) and not defaults.is_checkout():
+        raise CliError(
+            f"{out}: inside the installed package (the packaged fleet.toml); write an editable copy "
+            "with `qbotd config init DIR` and pass --fleet DIR/fleet.toml, or give --out", exit_code=2
+        )
     try:
         written = keys.generate(out, chosen, force=args.force)
     except OSError as exc:

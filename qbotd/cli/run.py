@@ -102,9 +102,14 @@ def run_command(args: argparse.Namespace) -> int:
     fleet = load_fleet_config(args.fleet) if args.fleet is not None else None
     if fleet is not None:
         config = fleet.with_start_pose(config, str(args.fleet))
-    from qbotd.logsetup import configure
+    from qbotd import __version__
+    from qbotd.config.robot import default_robot_config_path
+    from qbotd.logsetup import configure, get_logger
 
     configure(config.robot.id, config.robot.log_level)
+    # The first line of every run: which build, which config (a journal read later needs both).
+    get_logger("run").info("qbotd starting", version=__version__, config=str(args.config or default_robot_config_path()),
+                           fleet=str(args.fleet) if args.fleet is not None else None)
     components, modes = build_extensions(args, fleet)
     sink = build_sink(args, config)
     import asyncio

@@ -38,7 +38,7 @@ def register(sub: Any) -> None:
     p.add_argument("--duration", type=positive_float, default=40.0, metavar="S", help="simulated seconds (default 40)")
     p.add_argument("--settle", type=finite_float, default=20.0, metavar="S", help="metrics after this time (default 20)")
     p.add_argument("--scenario", default="", metavar="FILE", help="scenario TOML (default: the demo world)")
-    p.add_argument("--fleet", default=None, metavar="FILE", help="fleet.toml for [encircle]/[formation] (default: config/fleet.toml)")
+    p.add_argument("--fleet", default=None, metavar="FILE", help="fleet.toml for [encircle]/[formation] (default: $QBOTD_FLEET, /etc/qbotd/fleet.toml, the packaged fleet.toml)")
     p.add_argument("--radius", type=positive_float, default=None, metavar="M",
                    help="override encircle.radius_m (10 robots need about 1.5 m)")
     p.add_argument("--seed", type=non_negative_int, default=0, help="varies start poses and every noise stream")
@@ -58,14 +58,14 @@ def register(sub: Any) -> None:
 
 
 def _fleet(args: argparse.Namespace) -> Any:
-    from qbotd.config.fleet import DEFAULT_FLEET_PATH, load_fleet_config
+    from qbotd.config.fleet import default_fleet_config_path, load_fleet_config
 
     # --radius is an override like --set: the schema's range and the ring-spacing check apply,
     # the latter also to the --robots simulated (not only to the robots the fleet file lists).
     overrides = [("encircle.radius_m", args.radius)] if args.radius is not None else []
     fleet = load_fleet_config(args.fleet, overrides)
     if args.behavior == "encircle":
-        fleet.check_ring(str(args.fleet or DEFAULT_FLEET_PATH), args.robots)
+        fleet.check_ring(str(args.fleet or default_fleet_config_path()), args.robots)
     return fleet
 
 

@@ -11,8 +11,9 @@ from typing import Annotated, Any, Literal
 import msgspec
 
 from qbotd.behaviors.barrier import SafetyParams
+from qbotd.config import defaults
 from qbotd.config.loader import ConfigError, load_struct
-from qbotd.config.robot import DEFAULT_CONFIG_DIR, RobotConfig, RobotId, StartPose, _Table
+from qbotd.config.robot import RobotConfig, RobotId, StartPose, _Table
 
 Positive = Annotated[float, msgspec.Meta(gt=0.0)]
 Endpoint = Annotated[str, msgspec.Meta(pattern=r"^(tcp|ipc|inproc)://.+$")]
@@ -195,12 +196,15 @@ class FleetConfig(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True)
         return self
 
 
-DEFAULT_FLEET_PATH = DEFAULT_CONFIG_DIR / "fleet.toml"
-"""The fleet file used when none is named (``load_fleet_config()``, ``qbotd fleet``, ``qbotd keys``)."""
+def default_fleet_config_path() -> Path:
+    """The fleet file used when none is named (``load_fleet_config()``, ``qbotd fleet``, ``qbotd keys``):
+    ``$QBOTD_FLEET``, ``/etc/qbotd/fleet.toml`` or the packaged ``fleet.toml``, in that order."""
+    return defaults.fleet_config_path()
 
 
 def load_fleet_config(
     path: Path | str | None = None, overrides: Iterable[tuple[str, Any]] = ()
 ) -> FleetConfig:
-    path = Path(path) if path is not None else DEFAULT_FLEET_PATH
+    """Load and validate a fleet config; ``None`` means :func:`default_fleet_config_path`."""
+    path = Path(path) if path is not None else default_fleet_config_path()
     return load_struct(path, FleetConfig, overrides).check(str(path))

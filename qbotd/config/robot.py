@@ -12,6 +12,7 @@ import msgspec
 
 from qbotd.behaviors.settings import ControlSettings
 from qbotd.camera_model import CameraIntrinsics, CameraMount
+from qbotd.config import defaults
 from qbotd.config.loader import ConfigError, load_struct
 from qbotd.drivers.contracts import DriverLimits
 from qbotd.perception.settings import VisionSettings
@@ -145,16 +146,13 @@ class RobotConfig(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True)
         return self
 
 
-DEFAULT_CONFIG_DIR = Path(__file__).resolve().parent.parent.parent / "config"
+DEFAULT_CONFIG_DIR = defaults.packaged_dir()
+"""The packaged defaults (``config/`` of the repository; see :mod:`qbotd.config.defaults`)."""
 
 
 def default_robot_config_path() -> Path:
-    """``$QBOTD_CONFIG`` or ``/etc/qbotd/robot.toml`` or the repository's ``config/robot.toml``."""
-    env = os.environ.get("QBOTD_CONFIG")
-    if env:
-        return Path(env)
-    etc = Path("/etc/qbotd/robot.toml")
-    return etc if etc.exists() else DEFAULT_CONFIG_DIR / "robot.toml"
+    """``$QBOTD_CONFIG``, ``/etc/qbotd/robot.toml`` or the packaged ``robot.toml``, in that order."""
+    return defaults.robot_config_path()
 
 
 def load_robot_config(

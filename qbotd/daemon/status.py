@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 from typing import TYPE_CHECKING, Any
 
+from qbotd import __version__
 from qbotd.daemon.control_loop import percentile
 from qbotd.daemon.machine import FAULT
 from qbotd.perception.observation import ObstacleReport, TargetObservation
@@ -69,6 +70,7 @@ def build_status(d: Daemon) -> dict[str, Any]:
     camera = _camera(d)
     result: dict[str, Any] = {
         "robot_id": d.robot_id,
+        "version": __version__,
         "driver": d.driver.name,
         "mode": d.mode,
         "mode_since_s": now - machine.since_s if machine else 0.0,

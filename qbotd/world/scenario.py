@@ -16,8 +16,9 @@ from typing import Annotated, Any, Literal
 
 import msgspec
 
+from qbotd.config import defaults
 from qbotd.config.loader import ConfigError, load_struct
-from qbotd.config.robot import DEFAULT_CONFIG_DIR, RobotId
+from qbotd.config.robot import RobotId
 
 MAX_TARGET_SPEED_MPS = 0.7
 """The target never moves faster than a QBot2 can drive (issue 2)."""
@@ -328,7 +329,8 @@ class Scenario(_Table, frozen=True):
         return c.x_m - c.radius_m, c.y_m - c.radius_m, c.x_m + c.radius_m, c.y_m + c.radius_m
 
 
-SCENARIO_DIR = DEFAULT_CONFIG_DIR / "scenarios"
+SCENARIO_DIR = defaults.packaged_scenario_dir()
+"""The packaged scenarios: ``config/scenarios/`` of the repository."""
 
 
 def default_scenario_path() -> Path:

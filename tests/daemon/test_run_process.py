@@ -20,6 +20,7 @@ from typing import Any
 import pytest
 
 from daemon_harness import REPO
+from qbotd import __version__
 
 PYTHON = sys.executable
 
@@ -218,7 +219,10 @@ def test_demo_scenario_reaches_follow_and_clients_work(short_tmp: Path) -> None:
         assert time.monotonic() - t0 < 30
         for key in ("robot_id", "mode", "mode_since_s", "pose", "target", "loop", "battery", "safety", "peers", "dropped_frames"):
             assert key in st
-        assert st["robot_id"] == "qbot1" and st["peers"] == []
+        assert st["robot_id"] == "qbot1" and st["peers"] == [] and st["version"] == __version__
+        first = json.loads((short_tmp / "run.log").read_text().splitlines()[0])  # JSON: stdout is a file
+        assert first["event"] == "qbotd starting" and first["version"] == __version__
+        assert first["config"] == str(REPO / "config" / "robot.toml") or Path("/etc/qbotd/robot.toml").exists()
         assert set(st["pose"]) == {"x_m", "y_m", "theta_rad"}
         assert st["target"]["detected"] in (True, False)
         assert st["loop"]["rate_hz"] == 50.0 and st["loop"]["ticks"] > 0

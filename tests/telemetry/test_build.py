@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from qbotd import __version__
 from qbotd.cli.common import CliError
 from qbotd.telemetry import add_telemetry_arguments, build_sink, describe, sink_from_args
 from qbotd.telemetry.build import TelemetryError, record_path
@@ -40,6 +41,7 @@ def test_directory_gets_a_timestamped_file_per_robot(tmp_path: Path) -> None:
     assert len(files) == 1
     recording = open_recording(files[0])
     assert recording.metadata["qbotd"]["robot_id"] == "qbot2"
+    assert recording.metadata["qbotd"]["qbotd_version"] == __version__
     assert recording.metadata["qbotd"]["encircle_radius_m"] == "0.9"
     assert recording.message_counts["/qbot2/pose"] == 1
 
