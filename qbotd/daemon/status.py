@@ -63,6 +63,22 @@ def _camera(d: Daemon) -> dict[str, Any]:
     }
 
 
+def telemetry_status(sink: object) -> list[dict[str, Any]]:
+    """One row per recording/streaming sink that keeps counters (a tee's members each)."""
+    members = getattr(sink, "sinks", None)
+    if members is not None:
+        return [row for member in members for row in telemetry_status(member)]
+    stats = getattr(sink, "stats", None)
+    if not callable(stats):
+        return []
+    s = stats()
+    return [{
+        "sink": type(sink).__name__, "written": s.written, "errors": s.errors, "last_error": s.last_error,
+        "dropped": s.dropped_queue + s.dropped_images + s.dropped_full, "disk_full": s.disk_full,
+        "summary_missing": s.summary_missing, "files": s.files[-1:],
+    }]
+
+
 def build_status(d: Daemon) -> dict[str, Any]:
     """The ``status`` reply (fields documented in docs/daemon.md)."""
     now = asyncio.get_running_loop().time()
@@ -105,6 +121,7 @@ def build_status(d: Daemon) -> dict[str, Any]:
         "dropped_frames": camera["dropped_frames"],
         "recalibrations": d.counters.recalibrations,
         "log": log_stats(),
+        "telemetry": telemetry_status(d.sink),
         "calibration": {
             "path": str(d.calibration_path()),
             "save_errors": d.counters.calibration_save_errors,

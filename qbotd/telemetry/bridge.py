@@ -75,6 +75,10 @@ class SinkStats:
     last_error: str = ""
     bytes_logged: int = 0
     files: list[str] = field(default_factory=list)
+    disk_full: bool = False
+    """Recording stopped because the disk (nearly) filled up."""
+    summary_missing: str = ""
+    """A file closed without its summary/footer (the writer failed mid-write), else ""."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -191,7 +195,7 @@ class ThreadedFoxgloveSink:
             s = self._stats
             return SinkStats(
                 s.accepted, s.written, s.dropped_queue, s.dropped_images, s.skipped_images,
-                s.dropped_full, s.errors, s.last_error, s.bytes_logged, list(s.files),
+                s.dropped_full, s.errors, s.last_error, s.bytes_logged, list(s.files), s.disk_full, s.summary_missing,
             )
 
     def pending(self) -> int:
@@ -210,7 +214,7 @@ class ThreadedFoxgloveSink:
             while True:
                 stopping = self._stop.wait(self._poll_s)
                 self._drain()
-                self._tick()
+                self._safely(self._tick)  # a failing flush (a full disk) must not end the thread
                 if stopping:
                     self._drain()
                     break

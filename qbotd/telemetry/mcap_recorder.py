@@ -7,6 +7,15 @@ When a file would exceed ``max_bytes`` the recorder either rotates to ``<stem>-0
 ``<stem>-002.mcap``, … (``on_full="rotate"``) or stops writing and counts what it drops
 (``on_full="stop"``).  Every file starts with a ``qbotd`` metadata record (robot id, encirclement
 radius, image format, part number) that ``qbotd plot``/``replay`` read.
+
+A full disk never crashes anything nor loses the footer silently.  Next to the file a small
+reserve file holds room for the summary; before each message the free space is checked, and once
+it falls below a chunk plus that reserve the reserve is released, the file is closed properly
+(summary written: the standard reader accepts it) and recording stops (``stats().disk_full``, in
+the daemon's status).  If a write fails anyway (another process filled the disk between two
+checks), the writer is poisoned — foxglove's MCAP writer refuses every later write — so the file
+keeps no summary: that is reported in ``stats().summary_missing`` (``mcap recover`` rebuilds such
+a file from its complete chunks), never a traceback.
 """
 
 from __future__ import annotations
@@ -71,6 +80,8 @@ class McapRecorder(ThreadedFoxgloveSink):
             **dict(metadata or {}),
         }
         self._part = 0
+        self._reserve: Path | None = None
+        self._reserve_bytes = SUMMARY_RESERVE_BYTES + chunk_size
         self._writer: Any = None
         self._full = False
         self._on_disk = 0
@@ -86,6 +97,7 @@ class McapRecorder(ThreadedFoxgloveSink):
     def _open(self, path: Path) -> None:
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
+            self._hold_reserve(path)
             self._writer = foxglove.open_mcap(
                 path,
                 context=self.context,
@@ -102,6 +114,55 @@ class McapRecorder(ThreadedFoxgloveSink):
         with self._stats_lock:
             self._stats.files.append(str(path))
 
+    def _hold_reserve(self, path: Path) -> None:
+        """Claim room for this file's summary in a hidden file beside it (released to close it on
+        a full disk)."""
+        self._release_reserve()
+        reserve = path.with_name(f".{path.name}.reserve")
+        fd = os.open(reserve, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW, 0o600)
+        try:
+            os.posix_fallocate(fd, 0, self._reserve_bytes)
+        except OSError:
+            os.close(fd)
+            reserve.unlink(missing_ok=True)
+            raise
+        os.close(fd)
+        self._reserve = reserve
+
+    def _release_reserve(self) -> None:
+        if self._reserve is not None:
+            self._reserve.unlink(missing_ok=True)
+            self._reserve = None
+
+    def _disk_nearly_full(self) -> bool:
+        try:
+            st = os.statvfs(self.current_path.parent)
+        except OSError:
+            return False
+        return st.f_bavail * st.f_frsize < self._chunk_size + SUMMARY_RESERVE_BYTES
+
+    def _stop_full(self) -> None:
+        """The disk is (nearly) full: free the reserve, close the file with its summary, stop."""
+        self._release_reserve()
+        writer, self._writer, self._full = self._writer, None, True
+        with self._stats_lock:
+            self._stats.disk_full = True
+            self._stats.last_error = f"disk full: recording stopped, {self.current_path} closed with its summary"
+        try:
+            if writer is not None:
+                writer.close()
+        except Exception as exc:  # noqa: BLE001
+            self._writer_failed(exc)
+
+    def _writer_failed(self, exc: BaseException) -> None:
+        self._release_reserve()
+        self._writer, self._full = None, True
+        with self._stats_lock:
+            self._stats.errors += 1
+            self._stats.disk_full = self._stats.disk_full or "space" in str(exc).lower() or isinstance(exc, OSError)
+            self._stats.summary_missing = str(self.current_path)
+            self._stats.last_error = f"recording stopped: {self.current_path} has no summary ({type(exc).__name__}: {exc})"
+
     def _file_size(self) -> int:
         try:
             return os.path.getsize(self.current_path)
@@ -109,7 +170,11 @@ class McapRecorder(ThreadedFoxgloveSink):
             return 0
 
     def _flush(self) -> None:
-        self._writer.flush()
+        try:
+            self._writer.flush()
+        except Exception as exc:  # noqa: BLE001 - a full disk: report, never raise into the thread
+            self._writer_failed(exc)
+            return
         self._on_disk = self._file_size()
         self._unflushed = 0
         self._last_flush = time.monotonic()
@@ -117,9 +182,14 @@ class McapRecorder(ThreadedFoxgloveSink):
     def _before_log(self, size: int) -> bool:
         if self._full or self._writer is None:
             return False
+        if self._disk_nearly_full():
+            self._stop_full()
+            return False
         limit = self.max_bytes - SUMMARY_RESERVE_BYTES
         if self._on_disk + self._unflushed + size > limit:
             self._flush()  # the chunk compresses: see how much it really takes
+            if self._writer is None:
+                return False
             if self._on_disk + size > limit:
                 if self.on_full == "stop":
                     self._writer.close()
@@ -141,9 +211,14 @@ class McapRecorder(ThreadedFoxgloveSink):
             self._flush()
 
     def _close_output(self) -> None:
-        if self._writer is not None:
-            self._writer.close()
-            self._writer = None
+        writer, self._writer = self._writer, None
+        try:
+            if writer is not None:
+                writer.close()
+        except Exception as exc:  # noqa: BLE001
+            self._writer_failed(exc)
+        finally:
+            self._release_reserve()
 
     def paths(self) -> list[Path]:
         """Every file written so far, first to last."""
