@@ -163,6 +163,10 @@ class DetectionBehavior:
         self._seen = 0
         self._last_stamp = -math.inf
 
+    def retune(self, control: ControlSettings) -> None:
+        """Live parameters: new gains and search rate from the next step on."""
+        self._control = control
+
     def _search_sign(self, ctx: ModeContext) -> float:
         direction = self._control.search_direction
         if direction == "cw":
@@ -210,6 +214,10 @@ class FollowBehavior:
         self._estimate_age_s = estimate_max_age_s
         self._last_step_s: float | None = None
         self._last_estimate_s = -math.inf
+
+    def retune(self, control: ControlSettings) -> None:
+        """Live parameters: the pursuit law keeps its filters and takes the new gains."""
+        self._law.gains = PursuitGains.from_settings(control)
 
     def _estimate_view(self, ctx: ModeContext) -> TargetObservation | None:
         est, pose = ctx.estimate, ctx.pose

@@ -116,19 +116,26 @@ def run_command(args: argparse.Namespace) -> int:
     sys.setswitchinterval(SWITCH_INTERVAL_S)
 
     try:
-        return asyncio.run(_main(config, sink, components, modes))
+        from qbotd.config.robot import default_robot_config_path
+
+        config_path = args.config or default_robot_config_path()
+        return asyncio.run(_main(config, sink, components, modes, config_path))
     finally:
         sink.close()
 
 
 async def _main(
-    config: RobotConfig, sink: TelemetrySink, components: list[Component], modes: list[ModeSpec]
+    config: RobotConfig,
+    sink: TelemetrySink,
+    components: list[Component],
+    modes: list[ModeSpec],
+    config_path: Path | None = None,
 ) -> int:
     import asyncio
     import signal
 
     from qbotd.config.loader import ConfigError
-    from qbotd.daemon.app import Daemon, DaemonCrashed
+    from qbotd.daemon.app import Daemon, DaemonCrashed, DaemonOptions
     from qbotd.daemon.control_socket import SocketInUseError
     from qbotd.daemon.notify import Notifier
     from qbotd.drivers.registry import DriverRegistryError, create_driver
@@ -140,7 +147,8 @@ async def _main(
         driver = create_driver(config)
     except DriverRegistryError as exc:
         raise CliError(str(exc), exit_code=2) from None
-    daemon = Daemon(config, driver, sink=sink, components=components, modes=modes)
+    options = DaemonOptions(config_path=config_path)
+    daemon = Daemon(config, driver, sink=sink, components=components, modes=modes, options=options)
     daemon.on_ready.append(lambda mode: notifier.ready(f"{config.robot.id}: {mode}"))
     daemon.on_mode.append(
         lambda mode, previous, cause: notifier.status(f"{config.robot.id}: {mode} ({cause})")

@@ -122,6 +122,18 @@ def apply_overrides(data: dict[str, Any], overrides: Iterable[tuple[str, Any]]) 
     return out
 
 
+def flatten(data: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """``{"a": {"b": 1}}`` → ``{"a.b": 1}``: the key paths overrides use (lists stay values)."""
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        path = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            out.update(flatten(value, f"{path}."))
+        else:
+            out[path] = value
+    return out
+
+
 def _deep_copy(data: Mapping[str, Any]) -> dict[str, Any]:
     return {k: _deep_copy(v) if isinstance(v, Mapping) else v for k, v in data.items()}
 
@@ -147,14 +159,19 @@ def load_struct(
     path: Path | str,
     kind: type[T],
     overrides: Iterable[tuple[str, Any]] = (),
+    *,
+    source: str = "",
 ) -> T:
-    """Read ``path``, apply ``overrides`` and validate into ``kind`` (every number finite)."""
+    """Read ``path``, apply ``overrides`` and validate into ``kind`` (every number finite).
+
+    ``source`` names the input in errors (default: the path)."""
     path = Path(path)
     data = apply_overrides(read_toml(path), overrides)
-    result = convert(data, kind, str(path))
+    source = source or str(path)
+    result = convert(data, kind, source)
     # After the schema (so an unknown key is reported as such), on the converted values (so a
     # string "nan" that the lax conversion turned into a float is caught too).
     found = _nonfinite(msgspec.to_builtins(result))
     if found is not None:
-        raise ConfigError(f"{path}: {found[0]}: expected a finite number, got {found[1]!r}")
+        raise ConfigError(f"{source}: {found[0]}: expected a finite number, got {found[1]!r}")
     return result

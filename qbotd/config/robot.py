@@ -12,7 +12,7 @@ import msgspec
 
 from qbotd.behaviors.settings import ControlSettings
 from qbotd.camera_model import CameraIntrinsics, CameraMount
-from qbotd.config.loader import ConfigError, load_struct
+from qbotd.config.loader import ConfigError, flatten, load_struct, read_toml
 from qbotd.drivers.contracts import DriverLimits
 from qbotd.perception.settings import VisionSettings
 
@@ -112,6 +112,70 @@ class StartPose(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
     theta_deg: Annotated[float, msgspec.Meta(ge=-360.0, le=360.0)] = 0.0
 
 
+LedColor = Literal["off", "green", "red", "orange"]
+"""A Kobuki LED's colour (orange = red and green together)."""
+SoundName = Literal["", "on", "off", "recharge", "button", "error", "cleaning_start", "cleaning_end"]
+"""A Kobuki built-in sound sequence ("" = none)."""
+
+
+class ModeSignal(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """How one mode shows on the robot: LED1, LED2 and the sound played on entering it."""
+
+    led1: LedColor = "off"
+    led2: LedColor = "off"
+    blink: bool = False
+    sound: SoundName = ""
+
+
+def _default_mode_signals() -> dict[str, ModeSignal]:
+    return {
+        "startup": ModeSignal(led1="orange", led2="off", sound="on"),
+        "detection": ModeSignal(led1="green", led2="orange"),
+        "follow": ModeSignal(led1="green", led2="green", sound="button"),
+        "recalibration": ModeSignal(led1="orange", led2="orange", sound="cleaning_start"),
+        "manual": ModeSignal(led1="orange", led2="off"),
+        "stopped": ModeSignal(led1="green", led2="off", sound="off"),
+        "fault": ModeSignal(led1="red", led2="red", blink=True, sound="error"),
+        "encircle": ModeSignal(led1="green", led2="red"),
+        "formation": ModeSignal(led1="red", led2="green"),
+        "docking": ModeSignal(led1="orange", led2="green", sound="recharge"),
+        "low_battery": ModeSignal(led1="red", led2="off", blink=True, sound="recharge"),
+    }
+
+
+class SignalsSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """The robot shows its mode on the Kobuki's LED1/LED2 and plays a sound on changes."""
+
+    enabled: bool = True
+    muted: bool = False
+    blink_period_s: Annotated[float, msgspec.Meta(ge=0.1, le=5.0)] = 0.5
+    modes: dict[str, ModeSignal] = msgspec.field(default_factory=_default_mode_signals)
+    """Per mode (a mode not listed keeps both LEDs off); merged over the defaults."""
+
+    def for_mode(self, mode: str) -> ModeSignal:
+        return self.modes.get(mode) or _default_mode_signals().get(mode) or ModeSignal()
+
+
+class BatterySection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """What the daemon does as the battery empties (percent as ``BatteryState.percent``)."""
+
+    low_percent: Annotated[float, msgspec.Meta(ge=0.0, le=100.0)] = 20.0
+    """At or below: finish safely — stop and hold, leave the formation, say why."""
+    critical_percent: Annotated[float, msgspec.Meta(ge=0.0, le=100.0)] = 8.0
+    """At or below: stopped, whatever the mode (only manual stays allowed, to carry it away)."""
+    hysteresis_percent: Annotated[float, msgspec.Meta(ge=0.0, le=20.0)] = 3.0
+    """The low state clears only above ``low_percent`` + this (or while charging)."""
+    auto_dock: bool = False
+    """At low battery, drive onto the docking station instead of holding still."""
+
+
+class CalibrationSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """Measured constants (``qbotd calibrate … --write`` puts them here)."""
+
+    gyro_bias_dps: Annotated[float, msgspec.Meta(ge=-10.0, le=10.0)] = 0.0
+    """The gyro's rate while still, °/s; odometry subtracts it from every gyro step."""
+
+
 class RobotConfig(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
     robot: RobotSection = msgspec.field(default_factory=RobotSection)
     limits: LimitsSection = msgspec.field(default_factory=LimitsSection)
@@ -122,6 +186,9 @@ class RobotConfig(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True)
     fake: FakeSection = msgspec.field(default_factory=FakeSection)
     serial: SerialSection = msgspec.field(default_factory=SerialSection)
     start_pose: StartPose = msgspec.field(default_factory=StartPose)
+    signals: SignalsSection = msgspec.field(default_factory=SignalsSection)
+    battery: BatterySection = msgspec.field(default_factory=BatterySection)
+    calibration: CalibrationSection = msgspec.field(default_factory=CalibrationSection)
 
     def socket_path(self) -> Path:
         """The control socket's path (one per robot id, so daemons can run side by side)."""
@@ -142,7 +209,18 @@ class RobotConfig(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True)
                 f"{source}: control.obstacle_stop_m: expected <= control.obstacle_slow_m, "
                 f"got {self.control.obstacle_stop_m} > {self.control.obstacle_slow_m}"
             )
+        if self.battery.critical_percent > self.battery.low_percent:
+            raise ConfigError(
+                f"{source}: battery.critical_percent: expected <= battery.low_percent, "
+                f"got {self.battery.critical_percent} > {self.battery.low_percent}"
+            )
         return self
+
+
+def override_path(config_path: Path) -> Path:
+    """The override file beside ``config_path`` (``robot.toml`` → ``robot.overrides.toml``), written
+    by ``qbotd param set --persist`` and ``qbotd calibrate … --write``."""
+    return config_path.with_name(f"{config_path.stem}.overrides.toml")
 
 
 DEFAULT_CONFIG_DIR = Path(__file__).resolve().parent.parent.parent / "config"
@@ -162,4 +240,13 @@ def load_robot_config(
 ) -> RobotConfig:
     """Load and validate a robot config; ``None`` means :func:`default_robot_config_path`."""
     path = Path(path) if path is not None else default_robot_config_path()
+    saved = override_path(path)
+    if saved.is_file():
+        # The override file is checked on its own first, so a bad saved value names that file.
+        load_struct(saved, RobotConfig)
+        pairs = list(flatten(read_toml(saved)).items())
+        source = f"{path} (+ {saved.name})"
+        config = load_struct(path, RobotConfig, [*pairs, *overrides], source=source)
+        return config.check(source)
     return load_struct(path, RobotConfig, overrides).check(str(path))
+

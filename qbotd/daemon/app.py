@@ -93,6 +93,8 @@ class DaemonOptions:
     """Recalibration ignores frames for this long after entry (the robot is still braking)."""
     calibration_out: Path | None = None
     """Where recalibration saves; default ``vision.calibration_file`` or next to the socket."""
+    config_path: Path | None = None
+    """The robot.toml this config came from: ``param set --persist`` writes the override file beside it."""
     vision_stall_s: float = 1.0
     """A frame in the vision pipeline for longer than this (it takes ~1 ms) is a vision fault:
     the behaviors would otherwise keep driving on the last perception."""
@@ -122,8 +124,11 @@ class Daemon:
         self.config = config
         self.driver = driver
         self.sink: TelemetrySink = sink or NullSink()
-        self.components = list(components)
         self.options = options
+        from qbotd.daemon.live_params import LiveParameters
+
+        self.params = LiveParameters(options.config_path)
+        self.components: list[Component] = [self.params, *components]
         self.robot_id = config.robot.id
         self.log = get_logger("daemon", robot_id=self.robot_id)
         self.has_camera = config.camera.kind != "none" and driver.camera is not None
@@ -327,6 +332,11 @@ class Daemon:
     def _mode_env(self, previous: str, cause: str) -> ModeEnv:
         return ModeEnv(self.config, self.limits, previous, cause)
 
+    def mode_env_now(self) -> ModeEnv:
+        """The env the active mode was entered with, on the current config (live parameters)."""
+        assert self.machine is not None
+        return self._mode_env(self.machine.previous, self.machine.cause)
+
     def _mode_changed(self, mode: str, previous: str, cause: str) -> None:
         now = asyncio.get_running_loop().time()
         self.sink.record(tm.topic(self.robot_id, tm.MODE), now, {"mode": mode, "previous": previous, "cause": cause})
@@ -418,7 +428,7 @@ class Daemon:
             return None
         try:
             if vision.pipeline is None:
-                vision.pipeline = await vision.call(self._build_pipeline)
+                vision.pipeline = await vision.call(self.build_pipeline, self.config)
         except (ConfigError, OSError, ValueError) as exc:
             return f"calibration/vision setup failed: {exc}"
         deadline = loop.time() + modes.startup_frame_timeout_s
@@ -433,14 +443,13 @@ class Daemon:
             return f"camera frame rate {rate:.1f} Hz < {modes.min_frame_rate_hz:g} Hz"
         return None
 
-    def _build_pipeline(self) -> PerceptionPipeline:
+    def build_pipeline(self, config: RobotConfig) -> PerceptionPipeline:
+        """The vision pipeline for ``config`` (run in the vision thread: it loads the calibration)."""
         from qbotd.perception.pipeline import VisionPipeline
 
         camera = self.driver.camera
-        intrinsics = camera.intrinsics if camera is not None else self.config.camera.intrinsics()
-        return VisionPipeline(
-            self.config.vision, intrinsics, self.config.camera.mount(), robot_radius_m=self.limits.robot_radius_m
-        )
+        intrinsics = camera.intrinsics if camera is not None else config.camera.intrinsics()
+        return VisionPipeline(config.vision, intrinsics, config.camera.mount(), robot_radius_m=self.limits.robot_radius_m)
 
     # -- safety ---------------------------------------------------------------------------------
 

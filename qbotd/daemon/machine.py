@@ -262,6 +262,15 @@ class ModeMachine:
         for listener in self.listeners:
             listener(mode, previous, cause)
 
+    def retune(self, env: ModeEnv) -> None:
+        """New parameters for the active mode: a behavior with ``retune(env)`` keeps its state and
+        takes the new settings; any other is rebuilt from its spec (it holds no state worth keeping)."""
+        retune = getattr(self.behavior, "retune", None)
+        if callable(retune):
+            retune(env.config.control)
+        elif self.mode in self.specs:
+            self.behavior = self.specs[self.mode].factory(env)
+
     @property
     def resume_mode(self) -> str:
         """The mode a return to :data:`PREVIOUS` goes to."""

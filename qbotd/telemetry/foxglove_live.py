@@ -8,14 +8,22 @@ foxglove-sdk's server on this sink's own context.  Bound to 127.0.0.1 by default
 telemetry is not published to the network unless ``--foxglove 0.0.0.0:8765`` says so.  The
 server also broadcasts the run's clock (``Capability.Time``) so the app follows simulated time.
 Per client, the SDK keeps a bounded backlog and drops the oldest data when a client is slow.
+
+It also offers the robot's live parameters (``Capability.Parameters``): the app's Parameters panel
+lists every ``robot.toml`` key, and a value edited there goes to the daemon exactly as
+``qbotd param set`` does (validated like the file, refused keys and bad values left unchanged and
+logged).  The SDK calls the listener on its own thread; the daemon's :class:`ParameterHost`
+validates there and applies on the event loop.
 """
 
 from __future__ import annotations
 
-from typing import Any
+import threading
+from collections.abc import Mapping, Sequence
+from typing import Any, Protocol
 
 import foxglove
-from foxglove.websocket import Capability
+from foxglove.websocket import Capability, Client, Parameter, ServerListener
 
 from qbotd.telemetry.bridge import ImageSettings, ThreadedFoxgloveSink
 from qbotd.telemetry.convert import stamp_ns
@@ -45,6 +53,49 @@ def parse_host_port(text: str | None) -> tuple[str, int]:
     return host, port
 
 
+class ParameterHost(Protocol):
+    """The daemon side of the Parameters panel (called from the SDK's thread)."""
+
+    def parameter_values(self) -> dict[str, Any]: ...
+
+    def set_from_thread(self, pairs: Sequence[tuple[str, Any]], source: str) -> dict[str, Any]: ...
+
+
+def _parameters(values: Mapping[str, Any], names: Sequence[str] = ()) -> list[Parameter]:
+    wanted = names or list(values)
+    return [Parameter(name, value=_native(values[name])) for name in wanted if name in values]
+
+
+def _native(value: Any) -> Any:
+    """Foxglove parameter values: integers travel as floats (the panel edits numbers as floats)."""
+    if isinstance(value, bool) or not isinstance(value, (int, list, tuple)):
+        return value
+    if isinstance(value, (list, tuple)):
+        return [_native(v) for v in value]
+    return float(value)
+
+
+class _ParameterListener(ServerListener):
+    """``foxglove.websocket.ServerListener`` for the Parameters capability."""
+
+    def __init__(self) -> None:
+        self.host: ParameterHost | None = None
+        self._lock = threading.Lock()
+
+    def on_get_parameters(self, client: Client, param_names: list[str], request_id: str | None = None) -> list[Parameter]:
+        host = self.host
+        return _parameters(host.parameter_values(), param_names) if host is not None else []
+
+    def on_set_parameters(self, client: Client, parameters: list[Parameter], request_id: str | None = None) -> list[Parameter]:
+        host = self.host
+        if host is None:
+            return []
+        pairs = [(p.name, p.get_value()) for p in parameters]
+        with self._lock:
+            values = host.set_from_thread(pairs, source=f"foxglove client {client.id}")
+        return _parameters(values, [p.name for p in parameters])
+
+
 class FoxgloveLive(ThreadedFoxgloveSink):
     """A ``TelemetrySink`` serving a live Foxglove WebSocket (port 0 = any free port)."""
 
@@ -58,9 +109,15 @@ class FoxgloveLive(ThreadedFoxgloveSink):
         encircle_radius_m: float | None = None,
     ) -> None:
         super().__init__(name=f"live-{port}", images=images, encircle_radius_m=encircle_radius_m)
+        self._params = _ParameterListener()
         try:
             self.server: Any = foxglove.start_server(
-                name=name, host=host, port=port, context=self.context, capabilities=[Capability.Time]
+                name=name,
+                host=host,
+                port=port,
+                context=self.context,
+                capabilities=[Capability.Time, Capability.Parameters],
+                server_listener=self._params,
             )
         except Exception as exc:  # noqa: BLE001 - the SDK raises RuntimeError/OSError variants
             raise LiveServerError(f"cannot serve Foxglove on {host}:{port}: {exc}") from None
@@ -68,6 +125,17 @@ class FoxgloveLive(ThreadedFoxgloveSink):
         self._port = int(self.server.port)
         self._last_time_ns = -1
         self._start()
+
+    def serve_parameters(self, host: ParameterHost) -> None:
+        """Offer ``host``'s parameters to clients (the daemon calls this when it starts)."""
+        self._params.host = host
+
+    def publish_parameters(self, values: Mapping[str, Any]) -> None:
+        """Tell subscribed clients that these parameters changed (from any source)."""
+        try:
+            self.server.publish_parameter_values(_parameters(values))
+        except Exception:  # noqa: BLE001 - a sink never raises into the daemon
+            self._count_error("parameter publish failed")
 
     @property
     def port(self) -> int:
