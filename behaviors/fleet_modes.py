@@ -95,6 +95,11 @@ class FleetSettings:
     robot would first drive the wrong way until a perturbation grows.  ≈ 0 for small e."""
 
 
+LEAVING_MODES = frozenset({"low_battery", "docking"})
+"""A peer in one of these modes has left the formation (its battery is low): it takes no slot on
+the ring and no place in the formation, but the safety barrier still keeps clear of it."""
+
+
 @dataclass(frozen=True, slots=True)
 class FleetInputs:
     robot_id: str
@@ -221,12 +226,13 @@ class FleetController:
         as the velocity of the controlled point."""
         s = self.settings
         own = (pose.x_m, pose.y_m)
+        members = [(p, pt) for p, pt in zip(inputs.peers, peer_points) if p.mode not in LEAVING_MODES]
         if self.kind == "encircle":
             assert est is not None
             target = (est.x_m, est.y_m)
-            return encircle_velocity(own, peer_points, target, (est.vx_mps, est.vy_mps), s.encircle)
+            return encircle_velocity(own, [pt for _, pt in members], target, (est.vx_mps, est.vy_mps), s.encircle)
         else:
-            positions = {p.robot_id: pt for p, pt in zip(inputs.peers, peer_points)}
+            positions = {p.robot_id: pt for p, pt in members}
             positions[inputs.robot_id] = own
             anchor = None if est is None else (est.x_m, est.y_m)
             vel = (0.0, 0.0) if est is None else (est.vx_mps, est.vy_mps)

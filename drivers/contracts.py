@@ -139,6 +139,50 @@ class Base(Protocol):
         """Static facts for status: model, firmware version, link state, …"""
 
 
+LED_COLORS = ("off", "green", "red", "orange")
+"""What a Kobuki LED can show (orange = its red and green together)."""
+SOUNDS = ("on", "off", "recharge", "button", "error", "cleaning_start", "cleaning_end")
+"""The Kobuki's built-in sound sequences (command 4)."""
+
+
+@dataclass(frozen=True, slots=True)
+class DockIr:
+    """The docking station's IR beacons as the base's three receivers see them (Kobuki packet 3).
+
+    Each of ``right``, ``central``, ``left`` is a bit set of the dock's regions it receives:
+    :data:`DOCK_NEAR_LEFT` … :data:`DOCK_FAR_RIGHT` (the station emits a near and a far field
+    for its left, centre and right sectors).
+    """
+
+    stamp_s: float = 0.0
+    right: int = 0
+    central: int = 0
+    left: int = 0
+
+
+DOCK_NEAR_LEFT, DOCK_NEAR_CENTER, DOCK_NEAR_RIGHT = 0x01, 0x02, 0x04
+DOCK_FAR_LEFT, DOCK_FAR_CENTER, DOCK_FAR_RIGHT = 0x10, 0x08, 0x20
+"""Dock IR region bits (kobuki_core's ``DockDrive`` constants)."""
+
+
+@runtime_checkable
+class Signals(Protocol):
+    """Optional base capability: show state on LEDs and play the base's sound sequences."""
+
+    async def set_leds(self, led1: str, led2: str) -> None:
+        """Set LED1 and LED2 to one of :data:`LED_COLORS` each."""
+
+    async def play_sound(self, sequence: str) -> None:
+        """Play one of :data:`SOUNDS`."""
+
+
+@runtime_checkable
+class DockSensors(Protocol):
+    """Optional base capability: the docking station's IR beacons."""
+
+    async def read_dock_ir(self) -> DockIr: ...
+
+
 @runtime_checkable
 class Camera(Protocol):
     """A registered RGB-D camera."""

@@ -27,6 +27,8 @@ from qbotd.camera_model import CameraIntrinsics
 from qbotd.config.loader import ConfigError
 from qbotd.config.robot import RobotConfig
 from qbotd.drivers.contracts import (
+    LED_COLORS,
+    SOUNDS,
     BatteryState,
     DepthImage,
     DriverLimits,
@@ -75,10 +77,25 @@ class FakeBase:
         self._safety = SafetyState()
         self._closed = False
         self.commands = 0
+        self.leds = ("off", "off")
+        """What LED1/LED2 show (the fake has no LEDs: status and the live view show these)."""
+        self.sounds: list[str] = []
+        """Every sound sequence played, oldest first (at most 100)."""
 
     @property
     def limits(self) -> DriverLimits:
         return self._limits
+
+    async def set_leds(self, led1: str, led2: str) -> None:
+        for colour in (led1, led2):
+            if colour not in LED_COLORS:
+                raise ValueError(f"LED colour must be one of {', '.join(LED_COLORS)}, got {colour!r}")
+        self.leds = (led1, led2)
+
+    async def play_sound(self, sequence: str) -> None:
+        if sequence not in SOUNDS:
+            raise ValueError(f"sound must be one of {', '.join(SOUNDS)}, got {sequence!r}")
+        self.sounds = [*self.sounds[-99:], sequence]
 
     async def set_velocity(self, linear_mps: float, angular_radps: float) -> None:
         if await self._accept("set_velocity", linear_mps, angular_radps):
@@ -127,6 +144,8 @@ class FakeBase:
             "closed": self._closed,
             "wheel_base_m": self._limits.wheel_base_m,
             "max_wheel_speed_mps": self._limits.max_wheel_speed_mps,
+            "leds": list(self.leds),
+            "sounds_played": len(self.sounds),
         }
 
     def _update_safety(self, state: SafetyState) -> None:

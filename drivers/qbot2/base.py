@@ -27,6 +27,7 @@ import math
 
 from qbotd.drivers.contracts import (
     BatteryState,
+    DockIr,
     DriverLimits,
     Odometry,
     SafetyListener,
@@ -119,6 +120,9 @@ class KobukiBase:
         self._safety_stops = 0
         self._closed = False
         self.last_feedback: p.Feedback | None = None
+        self._leds = ("off", "off")
+        self._leds_sent = False
+        self.sounds_played = 0
         self._first_sample = asyncio.Event()
         self._log = get_logger("qbot2.base")
 
@@ -188,6 +192,8 @@ class KobukiBase:
             "safety_stops": self._safety_stops,
             "command_linear_mps": self._command[0],
             "command_angular_radps": self._command[1],
+            "leds": list(self._leds),
+            "sounds_played": self.sounds_played,
         }
 
     async def close(self) -> None:
@@ -198,6 +204,27 @@ class KobukiBase:
         self._halt()
         await asyncio.sleep(0.005)  # let the stop reach the wire before the port goes
         await self._link.close()
+
+    # ------------------------------------------------------------------ signals, dock
+
+    async def set_leds(self, led1: str, led2: str) -> None:
+        """LED1/LED2 (``off``, ``green``, ``red``, ``orange``); re-sent after every reconnect,
+        since a rebooted base comes up with them off."""
+        packet = p.led_output(led1, led2)
+        if (led1, led2) != self._leds or not self._leds_sent:
+            self._leds = (led1, led2)
+            self._leds_sent = self.send(packet)
+
+    async def play_sound(self, sequence: str) -> None:
+        """One of the base's built-in sound sequences (``on``, ``error``, …)."""
+        if self.send(p.sound_sequence_named(sequence)):
+            self.sounds_played += 1
+
+    async def read_dock_ir(self) -> DockIr:
+        fb = self.last_feedback
+        ir = fb.docking_ir if fb is not None else None
+        stamp = self._odometry.current.stamp_s
+        return DockIr(stamp, ir.right, ir.central, ir.left) if ir is not None else DockIr(stamp)
 
     # ------------------------------------------------------------------ extras
 
@@ -252,6 +279,7 @@ class KobukiBase:
             self._parser.reset()
             self._odometry.reset()
             self._extra_requested_s = -math.inf
+            self._leds_sent = False
             self._log.info("kobuki_link_up", device=self._link.info.device)
         elif status is LinkStatus.LOST:
             self._halt()
@@ -272,6 +300,8 @@ class KobukiBase:
             self._first_sample.set()
         self._send(arrival_s)
         self._request_extras(arrival_s)
+        if not self._leds_sent and self._leds != ("off", "off"):
+            self._leds_sent = self.send(p.led_output(*self._leds))
 
     def _update_safety(self, state: SafetyState) -> None:
         previous = self._safety

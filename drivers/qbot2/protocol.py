@@ -102,6 +102,35 @@ class GpOutput(enum.IntFlag):
     LED2_GREEN = 0x0800
 
 
+POWER_RAILS = GpOutput.POWER_3V3 | GpOutput.POWER_5V | GpOutput.POWER_12V_5A | GpOutput.POWER_12V_1A5
+"""The external power rails, on as the firmware boots (kobuki_core keeps them on when it sets the
+LEDs): every General Purpose Output we send carries them, or the Kinect's 12 V would go dark."""
+_LED_BITS = {
+    "off": (0, 0),
+    "red": (GpOutput.LED1_RED, GpOutput.LED2_RED),
+    "green": (GpOutput.LED1_GREEN, GpOutput.LED2_GREEN),
+    "orange": (GpOutput.LED1_RED | GpOutput.LED1_GREEN, GpOutput.LED2_RED | GpOutput.LED2_GREEN),
+}
+
+
+def led_output(led1: str, led2: str, keep: int = POWER_RAILS) -> bytes:
+    """Sub-payload 12 showing ``led1``/``led2`` (off, red, green, orange), the other bits from ``keep``."""
+    try:
+        bits = _LED_BITS[led1][0] | _LED_BITS[led2][1]
+    except KeyError as exc:
+        raise ValueError(f"LED colour must be one of {', '.join(_LED_BITS)}, got {exc.args[0]!r}") from None
+    return gp_output((keep & 0x00FF) | bits)
+
+
+def sound_sequence_named(name: str) -> bytes:
+    """Sub-payload 4 for a sequence named as in robot.toml (``on``, ``error``, ``cleaning_start``…)."""
+    try:
+        return sound_sequence(SoundSequence[name.upper()])
+    except KeyError:
+        known = ", ".join(s.name.lower() for s in SoundSequence)
+        raise ValueError(f"sound must be one of {known}, got {name!r}") from None
+
+
 _INT16_MIN, _INT16_MAX = -32768, 32767
 _EPSILON = 1e-4
 

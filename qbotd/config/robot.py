@@ -129,12 +129,12 @@ class ModeSignal(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
 
 def _default_mode_signals() -> dict[str, ModeSignal]:
     return {
-        "startup": ModeSignal(led1="orange", led2="off", sound="on"),
+        "startup": ModeSignal(led1="orange", led2="off"),
         "detection": ModeSignal(led1="green", led2="orange"),
         "follow": ModeSignal(led1="green", led2="green", sound="button"),
         "recalibration": ModeSignal(led1="orange", led2="orange", sound="cleaning_start"),
-        "manual": ModeSignal(led1="orange", led2="off"),
-        "stopped": ModeSignal(led1="green", led2="off", sound="off"),
+        "manual": ModeSignal(led1="orange", led2="off", sound="button"),
+        "stopped": ModeSignal(led1="green", led2="off"),
         "fault": ModeSignal(led1="red", led2="red", blink=True, sound="error"),
         "encircle": ModeSignal(led1="green", led2="red"),
         "formation": ModeSignal(led1="red", led2="green"),

@@ -34,10 +34,13 @@ from qbotd.behaviors.diffdrive import limit_command
 from qbotd.behaviors.modes import ManualCommand, ModeContext, TargetMemory
 from qbotd.config.loader import ConfigError
 from qbotd.config.robot import RobotConfig
+from qbotd.daemon.battery import BatteryGuard, low_battery_mode
 from qbotd.daemon.capture import CameraCapture
 from qbotd.daemon.control_loop import ControlLoop
 from qbotd.daemon.control_socket import ControlServer, Handler, RequestError
+from qbotd.daemon.live_params import LiveParameters
 from qbotd.daemon.machine import FAULT, PREVIOUS, STARTUP, ModeEnv, ModeMachine, ModeSpec, default_modes
+from qbotd.daemon.signals import RobotSignals
 from qbotd.daemon.status import build_status, obstacles_dict, target_dict
 from qbotd.daemon.vision_task import PerceptionPipeline, Processed, VisionWorker
 from qbotd.drivers.contracts import BatteryState, Driver, Odometry, RgbdFrame, SafetyState
@@ -125,15 +128,15 @@ class Daemon:
         self.driver = driver
         self.sink: TelemetrySink = sink or NullSink()
         self.options = options
-        from qbotd.daemon.live_params import LiveParameters
-
         self.params = LiveParameters(options.config_path)
-        self.components: list[Component] = [self.params, *components]
+        self.signals = RobotSignals()
+        self.power = BatteryGuard()
+        self.components: list[Component] = [self.params, self.signals, self.power, *components]
         self.robot_id = config.robot.id
         self.log = get_logger("daemon", robot_id=self.robot_id)
         self.has_camera = config.camera.kind != "none" and driver.camera is not None
         self.limits = driver.base.limits
-        self.mode_specs = [*default_modes(), *modes]
+        self.mode_specs = [*default_modes(), low_battery_mode(), *modes]
         self.machine: ModeMachine | None = None
         self.loop = ControlLoop(config.control.rate_hz, self._tick)
         self.capture: CameraCapture | None = None
@@ -176,6 +179,8 @@ class Daemon:
         """Extra ``status`` keys; a component replaces ``peers`` with its own provider."""
         self.socket_commands: dict[str, Handler] = {}
         """Control-socket commands; a component may add its own in ``start`` (e.g. ``fleet``)."""
+        self.mode_guards: list[Callable[[str], str | None]] = []
+        """Extra entry checks for every mode: a reason to refuse it, or ``None`` (e.g. the battery policy)."""
         self.on_ready: list[Callable[[str], object]] = []
         """Called once with the first mode after startup passed."""
         self.on_mode: list[Callable[[str, str, str], object]] = []
@@ -367,6 +372,10 @@ class Daemon:
             return "camera fault: no frames"
         if self.vision_stalled and mode not in SAFE_MODES - {"recalibration"}:
             return "vision fault: the pipeline is not returning results"
+        for guard in self.mode_guards:
+            reason = guard(mode)
+            if reason is not None:
+                return reason
         spec = next((s for s in self.mode_specs if s.name == mode), None)
         if spec is not None and spec.entry_check is not None:
             return spec.entry_check(self)
@@ -681,6 +690,9 @@ class Daemon:
         name = req.get("mode")
         if not isinstance(name, str):
             raise RequestError("mode: expected a string field 'mode'")
+        spec = next((s for s in self.mode_specs if name in (s.name, *s.aliases)), None)
+        if spec is not None and not spec.operator:
+            raise RequestError(f"cannot enter {spec.name}: entered by the daemon itself, not on request")
         mode = self.request_mode(name, "operator")
         return {"mode": mode, "previous": self.mode}
 

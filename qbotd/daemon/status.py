@@ -77,7 +77,7 @@ def build_status(d: Daemon) -> dict[str, Any]:
         "fault": machine.fault_reason if machine and d.mode == FAULT else "",
         "ready": d.ready,
         "uptime_s": now - d.started_s,
-        "modes": sorted(machine.specs) if machine else [],
+        "modes": sorted(name for name, spec in machine.specs.items() if spec.operator) if machine else [],
         "pose": d.odometry.pose.as_dict() if d.odometry else None,
         "pose_frame": d.odometry.frame_id if d.odometry else None,
         "target": {**target_dict(latest.perception.target), "age_s": now - latest.done_s} if latest else None,

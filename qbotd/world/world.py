@@ -113,6 +113,8 @@ class _Robot:
     last_command_s: float = -math.inf
     watchdog_stopped: bool = True
     battery_v: float = 16.4
+    charging: bool = False
+    """On the docking station's contacts (the pack charges)."""
     contacts: dict[str, tuple[str, Contact]] = field(default_factory=dict)
     """Active contacts: other's key → (event kind, contact)."""
     present: bool = True
@@ -326,8 +328,17 @@ class World:
         return flags
 
     def battery(self, name: str) -> BatteryState:
-        voltage = self._robot(name).battery_v
+        robot = self._robot(name)
+        voltage = robot.battery_v
+        if robot.charging:
+            return BatteryState(voltage, battery_percent(voltage), True, "dock_charging")
         return BatteryState(voltage, battery_percent(voltage))
+
+    def set_battery(self, name: str, voltage_v: float) -> None:
+        """Put ``voltage_v`` in the robot's pack (a test or a scenario step swapping batteries)."""
+        if not 12.0 <= voltage_v <= 17.0:
+            raise ValueError(f"battery voltage must be in [12, 17] V, got {voltage_v}")
+        self._robot(name).battery_v = voltage_v
 
     def snapshot(self, name: str) -> RobotSnapshot:
         robot = self._robot(name)
