@@ -118,8 +118,10 @@ class LiveParameters:
         return changes
 
     def persist_path(self) -> Path:
-        if self.config_path is None:
-            raise ConfigError("param: --persist: this daemon was not started from a config file")
+        from qbotd.config.defaults import packaged_dir
+
+        if self.config_path is None or self.config_path.resolve().parent == packaged_dir().resolve():
+            raise ConfigError("param: --persist: this daemon runs on the packaged defaults; start it with --config FILE (qbotd config init DIR writes one)")
         return override_path(self.config_path)
 
     async def _apply(self, config: RobotConfig, changes: list[Change], source: str) -> None:
