@@ -34,10 +34,13 @@ from qbotd.behaviors.diffdrive import limit_command
 from qbotd.behaviors.modes import ManualCommand, ModeContext, TargetMemory
 from qbotd.config.loader import ConfigError
 from qbotd.config.robot import RobotConfig
+from qbotd.daemon.battery import BatteryGuard, low_battery_mode
 from qbotd.daemon.capture import CameraCapture
 from qbotd.daemon.control_loop import ControlLoop
 from qbotd.daemon.control_socket import ControlServer, Handler, RequestError
+from qbotd.daemon.live_params import LiveParameters
 from qbotd.daemon.machine import FAULT, PREVIOUS, STARTUP, ModeEnv, ModeMachine, ModeSpec, default_modes
+from qbotd.daemon.signals import RobotSignals
 from qbotd.daemon.status import build_status, obstacles_dict, target_dict
 from qbotd.daemon.vision_task import PerceptionPipeline, Processed, VisionWorker
 from qbotd.drivers.contracts import BatteryState, Driver, Odometry, RgbdFrame, SafetyState
@@ -111,6 +114,8 @@ class DaemonOptions:
     status_rate_limit_hz: float = 50.0
     """``status`` requests answered per second, all clients together (a reply costs ~1 ms of the
     loop; more requests than this get a cheap "rate limit" error instead)."""
+    config_path: Path | None = None
+    """The robot.toml this config came from: ``param set --persist`` writes the override file beside it."""
     vision_stall_s: float = 1.0
     """A frame in the vision pipeline for longer than this (it takes ~1 ms) is a vision fault:
     the behaviors would otherwise keep driving on the last perception."""
@@ -141,13 +146,16 @@ class Daemon:
         self.config = config
         self.driver = driver
         self.sink: TelemetrySink = sink or NullSink()
-        self.components = list(components)
         self.options = options
+        self.params = LiveParameters(options.config_path)
+        self.signals = RobotSignals()
+        self.power = BatteryGuard()
+        self.components: list[Component] = [self.params, self.signals, self.power, *components]
         self.robot_id = config.robot.id
         self.log = get_logger("daemon", robot_id=self.robot_id)
         self.has_camera = config.camera.kind != "none" and driver.camera is not None
         self.limits = driver.base.limits
-        self.mode_specs = [*default_modes(), *modes]
+        self.mode_specs = [*default_modes(), low_battery_mode(), *modes]
         self.machine: ModeMachine | None = None
         self.loop = ControlLoop(config.control.rate_hz, self._tick)
         self.capture: CameraCapture | None = None
@@ -196,6 +204,8 @@ class Daemon:
         """Extra ``status`` keys; a component replaces ``peers`` with its own provider."""
         self.socket_commands: dict[str, Handler] = {}
         """Control-socket commands; a component may add its own in ``start`` (e.g. ``fleet``)."""
+        self.mode_guards: list[Callable[[str], str | None]] = []
+        """Extra entry checks for every mode: a reason to refuse it, or ``None`` (e.g. the battery policy)."""
         self.on_ready: list[Callable[[str], object]] = []
         """Called once with the first mode after startup passed."""
         self.on_mode: list[Callable[[str, str, str], object]] = []
@@ -354,6 +364,11 @@ class Daemon:
     def _mode_env(self, previous: str, cause: str) -> ModeEnv:
         return ModeEnv(self.config, self.limits, previous, cause)
 
+    def mode_env_now(self) -> ModeEnv:
+        """The env the active mode was entered with, on the current config (live parameters)."""
+        assert self.machine is not None
+        return self._mode_env(self.machine.previous, self.machine.cause)
+
     def _mode_changed(self, mode: str, previous: str, cause: str) -> None:
         now = asyncio.get_running_loop().time()
         self.sink.record(tm.topic(self.robot_id, tm.MODE), now, {"mode": mode, "previous": previous, "cause": cause})
@@ -384,6 +399,10 @@ class Daemon:
             return "camera fault: no frames"
         if self.vision_stalled and mode not in SAFE_MODES - {"recalibration"}:
             return "vision fault: the pipeline is not returning results"
+        for guard in self.mode_guards:
+            reason = guard(mode)
+            if reason is not None:
+                return reason
         spec = next((s for s in self.mode_specs if s.name == mode), None)
         if spec is not None and spec.entry_check is not None:
             return spec.entry_check(self)
@@ -445,7 +464,7 @@ class Daemon:
             return None
         try:
             if vision.pipeline is None:
-                vision.pipeline = await vision.call(self._build_pipeline)
+                vision.pipeline = await vision.call(self.build_pipeline, self.config)
         except (ConfigError, OSError, ValueError) as exc:
             return f"calibration/vision setup failed: {exc}"
         deadline = loop.time() + modes.startup_frame_timeout_s
@@ -466,14 +485,13 @@ class Daemon:
             return f"camera frame rate {rate:.1f} Hz < {modes.min_frame_rate_hz:g} Hz"
         return None
 
-    def _build_pipeline(self) -> PerceptionPipeline:
+    def build_pipeline(self, config: RobotConfig) -> PerceptionPipeline:
+        """The vision pipeline for ``config`` (run in the vision thread: it loads the calibration)."""
         from qbotd.perception.pipeline import VisionPipeline
 
         camera = self.driver.camera
-        intrinsics = camera.intrinsics if camera is not None else self.config.camera.intrinsics()
-        return VisionPipeline(
-            self.config.vision, intrinsics, self.config.camera.mount(), robot_radius_m=self.limits.robot_radius_m
-        )
+        intrinsics = camera.intrinsics if camera is not None else config.camera.intrinsics()
+        return VisionPipeline(config.vision, intrinsics, config.camera.mount(), robot_radius_m=self.limits.robot_radius_m)
 
     # -- safety ---------------------------------------------------------------------------------
 
@@ -723,6 +741,9 @@ class Daemon:
         name = req.get("mode")
         if not isinstance(name, str):
             raise RequestError("mode: expected a string field 'mode'")
+        spec = next((s for s in self.mode_specs if name in (s.name, *s.aliases)), None)
+        if spec is not None and not spec.operator:
+            raise RequestError(f"cannot enter {spec.name}: entered by the daemon itself, not on request")
         mode = self.request_mode(name, "operator")
         return {"mode": mode, "previous": self.mode}
 
