@@ -27,6 +27,8 @@ from qbotd.camera_model import CameraIntrinsics
 from qbotd.config.loader import ConfigError
 from qbotd.config.robot import RobotConfig
 from qbotd.drivers.contracts import (
+    LED_COLORS,
+    SOUNDS,
     BatteryState,
     DepthImage,
     DriverLimits,
@@ -75,10 +77,25 @@ class FakeBase:
         self._safety = SafetyState()
         self._closed = False
         self.commands = 0
+        self.leds = ("off", "off")
+        """What LED1/LED2 show (the fake has no LEDs: status and the live view show these)."""
+        self.sounds: list[str] = []
+        """Every sound sequence played, oldest first (at most 100)."""
 
     @property
     def limits(self) -> DriverLimits:
         return self._limits
+
+    async def set_leds(self, led1: str, led2: str) -> None:
+        for colour in (led1, led2):
+            if colour not in LED_COLORS:
+                raise ValueError(f"LED colour must be one of {', '.join(LED_COLORS)}, got {colour!r}")
+        self.leds = (led1, led2)
+
+    async def play_sound(self, sequence: str) -> None:
+        if sequence not in SOUNDS:
+            raise ValueError(f"sound must be one of {', '.join(SOUNDS)}, got {sequence!r}")
+        self.sounds = [*self.sounds[-99:], sequence]
 
     async def set_velocity(self, linear_mps: float, angular_radps: float) -> None:
         if await self._accept("set_velocity", linear_mps, angular_radps):
@@ -127,6 +144,8 @@ class FakeBase:
             "closed": self._closed,
             "wheel_base_m": self._limits.wheel_base_m,
             "max_wheel_speed_mps": self._limits.max_wheel_speed_mps,
+            "leds": list(self.leds),
+            "sounds_played": len(self.sounds),
         }
 
     def _update_safety(self, state: SafetyState) -> None:
@@ -167,6 +186,9 @@ class FakeBase:
             await self.stop()
 
 
+CAMERA_FAULTS = frozenset({"", "repeat", "invalid"})
+
+
 class FakeCamera:
     """The synthetic Kinect: frames on the world's ``1/rate_hz`` ticks, rendered off the loop."""
 
@@ -181,10 +203,20 @@ class FakeCamera:
         self._seq = 0
         self._last_tick = -1
         self._lock = asyncio.Lock()
+        self._fault = ""
+        self._last_frame: RgbdFrame | None = None
 
     @property
     def intrinsics(self) -> CameraIntrinsics:
         return self._intrinsics
+
+    def inject_fault(self, kind: str) -> None:
+        """Make the camera misbehave as real ones do (tests, ``qbotd bench faults``): "repeat"
+        delivers the last frame again and again (same ``seq`` and ``stamp_s``) at the frame rate,
+        "invalid" delivers frames whose depth image does not match the RGB one; "" = healthy."""
+        if kind not in CAMERA_FAULTS:
+            raise ValueError(f"unknown camera fault {kind!r} (known: {', '.join(sorted(CAMERA_FAULTS))})")
+        self._fault = kind
 
     def _get_renderer(self) -> FrameRenderer:
         if self._renderer is None:
@@ -200,9 +232,15 @@ class FakeCamera:
             scene, pose = await self._link.view(self.name, self._mount)
             self._last_tick = max(tick, math.floor(scene.stamp_s / self._period_s + 1e-9))
             renderer = self._get_renderer()
+            if self._fault == "repeat" and self._last_frame is not None:
+                return self._last_frame
             rgb, depth = await asyncio.to_thread(renderer.render, scene, pose)
             self._seq += 1
-            return RgbdFrame(rgb, depth, scene.stamp_s, self._seq, self._intrinsics)
+            if self._fault == "invalid":
+                depth = depth[: depth.shape[0] // 2]
+            frame = RgbdFrame(rgb, depth, scene.stamp_s, self._seq, self._intrinsics)
+            self._last_frame = frame
+            return frame
 
 
 class FakeDriver:

@@ -197,7 +197,8 @@ class ModeMachine:
         if mode is not None:
             return mode
         known = ", ".join(sorted(a for a, m in self._aliases.items() if m in self.specs))
-        raise KeyError(f"unknown mode {name!r} (known: {known})")
+        shown = repr(name) if len(name) <= 32 else f"{name[:32]!r}… ({len(name)} characters)"
+        raise KeyError(f"unknown mode {shown} (known: {known})")
 
     def request(self, mode: str, cause: str, source: str | None = None) -> bool:
         """Queue a mode change (never blocks; a full queue drops and counts the request).
@@ -261,6 +262,15 @@ class ModeMachine:
         self._log.info("mode change", mode=mode, previous=previous, cause=cause)
         for listener in self.listeners:
             listener(mode, previous, cause)
+
+    def retune(self, env: ModeEnv) -> None:
+        """New parameters for the active mode: a behavior with ``retune(env)`` keeps its state and
+        takes the new settings; any other is rebuilt from its spec (it holds no state worth keeping)."""
+        retune = getattr(self.behavior, "retune", None)
+        if callable(retune):
+            retune(env.config.control)
+        elif self.mode in self.specs:
+            self.behavior = self.specs[self.mode].factory(env)
 
     @property
     def resume_mode(self) -> str:

@@ -5,8 +5,10 @@ from __future__ import annotations
 import asyncio
 from typing import TYPE_CHECKING, Any
 
+from qbotd import __version__
 from qbotd.daemon.control_loop import percentile
 from qbotd.daemon.machine import FAULT
+from qbotd.logsetup import log_stats
 from qbotd.perception.observation import ObstacleReport, TargetObservation
 
 if TYPE_CHECKING:
@@ -47,6 +49,8 @@ def _camera(d: Daemon) -> dict[str, Any]:
         "frames": capture.received if capture else 0,
         "dropped_frames": capture.frames.dropped if capture else 0,
         "frame_errors": vision.frame_errors if vision else 0,
+        "repeated_frames": capture.repeated if capture else 0,
+        "invalid_streak": vision.invalid_streak if vision else 0,
         "camera_errors": capture.errors if capture else 0,
         "stalls": capture.stalls if capture else 0,
         "stalled": d.camera_stalled,
@@ -59,6 +63,22 @@ def _camera(d: Daemon) -> dict[str, Any]:
     }
 
 
+def telemetry_status(sink: object) -> list[dict[str, Any]]:
+    """One row per recording/streaming sink that keeps counters (a tee's members each)."""
+    members = getattr(sink, "sinks", None)
+    if members is not None:
+        return [row for member in members for row in telemetry_status(member)]
+    stats = getattr(sink, "stats", None)
+    if not callable(stats):
+        return []
+    s = stats()
+    return [{
+        "sink": type(sink).__name__, "written": s.written, "errors": s.errors, "last_error": s.last_error,
+        "dropped": s.dropped_queue + s.dropped_images + s.dropped_full, "disk_full": s.disk_full,
+        "summary_missing": s.summary_missing, "files": s.files[-1:],
+    }]
+
+
 def build_status(d: Daemon) -> dict[str, Any]:
     """The ``status`` reply (fields documented in docs/daemon.md)."""
     now = asyncio.get_running_loop().time()
@@ -69,6 +89,7 @@ def build_status(d: Daemon) -> dict[str, Any]:
     camera = _camera(d)
     result: dict[str, Any] = {
         "robot_id": d.robot_id,
+        "version": __version__,
         "driver": d.driver.name,
         "mode": d.mode,
         "mode_since_s": now - machine.since_s if machine else 0.0,
@@ -77,7 +98,7 @@ def build_status(d: Daemon) -> dict[str, Any]:
         "fault": machine.fault_reason if machine and d.mode == FAULT else "",
         "ready": d.ready,
         "uptime_s": now - d.started_s,
-        "modes": sorted(machine.specs) if machine else [],
+        "modes": sorted(name for name, spec in machine.specs.items() if spec.operator) if machine else [],
         "pose": d.odometry.pose.as_dict() if d.odometry else None,
         "pose_frame": d.odometry.frame_id if d.odometry else None,
         "target": {**target_dict(latest.perception.target), "age_s": now - latest.done_s} if latest else None,
@@ -99,6 +120,13 @@ def build_status(d: Daemon) -> dict[str, Any]:
         "base": d.driver.base.info(),
         "dropped_frames": camera["dropped_frames"],
         "recalibrations": d.counters.recalibrations,
+        "log": log_stats(),
+        "telemetry": telemetry_status(d.sink),
+        "calibration": {
+            "path": str(d.calibration_path()),
+            "save_errors": d.counters.calibration_save_errors,
+            "last_save_error": d.calibration_save_error,
+        },
     }
     for key, provider in d.status_sections.items():
         result[key] = provider()

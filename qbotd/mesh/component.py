@@ -137,7 +137,7 @@ class FleetComponent:
         daemon.status_sections["peers"] = self._peers_status
         daemon.status_sections["hold_reason"] = self.hold_reason
         daemon.status_sections["fleet_stop"] = lambda: self.fleet_stop
-        daemon.mode_gates.append(self._stop_gate)
+        daemon.mode_guards.append(self._stop_gate)
         daemon.socket_commands["fleet"] = lambda req: self.status()
         daemon.on_tick.append(self._on_tick)
         daemon.on_mode.append(self._on_mode)
@@ -384,6 +384,7 @@ class FleetComponent:
             },
             "published": node.stats.published if node else 0,
             "hold_reason": self.hold_reason(),
+            "redials": node.stats.redials if node else 0,
             "security": self.fleet.mesh.security,
         }
 
