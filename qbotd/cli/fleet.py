@@ -197,54 +197,63 @@ def status_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def broadcast_command(args: argparse.Namespace) -> int:
-    """``stop``/``resume`` to every robot (or ``--only``), resent every ``--retry`` seconds to
-    those that have not acked, until all did or ``--timeout``; one row per robot."""
+async def broadcast(
+    fleet: FleetConfig, keys_dir: Path, operator: str, kind: str, targets: list[str], timeout_s: float, retry_s: float,
+) -> tuple[str, list[dict[str, Any]]]:
+    """Send ``kind`` (``stop``/``resume``) to every robot of ``targets`` at once, resending every
+    ``retry_s`` to those that have not acked, until all did or ``timeout_s``.  Returns the token
+    (the same in every resend: a robot acts once) and one row per robot (``ok``, ``detail``,
+    ``attempts``, ``ack_ms`` after the first send, ``sent_wall_s``)."""
     import asyncio
     import time
 
     from qbotd.mesh.node import MeshNode
+
+    token = f"{operator}:{time.time_ns() // 1000 % 10**12}"
+    node = MeshNode(operator, fleet, keys_dir=keys_dir, operator=True)
+    await node.start()
+    rows: dict[str, dict[str, Any]] = {
+        r: {"robot": r, "ok": False, "detail": "no answer", "attempts": 0, "ack_ms": None} for r in targets
+    }
+    acked: set[str] = set()
+    start, wall = node.now(), time.time()
+
+    async def attempt(robot: str) -> None:
+        row = rows[robot]
+        row["attempts"] += 1
+        ack = await node.send_command(robot, kind, token, timeout_s=retry_s)
+        if ack is not None:
+            acked.add(robot)
+            row.update(ok=ack.ok, detail=ack.detail, ack_ms=round(1000.0 * (node.now() - start), 1))
+
+    try:
+        while node.now() - start < timeout_s:
+            pending = [r for r in targets if r not in acked]
+            if not pending:
+                break
+            await asyncio.gather(*(attempt(r) for r in pending))
+    finally:
+        await node.stop()
+    for row in rows.values():
+        row["sent_wall_s"] = wall
+    return token, list(rows.values())
+
+
+def broadcast_command(args: argparse.Namespace) -> int:
+    """``stop``/``resume`` to every robot (or ``--only``); one row per robot."""
+    import asyncio
 
     fleet, keys_dir, identity = _load(args, operator=True)
     robots = [m.id for m in fleet.robots]
     unknown = [r for r in args.only if r not in robots]
     if unknown:
         raise CliError(f"--only {unknown[0]}: not in the fleet (robots: {', '.join(robots)})", exit_code=2)
-    targets = args.only or robots
-    token = f"{identity}:{time.time_ns() // 1000 % 10**12}"  # one stop, however often resent
-
-    async def send() -> dict[str, dict[str, Any]]:
-        node = MeshNode(identity, fleet, keys_dir=keys_dir, operator=True)
-        await node.start()
-        start = node.now()
-        rows: dict[str, dict[str, Any]] = {r: {"robot": r, "ok": False, "detail": "no answer", "attempts": 0,
-                                                "ack_ms": None} for r in targets}
-
-        async def attempt(robot: str) -> None:
-            row = rows[robot]
-            row["attempts"] += 1
-            ack = await node.send_command(robot, args.kind, token, timeout_s=args.retry)
-            if ack is not None:
-                row.update(ok=ack.ok, detail=ack.detail, ack_ms=round(1000.0 * (node.now() - start), 1), acked=True)
-
-        try:
-            while node.now() - start < args.timeout:
-                pending = [r for r, row in rows.items() if not row.get("acked")]
-                if not pending:
-                    break
-                await asyncio.gather(*(attempt(r) for r in pending))
-        finally:
-            await node.stop()
-        for row in rows.values():
-            row.pop("acked", None)
-        return rows
-
-    rows = asyncio.run(send())
-    ok = all(r["ok"] for r in rows.values())
+    token, rows = asyncio.run(broadcast(fleet, keys_dir, identity, args.kind, args.only or robots, args.timeout, args.retry))
+    ok = all(r["ok"] for r in rows)
     if args.json:
-        print_json({"action": args.kind, "as": identity, "token": token, "all_acked": ok, "robots": list(rows.values())})
+        print_json({"action": args.kind, "as": identity, "token": token, "all_acked": ok, "robots": rows})
     else:
-        for r in rows.values():
+        for r in rows:
             when = "" if r["ack_ms"] is None else f" after {r['ack_ms']:.0f} ms"
             state = "ok" if r["ok"] else ("refused" if r["ack_ms"] is not None else "NO ANSWER")
             print(f"{r['robot']:<10} {state:<9} {r['detail']}{when} ({r['attempts']} sent)")

@@ -245,6 +245,8 @@ class MeshNode:
         self._public: dict[str, bytes] = {}
         self._log = get_logger("mesh")
         self._peer_locks: dict[str, asyncio.Lock] = {}
+        self._late: set[asyncio.Task[None]] = set()
+        """Commands the test impairment delays."""
 
     # -- clocks -------------------------------------------------------------------------------
     def now(self) -> float:
@@ -337,6 +339,8 @@ class MeshNode:
 
     async def stop(self) -> None:
         """Close every socket (linger 0), stop the authenticator, terminate an owned context."""
+        for task in list(self._late):
+            task.cancel()
         if self.discovery is not None:
             self.discovery.stop()
         for link in self._links:
@@ -618,10 +622,26 @@ class MeshNode:
         assert self._router is not None
         while True:
             frames = await self._router.recv_multipart(copy=False)
-            reply = await self.handle_command_frames(frames)
-            if reply is not None:
-                with contextlib.suppress(zmq.ZMQError):
-                    await self._router.send_multipart([frames[0].bytes, encode(reply)])
+            if self.impairment is not None:  # test hook: the command may be lost or late
+                sender = _claimed_sender([b"", frames[-1].bytes]) if frames else ""
+                for delay in self.impairment.deliveries(sender, self.robot_id, self.stamp()):
+                    task = asyncio.ensure_future(self._answer_later(frames, delay))
+                    self._late.add(task)
+                    task.add_done_callback(self._late.discard)
+                continue
+            await self._answer(frames)
+
+    async def _answer(self, frames: list[zmq.Frame]) -> None:
+        assert self._router is not None
+        reply = await self.handle_command_frames(frames)
+        if reply is not None:
+            with contextlib.suppress(zmq.ZMQError):
+                await self._router.send_multipart([frames[0].bytes, encode(reply)])
+
+    async def _answer_later(self, frames: list[zmq.Frame], delay_s: float) -> None:
+        await asyncio.sleep(delay_s)
+        if self._router is not None:
+            await self._answer(frames)
 
     async def handle_command_frames(self, frames: list[zmq.Frame]) -> Ack | None:
         """Process one ROUTER message ``[identity, payload]``; returns the reply, if any."""
@@ -697,7 +717,8 @@ class MeshNode:
 
 
 def _claimed_sender(frames: list[bytes]) -> str:
-    """The robot id a state message claims (plain mode's shared SUB link), "" if unreadable."""
+    """The id a state (or command) message claims (plain mode's shared SUB link, the test
+    impairment's link), "" if unreadable: its third array element after tag and version."""
     if len(frames) == 2:
         try:
             head = msgspec.msgpack.decode(frames[1])
