@@ -24,31 +24,7 @@ from qbotd.sim.processes import FleetProcesses
 
 pytestmark = pytest.mark.slow
 
-SCENARIO = """
-name = "ring"
-[room]
-min_x_m = -3.0
-min_y_m = -3.0
-max_x_m = 3.0
-max_y_m = 3.0
-[[robots]]
-name = "qbot1"
-x_m = 1.1
-y_m = 0.0
-theta_deg = 180.0
-[[robots]]
-name = "qbot2"
-x_m = -0.55
-y_m = 0.95
-theta_deg = -60.0
-[[robots]]
-name = "qbot3"
-x_m = -0.5
-y_m = -0.9
-theta_deg = 60.0
-[target]
-motion = { kind = "circle", x_m = 0.0, y_m = 0.0, radius_m = 0.3, speed_mps = 0.2 }
-"""
+SCENARIO = Path(__file__).with_name("data") / "ring3-moving.toml"
 THREE = ["qbot1", "qbot2", "qbot3"]
 
 
@@ -72,9 +48,7 @@ def _wait_for(what: str, check: Any, within_s: float) -> Any:
 
 
 def test_fleet_stop_relayed_latched_and_resumed(tmp_path: Path) -> None:
-    scenario = tmp_path / "ring.toml"
-    scenario.write_text(SCENARIO)
-    fp = FleetProcesses(tmp_path / "run", scenario=str(scenario))
+    fp = FleetProcesses(tmp_path / "run", scenario=str(SCENARIO))
     try:
         fp.start()
         _wait_for("all three encircling", lambda: all(_status(fp, r).get("mode") == "encircle" for r in THREE), 60.0)

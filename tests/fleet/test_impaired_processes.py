@@ -19,8 +19,7 @@ from qbotd.sim.processes import FleetProcesses
 
 pytestmark = pytest.mark.slow
 
-SCENARIO = (Path(__file__).with_name("test_fleet_stop_processes.py").read_text().split('SCENARIO = """')[1]
-            .split('"""')[0])
+SCENARIO = Path(__file__).with_name("data") / "ring3-moving.toml"
 THREE = ["qbot1", "qbot2", "qbot3"]
 CUT_S, HEAL_S = 22.0, 37.0  # 15 s (each `qbotd status` takes a second or more on a loaded machine)
 
@@ -46,10 +45,8 @@ def _until_world(fp: FleetProcesses, t_s: float, within_s: float = 60.0) -> None
 
 
 def test_partition_between_real_processes_holds_and_heals(tmp_path: Path) -> None:
-    scenario = tmp_path / "ring.toml"
-    scenario.write_text(SCENARIO)
     net = f"loss=0.2,delay_s=0.05,jitter_s=0.03;partition=qbot3@{CUT_S}:{HEAL_S};seed=1"
-    fp = FleetProcesses(tmp_path / "run", scenario=str(scenario), robot_env={"QBOTD_TEST_NET": net})
+    fp = FleetProcesses(tmp_path / "run", scenario=str(SCENARIO), robot_env={"QBOTD_TEST_NET": net})
     try:
         fp.start()
         _until_world(fp, CUT_S - 4.0)
