@@ -132,6 +132,9 @@ class FleetOutput:
     """Why the robot holds its position instead of running the law ("" = it does not)."""
 
 
+TARGET_WATCH_S = 2.0
+"""A holding robot watches the target when it could be within reach in this long (else it looks
+at the silent peer's disc, so its depth can resolve it)."""
 HOLD_DISC_SCALES = (1.0, 0.5, 0.25, 0.0)
 """While holding, the share of the silent peers' disc growth kept, tried in this order."""
 
@@ -293,9 +296,9 @@ class FleetController:
         silent peer *may* be), so the robot keeps the target, the trusted peers and what its
         depth sees, and as much of the discs' growth as the wheels allow (``HOLD_DISC_SCALES``);
         with none of that feasible it stops translating and turns in place — a pure rotation
-        moves no part of the round body into anything.  It turns toward the target (to keep the
-        shared estimate fed), or toward the nearest disc when there is no estimate, so its
-        depth can resolve it."""
+        moves no part of the round body into anything.  It turns toward the nearest disc, so its
+        depth can resolve it — toward the target instead when that could be near within
+        ``TARGET_WATCH_S`` (a robot blind to the ball cannot keep away from it)."""
         near = min(discs, key=lambda c: math.hypot(c.x_m - pose.x_m, c.y_m - pose.y_m) - c.radius_m, default=None)
         why = ("safety constraints infeasible (depth obstacles)" if near is None else
                f"safety constraints infeasible: {near.robot_id} not heard, within {near.radius_m:.2f} m")
@@ -304,7 +307,7 @@ class FleetController:
         # Keep the target in view while holding: the shared estimate needs someone's sightings,
         # and without an estimate nobody keeps away from the target.
         look = None if near is None else (near.x_m, near.y_m)
-        if obstacles:
+        if obstacles and (look is None or self._target_close(pose, obstacles[0], safety)):
             look = (obstacles[0].x_m, obstacles[0].y_m)
         w = 0.0
         if look is not None:
@@ -320,6 +323,12 @@ class FleetController:
                 return FleetOutput(VelocityCommand(evade.linear_mps, evade.angular_radps), u, evade.u,
                                    evade.modified, False, hold=why)
         return FleetOutput(VelocityCommand(0.0, w), u, feasible=False, hold=why)
+
+    def _target_close(self, pose: Pose2D, target: Obstacle, safety: SafetyParams) -> bool:
+        """Whether the target could reach this robot's clearance within ``TARGET_WATCH_S``: then a
+        holding robot keeps it in view; otherwise it looks at the disc it cannot resolve."""
+        gap = math.hypot(target.x_m - pose.x_m, target.y_m - pose.y_m) - safety.obstacle_distance_m
+        return gap < TARGET_WATCH_S * max(0.2, math.hypot(target.vx_mps, target.vy_mps))
 
     def _nominal(
         self,

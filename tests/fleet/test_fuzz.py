@@ -42,7 +42,16 @@ def _mutations(rng: np.random.Generator, valid: bytes, n: int) -> list[list[byte
     return out
 
 
-async def test_fuzz_sub_and_router(tmp_path: Path, mesh_tools: Any) -> None:
+async def test_fuzz_sub_and_router(tmp_path: Path, mesh_tools: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    # Every message must be accounted for here, so the node's sockets queue without limit: with
+    # the mesh's freshness limit (STATE_HWM = 8) libzmq itself drops a 5000-message burst beyond
+    # the queue, uncounted — which is what a pose topic wants, and not what this test measures.
+    import qbotd.mesh.node as node_module
+
+    monkeypatch.setattr(node_module, "STATE_HWM", 0)
+    # Nor may the link be re-dialled mid-flood: only valid states count as hearing a peer, so on a
+    # loaded machine the fuzzer's seconds of garbage look like a silent peer (see _redial_silent).
+    monkeypatch.setattr(node_module.MeshNode, "_redial_silent", lambda self, now_s: None)
     fleet_path = mesh_tools.write_fleet(tmp_path, ["qbot1", "qbot2", "qbot3"])
     fleet = load_fleet_config(fleet_path)
     kd = tmp_path / "keys"
@@ -103,7 +112,7 @@ async def test_fuzz_sub_and_router(tmp_path: Path, mesh_tools: Any) -> None:
             await dealer.send_multipart(router_msgs[k] if k % 9 else [b"a", b"b", b"c"])
             if k % 50 == 0:
                 await asyncio.sleep(0.005)
-        for _ in range(200):
+        for _ in range(3000):  # up to 60 s: a loaded machine takes seconds to decrypt and drain 5000
             await asyncio.sleep(0.02)
             sub_seen = node.inbox.dropped_total - base_dropped + len(from_fuzzer)
             router_seen = node.command_inbox.dropped_total + node.stats.commands
