@@ -89,6 +89,9 @@ class FleetProcesses:
     def _write_fleet(self, ports: list[int]) -> Path:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         lines = [f'[mesh]\nsecurity = "{self.security}"\nkeys_dir = "keys"\n']
+        n = len(self.robots)
+        if n > 5:  # the default 1 m ring is too tight for them (fleet.toml's ring check)
+            lines.append(f"[encircle]\nradius_m = {max(1.0, math.ceil(3.6 / math.sin(math.pi / n)) / 10):.1f}\n")
         for i, rid in enumerate(self.robots):
             lines.append(f'[[robots]]\nid = "{rid}"\npub = "tcp://127.0.0.1:{ports[2 * i]}"\n'
                          f'router = "tcp://127.0.0.1:{ports[2 * i + 1]}"\n')
