@@ -1,7 +1,7 @@
 """``qbotd bench fleet-stop``: ``qbotd fleet stop`` against N real daemon processes on loopback.
 
-``qbotd world`` + N ``qbotd run --driver fake`` (CURVE mesh, operator key), robots in a grid
-searching (turning in place) for and following a ball circling around them, so the bases move
+``qbotd world`` + N ``qbotd run --driver fake --fleet-mode encircle`` (CURVE mesh, operator key),
+robots in a grid searching for, then encircling, a ball circling among them, so the bases move
 (robots already standing still when the stop is sent are counted in ``still_before``).  Each trial sends
 the fleet stop the way ``qbotd fleet stop`` does (:func:`qbotd.cli.fleet.broadcast`: all robots
 at once, resent every ``--retry`` until acked) while this process polls the world server's
@@ -47,7 +47,7 @@ def _scenario(n: int) -> str:
         x, y = -2.0 + 1.2 * (i % side), -2.0 + 1.2 * (i // side)
         lines += ["[[robots]]", f'name = "qbot{i + 1}"', f"x_m = {x}", f"y_m = {y}", f"theta_deg = {30.0 * i}"]
     centre = -2.0 + 0.6 * (side - 1)
-    lines += ["[target]", f'motion = {{ kind = "circle", x_m = {centre}, y_m = {centre}, radius_m = 2.5, speed_mps = 0.3 }}']
+    lines += ["[target]", f'motion = {{ kind = "circle", x_m = {centre}, y_m = {centre}, radius_m = 0.5, speed_mps = 0.3 }}']
     return "\n".join(lines) + "\n"
 
 
@@ -110,7 +110,8 @@ def fleet_stop_command(args: argparse.Namespace) -> int:
     run_dir = Path(tempfile.mkdtemp(prefix="qbotd-bench-stop-"))
     (run_dir / "grid.toml").write_text(_scenario(args.robots))
     env = {"QBOTD_TEST_NET": args.net} if args.net else {}
-    fp = FleetProcesses(run_dir / "run", robots=robots, scenario=str(run_dir / "grid.toml"), fleet_mode="", robot_env=env)
+    fp = FleetProcesses(run_dir / "run", robots=robots, scenario=str(run_dir / "grid.toml"), fleet_mode="encircle",
+                        robot_env=env)
     standstill_ms: list[float] = []
     ack_ms: list[float] = []
     unacked = never_still = still_before = 0
@@ -127,13 +128,13 @@ def fleet_stop_command(args: argparse.Namespace) -> int:
                     modes.append(request(fp.run_dir / f"{r}.sock", {"cmd": "status"}, timeout_s=2.0).get("result", {}).get("mode"))
                 except Exception:  # not up yet
                     modes.append(None)
-            if all(m in ("detection", "follow") for m in modes):
+            if all(m is not None and m not in ("startup", "fault") for m in modes):
                 break
             time.sleep(0.5)
         else:
             raise CliError(f"bench fleet-stop: the daemons did not all start within 120 s (logs in {fp.run_dir})")
         for trial in range(args.trials):
-            time.sleep(2.0)  # moving again (detection turns, follow drives)
+            time.sleep(2.0)  # moving again (detection turns, encircle drives)
             poller = _Poller(fp)
             poller.start()
             time.sleep(0.3)
