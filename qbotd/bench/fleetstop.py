@@ -100,6 +100,11 @@ def _pct(values: list[float], q: float) -> float:
 
 
 def fleet_stop_command(args: argparse.Namespace) -> int:
+    import sys
+
+    from qbotd.logsetup import configure
+
+    configure("bench", "warning", stream=sys.stderr)  # stdout is for the numbers
     from qbotd.cli.fleet import broadcast
     from qbotd.config.fleet import load_fleet_config
     from qbotd.daemon.control_socket import request
@@ -165,7 +170,7 @@ def fleet_stop_command(args: argparse.Namespace) -> int:
             if not args.json:
                 worst = max((math.inf if v["standstill_ms"] is None else v["standstill_ms"]) for v in per.values())
                 print(f"trial {trial}: slowest standstill {worst:.0f} ms, acks {sum(v['ok'] for v in per.values())}/{len(per)}",
-                      file=__import__("sys").stderr)
+                      file=sys.stderr)
             asyncio.run(broadcast(fleet, keys_dir, OPERATOR, "resume", robots, 3.0, args.retry))
     finally:
         fp.close()

@@ -221,7 +221,7 @@ async def broadcast(
     async def attempt(robot: str) -> None:
         row = rows[robot]
         row["attempts"] += 1
-        ack = await node.send_command(robot, kind, token, timeout_s=retry_s)
+        ack = await node.send_command(robot, kind, token, timeout_s=retry_s, keep=True)
         if ack is not None:
             acked.add(robot)
             row.update(ok=ack.ok, detail=ack.detail, ack_ms=round(1000.0 * (node.now() - start), 1))

@@ -682,9 +682,13 @@ class MeshNode:
         return result
 
     async def send_command(
-        self, peer_id: str, kind: str, mode: str = "", timeout_s: float = 1.0
+        self, peer_id: str, kind: str, mode: str = "", timeout_s: float = 1.0, keep: bool = False
     ) -> Ack | None:
-        """Send a directed command to ``peer_id`` and wait for its :class:`Ack` (``None`` on timeout)."""
+        """Send a directed command to ``peer_id`` and wait for its :class:`Ack` (``None`` on timeout).
+
+        ``keep``: on a timeout keep the connection (a caller that resends the same command, such
+        as the fleet stop, must not pay a new CURVE handshake per resend; a late ack of an
+        earlier send is skipped by its seq)."""
         assert self._context is not None
         if len(mode) > SHORT_MAX:  # the receiver would drop it as malformed, and we would wait for nothing
             raise ConfigError(f"mesh: mode name {mode[:SHORT_MAX]!r}… is longer than {SHORT_MAX} characters")
@@ -710,9 +714,9 @@ class MeshNode:
                 reply = Inbox(self.robot_id, self.fleet.mesh.max_message_bytes).decode(await dealer.recv())
                 if isinstance(reply, Ack) and reply.seq == command.seq:
                     return reply
-            # An unanswered DEALER keeps its queue: drop it so the next call starts clean.
-            dealer.close(linger=0)
-            del self._dealers[peer_id]
+            if not keep:  # an unanswered DEALER keeps its queue: drop it so the next call starts clean
+                dealer.close(linger=0)
+                del self._dealers[peer_id]
             return None
 
 
