@@ -348,9 +348,11 @@ class FleetComponent:
         try:
             daemon.request_mode(mode, f"fleet resume by {command.sender}")
         except Exception as exc:
-            if mode in FLEET_MODES:
-                self._resume = mode  # entered as soon as a shared estimate exists
-                return Ack(VERSION, daemon.robot_id, command.seq, True, f"resumed; {mode} when possible ({exc})"[:256])
+            if mode in FLEET_MODES:  # e.g. the estimate went stale while everyone stood still:
+                with contextlib.suppress(Exception):  # search, and enter it once the fleet has one
+                    daemon.request_mode("detection", f"fleet resume by {command.sender}")
+                self._resume = mode
+                return Ack(VERSION, daemon.robot_id, command.seq, True, f"resumed; {mode} once the target is found"[:256])
             return Ack(VERSION, daemon.robot_id, command.seq, True, f"resumed; stays stopped ({exc})"[:256])
         return Ack(VERSION, daemon.robot_id, command.seq, True, mode)
 
