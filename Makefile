@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 EXTRAS := test$(shell pkg-config --exists libfreenect 2>/dev/null && echo ,kinect)
 DEMO_OUT ?= demo-out
 
-.PHONY: demo test lint typecheck bench clean venv
+.PHONY: demo test lint-imports typecheck bench clean venv
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -20,8 +20,13 @@ venv: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/qbotd demo --out $(DEMO_OUT)
 
-test: $(STAMP)
+test: lint-imports
 	$(BIN)/python -m pytest -q -p no:cacheprovider tests
+
+# The import contracts of pyproject.toml (layers, independence) and no file-level import cycle.
+lint-imports: $(STAMP)
+	tools/lint-imports.sh
+	$(BIN)/python tools/import_cycles.py
 
 typecheck: $(STAMP)
 	tools/typecheck.sh

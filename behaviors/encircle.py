@@ -18,7 +18,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from qbotd.geometry import TWO_PI
+from qbotd.core.geometry import TWO_PI
 
 Vec2 = tuple[float, float]
 

@@ -23,16 +23,15 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Literal
 
-
 from qbotd.behaviors.barrier import Obstacle, SafetyParams, point_ahead, safe_unicycle_command
 from qbotd.behaviors.encircle import EncircleParams, encircle_velocity, hold_range_velocity
 from qbotd.behaviors.formation import FormationParams, formation_velocity
-from qbotd.behaviors.commands import STOP, VelocityCommand
 from qbotd.behaviors.modes import ModeContext, ModeRequest, Step
-from qbotd.config.fleet import EncircleSection, FormationSection
-from qbotd.drivers.contracts import DriverLimits
-from qbotd.estimation.views import EstimateView, PeerView
-from qbotd.geometry import Pose2D, wrap_angle
+from qbotd.behaviors.settings import EncircleSection, FormationSection
+from qbotd.core.commands import STOP, VelocityCommand
+from qbotd.core.geometry import Pose2D, wrap_angle
+from qbotd.core.robot import DriverLimits
+from qbotd.core.views import EstimateView, PeerView
 
 FleetKind = Literal["encircle", "formation"]
 

@@ -19,15 +19,15 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Protocol
 
-from qbotd.behaviors.commands import STOP, VelocityCommand
-from qbotd.behaviors.diffdrive import limit_command
 from qbotd.behaviors.pursuit import PursuitGains, PursuitLaw
 from qbotd.behaviors.settings import ControlSettings
 from qbotd.behaviors.turn import turn_in_place
-from qbotd.drivers.contracts import DriverLimits, SafetyState
-from qbotd.estimation.views import EstimateView
-from qbotd.geometry import Pose2D, wrap_angle
-from qbotd.perception.observation import ObstacleReport, TargetObservation
+from qbotd.core.commands import STOP, VelocityCommand
+from qbotd.core.geometry import Pose2D, wrap_angle
+from qbotd.core.kinematics import limit_command
+from qbotd.core.observation import ObstacleReport, TargetObservation
+from qbotd.core.robot import DriverLimits, SafetyState
+from qbotd.core.views import EstimateView
 
 
 @dataclass(frozen=True, slots=True)

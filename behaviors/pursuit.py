@@ -41,11 +41,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from qbotd.behaviors.commands import STOP, VelocityCommand
-from qbotd.behaviors.diffdrive import limit_command, max_linear_for_turn
 from qbotd.behaviors.settings import ControlSettings
-from qbotd.drivers.contracts import DriverLimits
-from qbotd.perception.observation import ObstacleReport, TargetObservation
+from qbotd.core.commands import STOP, VelocityCommand
+from qbotd.core.kinematics import limit_command, max_linear_for_turn
+from qbotd.core.observation import ObstacleReport, TargetObservation
+from qbotd.core.robot import DriverLimits
 
 
 @dataclass(frozen=True, slots=True)

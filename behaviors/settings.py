@@ -1,4 +1,4 @@
-"""Control settings (the ``[control]`` table of ``robot.toml``)."""
+"""Behavior settings: the ``[control]`` table of ``robot.toml``, ``[formation]`` and ``[encircle]`` of ``fleet.toml``."""
 
 from __future__ import annotations
 
@@ -50,3 +50,22 @@ class ControlSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, k
     """Fraction of the base's acceleration limit the pursuit's braking curve plans with."""
     pursuit_rate_filter: Annotated[float, msgspec.Meta(gt=0.0, le=1.0)] = 0.3
     """Weight of each new range-rate sample in the pursuit feed-forward's low-pass filter."""
+
+
+class FormationSection(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """The ``[formation]`` table of ``fleet.toml``: the shape the fleet keeps around the target."""
+
+    shape: Literal["line", "triangle", "circle"] = "circle"
+    spacing_m: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 0.8
+    gain: Positive = 0.8
+
+
+class EncircleSection(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """The ``[encircle]`` table of ``fleet.toml``: the circle the fleet closes around the target."""
+
+    radius_m: Annotated[float, msgspec.Meta(gt=0.2, le=10.0)] = 1.0
+    angular_speed_radps: Annotated[float, msgspec.Meta(ge=-1.0, le=1.0)] = 0.0
+    radial_gain: Positive = 1.0
+    spacing_gain: Positive = 2.5
+    safety_distance_m: Annotated[float, msgspec.Meta(gt=0.0, le=5.0)] = 0.45
+    target_clearance_m: Annotated[float, msgspec.Meta(gt=0.0, le=5.0)] = 0.45

@@ -18,7 +18,7 @@ Three controllers share one interface (:class:`TrackingController`):
 Errors are in the robot frame: e1 = cos θ Δx + sin θ Δy, e2 = −sin θ Δx + cos θ Δy,
 e3 = wrap(θ_d − θ) with Δ = reference − robot.  Every ``step`` returns STOP for non-finite input, so no
 NaN leaves this module.  The laws themselves do not saturate; :class:`TrajectoryTracker` (what a control loop calls) applies
-:func:`qbotd.behaviors.diffdrive.limit_command` and compensates the zero-order hold.
+:func:`qbotd.core.kinematics.limit_command` and compensates the zero-order hold.
 """
 
 from __future__ import annotations
@@ -27,11 +27,11 @@ import math
 from dataclasses import dataclass
 from typing import Protocol
 
-from qbotd.behaviors.commands import STOP, VelocityCommand
-from qbotd.behaviors.diffdrive import LimitedCommand, integrate_arc, limit_command
 from qbotd.behaviors.trajectories import ReferenceState, Trajectory
-from qbotd.drivers.contracts import DriverLimits
-from qbotd.geometry import Pose2D, wrap_angle
+from qbotd.core.commands import STOP, VelocityCommand
+from qbotd.core.geometry import Pose2D, wrap_angle
+from qbotd.core.kinematics import LimitedCommand, integrate_arc, limit_command
+from qbotd.core.robot import DriverLimits
 
 
 def tracking_error(pose: Pose2D, ref: ReferenceState) -> tuple[float, float, float]:

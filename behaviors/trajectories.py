@@ -17,8 +17,8 @@ from typing import Protocol
 
 import numpy as np
 
-from qbotd.behaviors.diffdrive import body_to_wheels
-from qbotd.drivers.contracts import DriverLimits
+from qbotd.core.kinematics import body_to_wheels
+from qbotd.core.robot import DriverLimits
 
 SEED_START = (1.5, 1.5, math.pi / 2)
 """The seed's initial pose (eq. 27): x = 1.5 m, y = 1.5 m, θ = π/2."""

@@ -13,10 +13,10 @@ from __future__ import annotations
 
 import math
 
-from qbotd.behaviors.commands import STOP, VelocityCommand
-from qbotd.behaviors.diffdrive import LimitedCommand, limit_command, wheels_to_body
-from qbotd.camera_model import CameraIntrinsics
-from qbotd.drivers.contracts import DriverLimits
+from qbotd.core.camera import CameraIntrinsics
+from qbotd.core.commands import STOP, VelocityCommand
+from qbotd.core.kinematics import LimitedCommand, limit_command, wheels_to_body
+from qbotd.core.robot import DriverLimits
 
 
 def pixel_offset_angle(u_px: float, intrinsics: CameraIntrinsics) -> float:

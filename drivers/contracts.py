@@ -1,5 +1,8 @@
 """Capability interfaces every driver implements: a mobile base and an RGB-D camera.
 
+The data they exchange (``DriverLimits``, ``Odometry``, ``SafetyState``, ``RgbdFrame``, …) is
+shared vocabulary and lives in :mod:`qbotd.core.robot`.
+
 One interface per capability, async methods, SI units in the names.  Behaviors read limits from
 ``Base.limits`` and never hard-code them.  ``close()`` is idempotent everywhere, and a base that is
 closed has stopped its wheels.  Timestamps (``stamp_s``) are on the driver's clock: the event loop's
@@ -9,102 +12,10 @@ clock for real hardware, the world's simulated clock for the fake — see ``Driv
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
-import numpy as np
-import numpy.typing as npt
-
-from qbotd.camera_model import CameraIntrinsics
-from qbotd.geometry import Pose2D
-
-RgbImage = npt.NDArray[np.uint8]
-"""H×W×3 uint8, channels in RGB order."""
-DepthImage = npt.NDArray[np.uint16]
-"""H×W uint16 millimetres registered to the RGB image; 0 = no reading."""
-
-
-@dataclass(frozen=True, slots=True)
-class DriverLimits:
-    """What a base can do.  Behaviors saturate against these, never against constants."""
-
-    max_wheel_speed_mps: float = 0.7
-    wheel_base_m: float = 0.235
-    wheel_radius_m: float = 0.035
-    robot_radius_m: float = 0.175
-    max_angular_speed_radps: float = 3.14159
-    max_linear_accel_mps2: float = 0.5
-    max_angular_accel_radps2: float = 3.5
-    command_timeout_s: float = 0.2
-    """The base stops its wheels by itself when no fresh command arrives for this long."""
-
-
-@dataclass(frozen=True, slots=True)
-class Odometry:
-    """Dead-reckoned pose and measured body velocity at ``stamp_s``."""
-
-    stamp_s: float
-    pose: Pose2D
-    linear_mps: float = 0.0
-    angular_radps: float = 0.0
-    frame_id: str = "world"
-    """The frame the pose is expressed in: "world" for the fake, "odom" (start pose applied) on hardware."""
-
-
-@dataclass(frozen=True, slots=True)
-class SafetyState:
-    """Contact and drop sensors.  Any one of them set means: stop the wheels now."""
-
-    stamp_s: float = 0.0
-    bumper_left: bool = False
-    bumper_center: bool = False
-    bumper_right: bool = False
-    cliff_left: bool = False
-    cliff_center: bool = False
-    cliff_right: bool = False
-    wheel_drop_left: bool = False
-    wheel_drop_right: bool = False
-
-    @property
-    def triggered(self) -> bool:
-        """True when any bumper, cliff or wheel-drop sensor is active."""
-        return any(self.active())
-
-    def active(self) -> list[str]:
-        """Names of the sensors that are active, e.g. ``["bumper_center"]``."""
-        names = (
-            "bumper_left",
-            "bumper_center",
-            "bumper_right",
-            "cliff_left",
-            "cliff_center",
-            "cliff_right",
-            "wheel_drop_left",
-            "wheel_drop_right",
-        )
-        return [name for name in names if getattr(self, name)]
-
-
-@dataclass(frozen=True, slots=True)
-class BatteryState:
-    """Battery voltage, charge estimate and charger state."""
-
-    voltage_v: float
-    percent: float
-    charging: bool = False
-    charger: str = "discharging"
-
-
-@dataclass(frozen=True, slots=True)
-class RgbdFrame:
-    """One registered RGB-D frame."""
-
-    rgb: RgbImage
-    depth_mm: DepthImage
-    stamp_s: float
-    seq: int
-    intrinsics: CameraIntrinsics = field(default_factory=CameraIntrinsics)
-
+from qbotd.core.camera import CameraIntrinsics
+from qbotd.core.robot import BatteryState, DriverLimits, Odometry, RgbdFrame, SafetyState
 
 SafetyListener = Callable[[SafetyState], None]
 """Called from the driver (on the event loop) the moment a safety sensor changes."""

@@ -24,7 +24,7 @@ def configured_fleet_settings() -> Any:
 
     fleet, robot = load_fleet_config(None), load_robot_config(None)
     return settings_from_config(
-        fleet.encircle, fleet.formation, robot.limits.to_limits(), robot.control.max_linear_mps,
+        fleet.encircle, fleet.formation, robot.limits, robot.control.max_linear_mps,
         robot.control.search_rate_radps,
     )
 

@@ -23,25 +23,25 @@ import zlib
 from collections.abc import Callable
 from typing import Any, Protocol
 
-from qbotd.camera_model import CameraIntrinsics
-from qbotd.config.loader import ConfigError
 from qbotd.config.robot import RobotConfig
-from qbotd.drivers.contracts import (
+from qbotd.core.camera import CameraIntrinsics
+from qbotd.core.errors import ConfigError
+from qbotd.core.logsetup import get_logger
+from qbotd.core.robot import (
     BatteryState,
     DepthImage,
     DriverLimits,
     Odometry,
     RgbdFrame,
     RgbImage,
-    SafetyListener,
     SafetyState,
 )
+from qbotd.drivers.contracts import SafetyListener
 from qbotd.drivers.fake.link import LocalLink, LoopClock, RemoteLink, WorldLink
-from qbotd.logsetup import get_logger
-from qbotd.world.remote import WorldClient, WorldLinkError
 from qbotd.world.scenario import load_scenario, resolve_scenario_path
 from qbotd.world.scene import CameraPose, Scene
 from qbotd.world.world import World
+from qbotd.worldio.client import WorldClient, WorldLinkError
 
 FEEDBACK_PERIOD_S = 0.02
 """The Kobuki streams feedback every 20 ms; the fake polls its world as often."""
@@ -217,7 +217,7 @@ class FakeDriver:
     ) -> None:
         self.config = config
         self.name = config.fake.name or config.robot.id
-        self._limits = config.limits.to_limits()
+        self._limits = config.limits
         self._remote = bool(config.fake.world_endpoint) and world is None
         self._owns_world = world is None and not self._remote
         self.world: World | None = world

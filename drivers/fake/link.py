@@ -13,11 +13,11 @@ import asyncio
 from collections.abc import Callable
 from typing import Protocol
 
-from qbotd.camera_model import CameraMount
-from qbotd.drivers.contracts import DriverLimits
-from qbotd.world.remote import WorldClient
+from qbotd.core.camera import CameraMount
+from qbotd.core.robot import DriverLimits
 from qbotd.world.scene import CameraPose, Scene
 from qbotd.world.world import RobotSnapshot, World
+from qbotd.worldio.client import WorldClient
 
 LOCKSTEP_POLL_S = 0.005
 """Remote lock-step: how often (loop time) to look whether the world reached a camera tick."""
@@ -103,7 +103,7 @@ class LocalLink:
 
 
 class RemoteLink:
-    """A world served by ``qbotd world`` (see :mod:`qbotd.world.server`)."""
+    """A world served by ``qbotd world`` (see :mod:`qbotd.worldio.server`)."""
 
     def __init__(self, client: WorldClient) -> None:
         self.client = client

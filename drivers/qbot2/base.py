@@ -25,19 +25,14 @@ from __future__ import annotations
 import asyncio
 import math
 
-from qbotd.drivers.contracts import (
-    BatteryState,
-    DriverLimits,
-    Odometry,
-    SafetyListener,
-    SafetyState,
-)
-from qbotd.drivers.qbot2 import protocol as p
+from qbotd.codecs import kobuki as p
+from qbotd.core.geometry import Pose2D
+from qbotd.core.kinematics import base_wheel_speeds, wheels_to_body
+from qbotd.core.logsetup import get_logger
+from qbotd.core.robot import BatteryState, DriverLimits, Odometry, SafetyState
+from qbotd.drivers.contracts import SafetyListener
 from qbotd.drivers.qbot2.odometry import KobukiOdometry, OdometryParams
 from qbotd.drivers.qbot2.transport import LinkStatus, SerialLink
-from qbotd.geometry import Pose2D
-from qbotd.logsetup import get_logger
-from qbotd.behaviors.diffdrive import base_wheel_speeds, wheels_to_body
 
 _CHARGER_NAMES: dict[int, str] = {
     p.Charger.DISCHARGING: "discharging",

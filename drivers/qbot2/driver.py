@@ -20,11 +20,11 @@ import asyncio
 import math
 from typing import TYPE_CHECKING
 
-from qbotd.config.loader import ConfigError
+from qbotd.core.errors import ConfigError
+from qbotd.core.geometry import Pose2D
 from qbotd.drivers.contracts import Base, Camera
 from qbotd.drivers.qbot2.base import KobukiBase
 from qbotd.drivers.qbot2.kinect import KinectCamera
-from qbotd.geometry import Pose2D
 
 if TYPE_CHECKING:
     from qbotd.config.robot import RobotConfig
@@ -39,7 +39,7 @@ class QBot2Driver:
         start = config.start_pose
         self._base = KobukiBase(
             config.serial.device,
-            config.limits.to_limits(),
+            config.limits,
             start_pose=Pose2D(start.x_m, start.y_m, math.radians(start.theta_deg)),
             link_timeout_s=config.serial.link_timeout_s,
         )

@@ -13,7 +13,7 @@ Kinect is back.  The daemon stops the wheels on the exception and reports it.
 fakenect: Debian's fakenect (libfreenect 0.5.x) serves only 11-bit depth — asking it for
 ``DEPTH_REGISTERED`` aborts the process — and lacks ``freenect_camera_to_world``, a symbol
 ``libfreenect_sync`` references.  With ``LD_PRELOAD`` naming fakenect, ``depth_mode="auto"``
-requests 11-bit depth and converts it with :mod:`qbotd.drivers.qbot2.depth`, and the binding is
+requests 11-bit depth and converts it with :mod:`qbotd.codecs.kinect`, and the binding is
 imported with lazy symbol binding.  On a real Kinect "auto" means registered depth.
 """
 
@@ -30,10 +30,10 @@ from typing import Any, Literal
 
 import numpy as np
 
-from qbotd.camera_model import CameraIntrinsics
-from qbotd.drivers.contracts import RgbdFrame
-from qbotd.drivers.qbot2.depth import raw_to_mm
-from qbotd.logsetup import get_logger
+from qbotd.codecs.kinect import raw_to_mm
+from qbotd.core.camera import CameraIntrinsics
+from qbotd.core.logsetup import get_logger
+from qbotd.core.robot import RgbdFrame
 
 DepthMode = Literal["auto", "registered", "raw11"]
 

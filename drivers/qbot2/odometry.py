@@ -21,9 +21,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from qbotd.drivers.contracts import Odometry
-from qbotd.drivers.qbot2.protocol import M_PER_TICK, BasicSensorData, Inertial
-from qbotd.geometry import Pose2D, wrap_angle
+from qbotd.codecs.kobuki import M_PER_TICK, BasicSensorData, Inertial
+from qbotd.core.geometry import Pose2D, wrap_angle
+from qbotd.core.robot import Odometry
 
 
 def delta16(current: int, last: int) -> int:

@@ -25,7 +25,7 @@ from typing import Any
 import serial
 import serial_asyncio_fast
 
-from qbotd.logsetup import get_logger
+from qbotd.core.logsetup import get_logger
 
 DEFAULT_DEVICE = "/dev/kobuki"
 

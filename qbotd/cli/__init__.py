@@ -17,7 +17,7 @@ from collections.abc import Callable, Sequence
 
 from qbotd import __version__
 from qbotd.cli.common import CliError
-from qbotd.config.loader import ConfigError
+from qbotd.core.errors import ConfigError
 
 Handler = Callable[[argparse.Namespace], int]
 

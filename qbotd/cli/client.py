@@ -14,7 +14,14 @@ import time
 from pathlib import Path
 from typing import Any
 
-from qbotd.cli.common import CliError, add_config_options, finite_float, positive_float, print_json, robot_config_from_args
+from qbotd.cli.common import (
+    CliError,
+    add_config_options,
+    finite_float,
+    positive_float,
+    print_json,
+    robot_config_from_args,
+)
 
 MODE_CHOICES = ["detect", "follow", "recalibrate", "manual", "stop"]
 REFRESH_S = 0.2

@@ -9,8 +9,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from qbotd.config import RobotConfig, load_robot_config, parse_override
-from qbotd.jsonsafe import finite_json
+from qbotd.config import RobotConfig, load_robot_config
+from qbotd.core.jsonsafe import finite_json
+from qbotd.core.toml import parse_override
 
 
 class CliError(Exception):

@@ -9,7 +9,8 @@ from typing import Any
 import msgspec
 
 from qbotd.cli.common import CliError, add_config_options, print_json
-from qbotd.config import load_fleet_config, load_robot_config, parse_override
+from qbotd.config import load_fleet_config, load_robot_config
+from qbotd.core.toml import parse_override
 
 
 def register(sub: Any) -> None:

@@ -59,7 +59,7 @@ def _load(args: argparse.Namespace) -> tuple[FleetConfig, Path, str]:
     import sys
 
     from qbotd.config.fleet import DEFAULT_FLEET_PATH, load_fleet_config
-    from qbotd.logsetup import configure
+    from qbotd.core.logsetup import configure
     from qbotd.mesh.keys import resolve_keys_dir
 
     configure("fleet-cli", "warning", stream=sys.stderr)  # stdout is for the answer

@@ -32,7 +32,7 @@ def register(sub: Any) -> None:
 
 def generate_command(args: argparse.Namespace) -> int:
     from qbotd.config.fleet import DEFAULT_FLEET_PATH, load_fleet_config
-    from qbotd.config.robot import ROBOT_ID_PATTERN
+    from qbotd.core.robot import ROBOT_ID_PATTERN
     from qbotd.mesh import keys
 
     fleet_path = args.fleet or DEFAULT_FLEET_PATH

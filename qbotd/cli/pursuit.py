@@ -5,7 +5,15 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from qbotd.cli.common import CliError, add_config_options, non_negative_int, positive_float, positive_int, print_json, robot_config_from_args
+from qbotd.cli.common import (
+    CliError,
+    add_config_options,
+    non_negative_int,
+    positive_float,
+    positive_int,
+    print_json,
+    robot_config_from_args,
+)
 
 
 def register(sub: Any) -> None:
@@ -44,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         setup = PursuitSetup(
             gains=PursuitGains.from_settings(config.control),
-            limits=config.limits.to_limits(),
+            limits=config.limits,
             intrinsics=cam.intrinsics(),
             mount=cam.mount(),
             sensor=replace(SensorModel(), rate_hz=cam.rate_hz),

@@ -6,7 +6,14 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from qbotd.cli.common import CliError, add_config_options, existing_file, positive_float, print_json, robot_config_from_args
+from qbotd.cli.common import (
+    CliError,
+    add_config_options,
+    existing_file,
+    positive_float,
+    print_json,
+    robot_config_from_args,
+)
 
 SHOWN_DIFFS = 15
 

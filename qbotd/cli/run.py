@@ -48,14 +48,14 @@ def register(sub: Any) -> None:
 
 def add_sink_options(parser: argparse.ArgumentParser) -> None:
     """Telemetry flags: ``--record``, ``--foxglove`` (see ``qbotd.telemetry.build``)."""
-    from qbotd.telemetry.build import add_telemetry_arguments
+    from qbotd.cli.telemetry_args import add_telemetry_arguments
 
     add_telemetry_arguments(parser)
 
 
 def build_sink(args: argparse.Namespace, config: RobotConfig) -> TelemetrySink:
     """The telemetry sink for this run (NullSink without ``--record``/``--foxglove``)."""
-    from qbotd.telemetry.build import sink_from_args
+    from qbotd.cli.telemetry_args import sink_from_args
 
     return sink_from_args(args, robot_id=config.robot.id, metadata={"driver": config.robot.driver})
 
@@ -73,7 +73,7 @@ def build_extensions(args: argparse.Namespace, fleet: FleetConfig | None) -> tup
         if args.fleet_mode:
             raise CliError("--fleet-mode needs --fleet FILE", exit_code=2)
         return [], []
-    from qbotd.mesh.component import fleet_extension
+    from qbotd.fleet.component import fleet_extension
     from qbotd.mesh.keys import resolve_keys_dir
 
     component, specs = fleet_extension(fleet, resolve_keys_dir(args.fleet, fleet), auto_mode=args.fleet_mode)
@@ -102,7 +102,7 @@ def run_command(args: argparse.Namespace) -> int:
     fleet = load_fleet_config(args.fleet) if args.fleet is not None else None
     if fleet is not None:
         config = fleet.with_start_pose(config, str(args.fleet))
-    from qbotd.logsetup import configure
+    from qbotd.core.logsetup import configure
 
     configure(config.robot.id, config.robot.log_level)
     components, modes = build_extensions(args, fleet)
@@ -127,12 +127,12 @@ async def _main(
     import asyncio
     import signal
 
-    from qbotd.config.loader import ConfigError
+    from qbotd.core.errors import ConfigError
+    from qbotd.core.logsetup import get_logger
     from qbotd.daemon.app import Daemon, DaemonCrashed
     from qbotd.daemon.control_socket import SocketInUseError
     from qbotd.daemon.notify import Notifier
     from qbotd.drivers.registry import DriverRegistryError, create_driver
-    from qbotd.logsetup import get_logger
 
     log = get_logger("run")
     notifier = Notifier.from_env()

@@ -13,7 +13,14 @@ import math
 import sys
 from typing import Any
 
-from qbotd.cli.common import CliError, finite_float, non_negative_int, positive_float, positive_int, print_json
+from qbotd.cli.common import (
+    CliError,
+    finite_float,
+    non_negative_int,
+    positive_float,
+    positive_int,
+    print_json,
+)
 
 
 def _kill(text: str) -> Any:
@@ -51,7 +58,7 @@ def register(sub: Any) -> None:
     p.add_argument("--fast", action="store_true",
                    help="the lightweight simulator (same fleet code, no daemon machinery): for many runs or robots")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
-    from qbotd.telemetry.build import add_telemetry_arguments
+    from qbotd.cli.telemetry_args import add_telemetry_arguments
 
     add_telemetry_arguments(p)
     p.set_defaults(handler=sim_command)
@@ -76,13 +83,13 @@ def _settings(args: argparse.Namespace) -> Any:
     fleet = _fleet(args)
     robot = load_robot_config(None)
     return settings_from_config(
-        fleet.encircle, fleet.formation, robot.limits.to_limits(), robot.control.max_linear_mps,
+        fleet.encircle, fleet.formation, robot.limits, robot.control.max_linear_mps,
         robot.control.search_rate_radps,
     )
 
 
 def sim_command(args: argparse.Namespace) -> int:
-    from qbotd.logsetup import configure
+    from qbotd.core.logsetup import configure
 
     configure("sim", "warning", stream=sys.stderr)  # stdout is for the metrics
 
@@ -103,7 +110,7 @@ def sim_command(args: argparse.Namespace) -> int:
         raise CliError("--record/--foxglove record one run of the daemon engine (drop --fast and --runs)", exit_code=2)
     sink = None
     if recording:
-        from qbotd.telemetry.build import sink_from_args
+        from qbotd.cli.telemetry_args import sink_from_args
 
         sink = sink_from_args(args, robot_id="fleet", encircle_radius_m=_fleet(args).encircle.radius_m,
                               metadata={"engine": "qbotd sim", "behavior": args.behavior, "seed": str(args.seed)})
@@ -128,7 +135,7 @@ def sim_command(args: argparse.Namespace) -> int:
 
 def _runs(args: argparse.Namespace, settings: Any, sink: Any) -> list[dict[str, Any]]:
     """Run ``--runs`` simulations with consecutive seeds, with a progress bar on a TTY."""
-    from qbotd.estimation.fleet import JointSettings
+    from qbotd.fleet.knowledge import JointSettings
     from qbotd.sim.fleet import FleetSim, SimOptions
     from qbotd.telemetry.progress import progress
 

@@ -5,7 +5,14 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from qbotd.cli.common import CliError, add_config_options, finite_float, positive_float, print_json, robot_config_from_args
+from qbotd.cli.common import (
+    CliError,
+    add_config_options,
+    finite_float,
+    positive_float,
+    print_json,
+    robot_config_from_args,
+)
 
 
 def register(sub: Any) -> None:
@@ -44,7 +51,7 @@ def register(sub: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from qbotd.behaviors.trajectories import SEED_START, make_trajectory
-    from qbotd.geometry import Pose2D
+    from qbotd.core.geometry import Pose2D
     from qbotd.sim.track import TrackConfig, metrics, plot, run_continuous, run_discrete
 
     config = robot_config_from_args(args)
@@ -58,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
             duration_s=args.duration,
             rate_hz=rate,
             start=Pose2D(*(SEED_START if args.start is None else args.start)),
-            limits=config.limits.to_limits(),
+            limits=config.limits,
             accel_limits=not args.no_accel_limits,
             zoh_compensation=not args.no_zoh_compensation,
             chamber_radius_m=args.chamber_radius,

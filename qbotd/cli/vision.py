@@ -76,7 +76,7 @@ def _detect(args: argparse.Namespace) -> int:
     import cv2
     import numpy as np
 
-    from qbotd.drivers.contracts import RgbdFrame
+    from qbotd.core.robot import RgbdFrame
     from qbotd.perception.errors import FrameError
     from qbotd.perception.evaluation import image_intrinsics
     from qbotd.perception.frames import read_depth_mm, read_rgb
@@ -154,11 +154,7 @@ def _match_labels(images: list[Path], labels: list[Any]) -> list[tuple[Path, Any
 
 
 def _calibrate(args: argparse.Namespace) -> int:
-    from qbotd.perception.calibration import (
-        ColorCalibration,
-        learn_from_labels,
-        save_calibration,
-    )
+    from qbotd.perception.calibration import ColorCalibration, learn_from_labels, save_calibration
     from qbotd.perception.errors import FrameError
     from qbotd.perception.evaluation import read_labels
     from qbotd.perception.frames import read_rgb

@@ -13,8 +13,8 @@ import argparse
 import asyncio
 import signal
 import sys
-from pathlib import Path
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 from qbotd.cli.common import (
@@ -63,19 +63,19 @@ def _record(args: argparse.Namespace) -> int:
     import importlib
 
     try:
-        module = importlib.import_module("qbotd.world.fakenect")
+        module = importlib.import_module("qbotd.worldio.fakenect")
     except ImportError as exc:
         raise CliError(f"world record: the fakenect writer is not available ({exc})") from None
     write_recording = getattr(module, "write_recording", None)
     if write_recording is None:
-        raise CliError("world record: qbotd.world.fakenect has no write_recording()")
+        raise CliError("world record: qbotd.worldio.fakenect has no write_recording()")
     from qbotd.world.render import Renderer
     from qbotd.world.scenario import load_scenario
     from qbotd.world.world import World
 
     config = robot_config_from_args(args)
     scenario = load_scenario(args.record_scenario, robot_radius_m=config.limits.robot_radius_m)
-    world = World(scenario, config.limits.to_limits(), seed=args.seed)
+    world = World(scenario, config.limits, seed=args.seed)
     try:
         world.pose(args.robot)
     except KeyError as exc:
@@ -101,7 +101,7 @@ def _record(args: argparse.Namespace) -> int:
 
 def _serve(args: argparse.Namespace) -> int:
     from qbotd.config.fleet import tcp_port_problem
-    from qbotd.logsetup import configure
+    from qbotd.core.logsetup import configure
     from qbotd.world.scenario import load_scenario
     from qbotd.world.world import World
 
@@ -117,7 +117,7 @@ def _serve(args: argparse.Namespace) -> int:
 async def _run(args: argparse.Namespace, world: Any) -> int:
     import zmq.asyncio
 
-    from qbotd.world.server import WorldServer
+    from qbotd.worldio.server import WorldServer
 
     context = zmq.asyncio.Context()
     server = WorldServer(world, args.bind, args.lockstep, context)

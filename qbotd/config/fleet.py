@@ -11,8 +11,11 @@ from typing import Annotated, Any, Literal
 import msgspec
 
 from qbotd.behaviors.barrier import SafetyParams
-from qbotd.config.loader import ConfigError, load_struct
-from qbotd.config.robot import DEFAULT_CONFIG_DIR, RobotConfig, RobotId, StartPose, _Table
+from qbotd.behaviors.settings import EncircleSection, FormationSection
+from qbotd.config.robot import RobotConfig, StartPose, _Table
+from qbotd.core.errors import ConfigError
+from qbotd.core.robot import RobotId
+from qbotd.core.toml import DEFAULT_CONFIG_DIR, load_struct
 
 Positive = Annotated[float, msgspec.Meta(gt=0.0)]
 Endpoint = Annotated[str, msgspec.Meta(pattern=r"^(tcp|ipc|inproc)://.+$")]
@@ -80,21 +83,6 @@ class DiscoverySection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=
     max_beacon_bytes: Annotated[int, msgspec.Meta(ge=128, le=8192)] = 512
     allow_plain: bool = False
     """With ``mesh.security = "plain"`` a beacon makes *any* process a peer: say so explicitly."""
-
-
-class FormationSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
-    shape: Literal["line", "triangle", "circle"] = "circle"
-    spacing_m: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 0.8
-    gain: Positive = 0.8
-
-
-class EncircleSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
-    radius_m: Annotated[float, msgspec.Meta(gt=0.2, le=10.0)] = 1.0
-    angular_speed_radps: Annotated[float, msgspec.Meta(ge=-1.0, le=1.0)] = 0.0
-    radial_gain: Positive = 1.0
-    spacing_gain: Positive = 2.5
-    safety_distance_m: Annotated[float, msgspec.Meta(gt=0.0, le=5.0)] = 0.45
-    target_clearance_m: Annotated[float, msgspec.Meta(gt=0.0, le=5.0)] = 0.45
 
 
 class EstimationSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):

@@ -11,16 +11,14 @@ from typing import Annotated, Any, Literal
 import msgspec
 
 from qbotd.behaviors.settings import ControlSettings
-from qbotd.camera_model import CameraIntrinsics, CameraMount
-from qbotd.config.loader import ConfigError, load_struct
-from qbotd.drivers.contracts import DriverLimits
+from qbotd.core.camera import CameraIntrinsics, CameraMount
+from qbotd.core.errors import ConfigError
+from qbotd.core.robot import DriverLimits, RobotId
+from qbotd.core.toml import DEFAULT_CONFIG_DIR, load_struct
 from qbotd.perception.settings import VisionSettings
 
 Positive = Annotated[float, msgspec.Meta(gt=0.0)]
 NonNegative = Annotated[float, msgspec.Meta(ge=0.0)]
-ROBOT_ID_PATTERN = r"^[a-z][a-z0-9_-]{0,31}$"
-"""A robot id (config, mesh messages, key files): a lower-case letter, then up to 31 of ``a-z0-9_-``."""
-RobotId = Annotated[str, msgspec.Meta(pattern=ROBOT_ID_PATTERN)]
 
 
 class _Table(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
@@ -33,20 +31,6 @@ class RobotSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True
     log_level: Literal["debug", "info", "warning", "error"] = "info"
     socket_path: str = ""
     """Control socket; "" = ``$QBOTD_RUNTIME_DIR`` or ``$RUNTIME_DIRECTORY`` or /tmp, + ``qbotd-<id>.sock``."""
-
-
-class LimitsSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
-    max_wheel_speed_mps: Annotated[float, msgspec.Meta(gt=0.0, le=0.7)] = 0.7
-    wheel_base_m: Annotated[float, msgspec.Meta(gt=0.1, lt=0.5)] = 0.235
-    wheel_radius_m: Annotated[float, msgspec.Meta(gt=0.0, lt=0.2)] = 0.035
-    robot_radius_m: Annotated[float, msgspec.Meta(gt=0.0, lt=1.0)] = 0.175
-    max_angular_speed_radps: Annotated[float, msgspec.Meta(gt=0.0, le=math.pi)] = math.pi
-    max_linear_accel_mps2: Annotated[float, msgspec.Meta(gt=0.0, le=5.0)] = 0.5
-    max_angular_accel_radps2: Annotated[float, msgspec.Meta(gt=0.0, le=20.0)] = 3.5
-    command_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=2.0)] = 0.2
-
-    def to_limits(self) -> DriverLimits:
-        return DriverLimits(**msgspec.structs.asdict(self))
 
 
 class CameraSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
@@ -114,7 +98,7 @@ class StartPose(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
 
 class RobotConfig(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
     robot: RobotSection = msgspec.field(default_factory=RobotSection)
-    limits: LimitsSection = msgspec.field(default_factory=LimitsSection)
+    limits: DriverLimits = msgspec.field(default_factory=DriverLimits)
     camera: CameraSection = msgspec.field(default_factory=CameraSection)
     vision: VisionSettings = msgspec.field(default_factory=VisionSettings)
     control: ControlSettings = msgspec.field(default_factory=ControlSettings)
@@ -143,9 +127,6 @@ class RobotConfig(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True)
                 f"got {self.control.obstacle_stop_m} > {self.control.obstacle_slow_m}"
             )
         return self
-
-
-DEFAULT_CONFIG_DIR = Path(__file__).resolve().parent.parent.parent / "config"
 
 
 def default_robot_config_path() -> Path:

@@ -29,20 +29,21 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
-from qbotd.behaviors.commands import STOP, VelocityCommand
-from qbotd.behaviors.diffdrive import limit_command
 from qbotd.behaviors.modes import ManualCommand, ModeContext, TargetMemory
-from qbotd.config.loader import ConfigError
 from qbotd.config.robot import RobotConfig
+from qbotd.core.commands import STOP, VelocityCommand
+from qbotd.core.errors import ConfigError
+from qbotd.core.kinematics import limit_command
+from qbotd.core.logsetup import get_logger
+from qbotd.core.robot import BatteryState, Odometry, RgbdFrame, SafetyState
+from qbotd.core.views import EstimateView
 from qbotd.daemon.capture import CameraCapture
 from qbotd.daemon.control_loop import ControlLoop
 from qbotd.daemon.control_socket import ControlServer, Handler, RequestError
 from qbotd.daemon.machine import FAULT, PREVIOUS, STARTUP, ModeEnv, ModeMachine, ModeSpec, default_modes
 from qbotd.daemon.status import build_status, obstacles_dict, target_dict
 from qbotd.daemon.vision_task import PerceptionPipeline, Processed, VisionWorker
-from qbotd.drivers.contracts import BatteryState, Driver, Odometry, RgbdFrame, SafetyState
-from qbotd.estimation.views import EstimateView
-from qbotd.logsetup import get_logger
+from qbotd.drivers.contracts import Driver
 from qbotd.telemetry import sink as tm
 from qbotd.telemetry.sink import NullSink, TelemetrySink
 

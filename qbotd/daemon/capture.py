@@ -14,8 +14,9 @@ import asyncio
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from qbotd.core.robot import RgbdFrame
 from qbotd.daemon.slots import LatestSlot
-from qbotd.drivers.contracts import Camera, RgbdFrame
+from qbotd.drivers.contracts import Camera
 
 
 @dataclass(slots=True)

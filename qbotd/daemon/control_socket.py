@@ -28,8 +28,8 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from qbotd.jsonsafe import finite_json
-from qbotd.logsetup import get_logger
+from qbotd.core.jsonsafe import finite_json
+from qbotd.core.logsetup import get_logger
 
 MAX_REQUEST_BYTES = 4096
 IDLE_TIMEOUT_S = 10.0

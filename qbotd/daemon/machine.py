@@ -32,8 +32,8 @@ from qbotd.behaviors.modes import (
     StoppedBehavior,
 )
 from qbotd.config.robot import RobotConfig
-from qbotd.drivers.contracts import DriverLimits
-from qbotd.logsetup import get_logger
+from qbotd.core.logsetup import get_logger
+from qbotd.core.robot import DriverLimits
 
 STARTUP = "startup"
 FAULT = "fault"

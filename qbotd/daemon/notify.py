@@ -13,7 +13,7 @@ import os
 import socket
 from collections.abc import Mapping
 
-from qbotd.logsetup import get_logger
+from qbotd.core.logsetup import get_logger
 
 _log = get_logger("notify")
 

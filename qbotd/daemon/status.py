@@ -5,9 +5,9 @@ from __future__ import annotations
 import asyncio
 from typing import TYPE_CHECKING, Any
 
+from qbotd.core.observation import ObstacleReport, TargetObservation
 from qbotd.daemon.control_loop import percentile
 from qbotd.daemon.machine import FAULT
-from qbotd.perception.observation import ObstacleReport, TargetObservation
 
 if TYPE_CHECKING:
     from qbotd.daemon.app import Daemon

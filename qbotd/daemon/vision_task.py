@@ -18,11 +18,11 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+from qbotd.core.logsetup import get_logger
+from qbotd.core.observation import Perception
+from qbotd.core.robot import RgbdFrame
 from qbotd.daemon.capture import CapturedFrame
 from qbotd.daemon.slots import LatestSlot
-from qbotd.drivers.contracts import RgbdFrame
-from qbotd.logsetup import get_logger
-from qbotd.perception.observation import Perception
 
 
 class PerceptionPipeline(Protocol):

@@ -39,8 +39,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from qbotd.core.geometry import Pose2D
+from qbotd.estimation.target import Cov as _Cov
 from qbotd.estimation.target import (
-    Cov as _Cov,
     FilterSettings,
     Matrix,
     TargetEstimate,
@@ -50,7 +51,6 @@ from qbotd.estimation.target import (
     predict_target,
     turn_transition,
 )
-from qbotd.geometry import Pose2D
 
 _BALL = 4
 _PER_ROBOT = 4

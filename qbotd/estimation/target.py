@@ -24,8 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from qbotd.geometry import Pose2D
-from qbotd.perception.observation import TargetObservation
+from qbotd.core.geometry import Pose2D
+from qbotd.core.observation import TargetObservation
 
 Matrix = npt.NDArray[np.float64]
 

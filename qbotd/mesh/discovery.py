@@ -29,7 +29,7 @@ from collections.abc import Callable
 from typing import Any
 
 from qbotd.config.fleet import DiscoverySection
-from qbotd.logsetup import get_logger
+from qbotd.core.logsetup import get_logger
 from qbotd.mesh.beacon import Beacon, BeaconFilter, Sighting, encode_beacon
 
 REPLY_GAP_S = 0.2

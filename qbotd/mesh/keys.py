@@ -14,8 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from qbotd.config.fleet import FleetConfig
-from qbotd.config.loader import ConfigError
-from qbotd.config.robot import ROBOT_ID_PATTERN
+from qbotd.core.errors import ConfigError
+from qbotd.core.robot import ROBOT_ID_PATTERN
 
 
 @dataclass(frozen=True, slots=True)

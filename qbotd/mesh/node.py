@@ -41,9 +41,9 @@ import zmq
 import zmq.asyncio
 
 from qbotd.config.fleet import FleetConfig, is_wildcard
-from qbotd.config.loader import ConfigError
-from qbotd.geometry import wrap_angle
-from qbotd.logsetup import get_logger
+from qbotd.core.errors import ConfigError
+from qbotd.core.geometry import wrap_angle
+from qbotd.core.logsetup import get_logger
 from qbotd.mesh import keys as keyfiles
 from qbotd.mesh.beacon import BEACON_VERSION, Beacon, BeaconFilter, Sighting
 from qbotd.mesh.discovery import Discovery

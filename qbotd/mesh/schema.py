@@ -24,7 +24,7 @@ from typing import Annotated, Literal
 
 import msgspec
 
-from qbotd.config.robot import RobotId
+from qbotd.core.robot import RobotId
 
 VERSION = 1
 STATE_TOPIC = b"s"

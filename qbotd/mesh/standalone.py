@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 from qbotd.config.fleet import load_fleet_config
-from qbotd.logsetup import configure
+from qbotd.core.logsetup import configure
 from qbotd.mesh.keys import resolve_keys_dir
 from qbotd.mesh.node import LocalState, MeshNode
 from qbotd.mesh.schema import State

@@ -57,8 +57,9 @@ import msgspec
 import numpy as np
 import numpy.typing as npt
 
-from qbotd.camera_model import CameraIntrinsics, CameraMount
-from qbotd.config.loader import ConfigError, convert, read_toml
+from qbotd.core.camera import CameraIntrinsics, CameraMount
+from qbotd.core.errors import ConfigError
+from qbotd.core.toml import convert, read_toml
 from qbotd.perception.blobs import Candidate, evidence_candidates, evidence_contrast
 from qbotd.perception.color import (
     SCORE_OFFSET,
@@ -71,8 +72,8 @@ from qbotd.perception.color import (
 from qbotd.perception.settings import Hue, UInt8, VisionSettings
 
 if TYPE_CHECKING:
-    from qbotd.drivers.contracts import RgbdFrame
-    from qbotd.perception.observation import TargetObservation
+    from qbotd.core.observation import TargetObservation
+    from qbotd.core.robot import RgbdFrame
     from qbotd.perception.pipeline import Detection
 
 Box = tuple[float, float, float, float]
@@ -323,8 +324,8 @@ def _held_out(
     """The pipeline (``settings``, no depth) with ``cal`` on one held-out labelled frame, and
     with ``fallback`` the candidates of its full-resolution search run regardless
     (``VisionPipeline.fallback_candidates``; else none)."""
-    from qbotd.camera_model import CameraMount
-    from qbotd.drivers.contracts import RgbdFrame
+    from qbotd.core.camera import CameraMount
+    from qbotd.core.robot import RgbdFrame
     from qbotd.perception.evaluation import image_intrinsics
     from qbotd.perception.pipeline import VisionPipeline
 
@@ -801,9 +802,7 @@ class Recalibrator:
         max_frames: int = 10,
         min_confidence: float = 0.5,
     ) -> None:
-        from qbotd.perception.pipeline import (
-            VisionPipeline,  # imports this module: import late
-        )
+        from qbotd.perception.pipeline import VisionPipeline
         search = msgspec.structs.replace(settings, method="scored", calibration_file="", min_confidence=min_confidence)
         self._search = VisionPipeline(search, intrinsics, mount)
         self._search.apply_calibration(relaxed_search_calibration(settings))

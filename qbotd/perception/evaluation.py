@@ -34,8 +34,8 @@ from typing import Any
 
 import numpy as np
 
-from qbotd.camera_model import CameraIntrinsics, CameraMount
-from qbotd.drivers.contracts import RgbdFrame
+from qbotd.core.camera import CameraIntrinsics, CameraMount
+from qbotd.core.robot import RgbdFrame
 from qbotd.perception.calibration import Box, ColorCalibration, learn_from_labels
 from qbotd.perception.errors import FrameError
 from qbotd.perception.frames import read_rgb

@@ -1,7 +1,7 @@
 """Obstacles from depth: the nearest thing in the driving corridor, and free/blocked sectors.
 
 Every 8th depth pixel (in both directions) is back-projected through the pinhole model and the
-camera mount (``qbotd.camera_model``) into the robot frame (x forward, y left, z up, origin on the
+camera mount (``qbotd.core.camera``) into the robot frame (x forward, y left, z up, origin on the
 floor under the axle).  Per-pixel ray coefficients are precomputed, so a frame costs a few array
 operations on 80×60 values.
 
@@ -25,8 +25,8 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from qbotd.camera_model import CameraIntrinsics, CameraMount
-from qbotd.perception.observation import ObstacleReport
+from qbotd.core.camera import CameraIntrinsics, CameraMount
+from qbotd.core.observation import ObstacleReport
 from qbotd.perception.settings import VisionSettings
 
 STEP = 8

@@ -33,8 +33,9 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
-from qbotd.camera_model import CameraIntrinsics, CameraMount, optical_to_robot, sphere_centre_pixel
-from qbotd.drivers.contracts import RgbdFrame
+from qbotd.core.camera import CameraIntrinsics, CameraMount, optical_to_robot, sphere_centre_pixel
+from qbotd.core.observation import Perception, TargetObservation
+from qbotd.core.robot import RgbdFrame
 from qbotd.perception import blobs
 from qbotd.perception.blobs import Candidate
 from qbotd.perception.calibration import (
@@ -48,7 +49,6 @@ from qbotd.perception.calibration import (
 from qbotd.perception.color import ColorModel
 from qbotd.perception.errors import FrameError
 from qbotd.perception.frames import check_depth, check_rgb
-from qbotd.perception.observation import Perception, TargetObservation
 from qbotd.perception.obstacles import ObstacleDetector
 from qbotd.perception.selftrain import SelfTraining
 from qbotd.perception.settings import VisionSettings

@@ -29,8 +29,8 @@ import numpy as np
 from qbotd.behaviors.encircle import spacing_errors_rad
 from qbotd.config.fleet import FleetConfig, Member, MeshSection
 from qbotd.config.robot import RobotConfig, load_robot_config
-from qbotd.drivers.contracts import RgbdFrame
-from qbotd.perception.observation import Perception
+from qbotd.core.observation import Perception
+from qbotd.core.robot import RgbdFrame
 from qbotd.sim.fleet import SimOptions, SimResult, build_scenario
 from qbotd.telemetry import sink as tm
 from qbotd.telemetry.scene3d import scene_payload
@@ -94,10 +94,10 @@ async def _run(
     from qbotd.daemon.app import Daemon, DaemonOptions
     from qbotd.drivers.fake.driver import FakeDriver
     from qbotd.drivers.fake.link import LoopClock
-    from qbotd.mesh.component import FleetComponent, fleet_extension
+    from qbotd.fleet.component import FleetComponent, fleet_extension
 
     first = robot_config("qbot1", opts)
-    limits = first.limits.to_limits()
+    limits = first.limits
     scenario = build_scenario(opts, limits)
     world = World(scenario, limits, seed=opts.seed, substep_s=opts.world_substep_s)
     names = [r.name for r in scenario.robots]

@@ -27,15 +27,15 @@ import msgspec
 import numpy as np
 
 from qbotd.behaviors.encircle import spacing_errors_rad
-from qbotd.behaviors.formation import offsets
 from qbotd.behaviors.fleet_modes import FleetController, FleetInputs, FleetKind, FleetSettings
-from qbotd.camera_model import CameraIntrinsics, CameraMount
-from qbotd.drivers.contracts import DriverLimits
-from qbotd.estimation.fleet import FleetKnowledge, JointSettings, report_of_estimate
-from qbotd.geometry import Pose2D, wrap_angle
+from qbotd.behaviors.formation import offsets
+from qbotd.core.camera import CameraIntrinsics, CameraMount
+from qbotd.core.geometry import Pose2D, wrap_angle
+from qbotd.core.observation import TargetObservation
+from qbotd.core.robot import DriverLimits
+from qbotd.fleet.knowledge import FleetKnowledge, JointSettings, report_of_estimate
 from qbotd.mesh.node import LocalState, make_state
 from qbotd.mesh.schema import Inbox, State, encode
-from qbotd.perception.observation import TargetObservation
 from qbotd.world.scenario import RobotSpec, Scenario, load_scenario
 from qbotd.world.scene import CameraPose, Scene
 from qbotd.world.sensor import GeometricSensor, SensorNoise
@@ -161,7 +161,7 @@ def build_scenario(opts: SimOptions, limits: DriverLimits) -> Scenario:
 
 def _rendered_vision(intrinsics: CameraIntrinsics, mount: CameraMount, seed: int, noisy: bool) -> ObserveFn:
     """Render the frame the robot's Kinect would see and run the vision pipeline on it."""
-    from qbotd.drivers.contracts import RgbdFrame
+    from qbotd.core.robot import RgbdFrame
     from qbotd.perception.pipeline import VisionPipeline
     from qbotd.perception.settings import VisionSettings
     from qbotd.world.render import KinectNoise, Renderer

@@ -164,7 +164,7 @@ class FleetProcesses:
         return asyncio.run(self._status())
 
     async def _status(self) -> Snapshot | None:
-        from qbotd.world.remote import WorldClient, WorldLinkError
+        from qbotd.worldio.client import WorldClient, WorldLinkError
 
         client = WorldClient(self.world_endpoint, timeout_s=1.0)
         try:

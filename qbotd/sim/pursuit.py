@@ -25,10 +25,10 @@ from typing import Any
 import numpy as np
 
 from qbotd.behaviors.pursuit import PursuitGains, PursuitLaw
-from qbotd.camera_model import CameraIntrinsics, CameraMount
-from qbotd.drivers.contracts import DriverLimits
-from qbotd.geometry import Pose2D
-from qbotd.perception.observation import ObstacleReport, TargetObservation
+from qbotd.core.camera import CameraIntrinsics, CameraMount
+from qbotd.core.geometry import Pose2D
+from qbotd.core.observation import ObstacleReport, TargetObservation
+from qbotd.core.robot import DriverLimits
 from qbotd.world.kinematics import ActuatorNoise, DiffDrive
 from qbotd.world.scene import Box, Scene, Sphere
 from qbotd.world.sensor import GeometricSensor, SensorNoise

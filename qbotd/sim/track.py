@@ -15,14 +15,15 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import numpy as np
 import numpy.typing as npt
 
-from qbotd.behaviors.diffdrive import limit_command
 from qbotd.behaviors.tracking import TrackingController, TrajectoryTracker, make_controller, tracking_error
 from qbotd.behaviors.trajectories import SEED_START, Trajectory, feasibility
-from qbotd.drivers.contracts import DriverLimits
-from qbotd.geometry import Pose2D
+from qbotd.core.geometry import Pose2D
+from qbotd.core.kinematics import limit_command
+from qbotd.core.robot import DriverLimits
 from qbotd.world.kinematics import DiffDrive
 
 FloatArray = npt.NDArray[np.float64]
@@ -73,7 +74,7 @@ class TrackConfig:
     def plant_limits(self) -> DriverLimits:
         if self.accel_limits:
             return self.limits
-        return replace(self.limits, max_linear_accel_mps2=math.inf, max_angular_accel_radps2=math.inf)
+        return msgspec.structs.replace(self.limits, max_linear_accel_mps2=math.inf, max_angular_accel_radps2=math.inf)
 
     def make_controller(self) -> TrackingController:
         return make_controller(self.controller, self.limits.max_wheel_speed_mps, self.zeta, self.a_radps, self.b)

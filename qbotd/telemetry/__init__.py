@@ -1,10 +1,6 @@
 """Telemetry: record runs to MCAP, serve them live to Foxglove, plot and replay them.
 
-Producers publish through :class:`~qbotd.telemetry.sink.TelemetrySink`; the CLI builds one with
-:func:`build_sink` / :func:`sink_from_args` after :func:`add_telemetry_arguments`.  Heavy modules
+Producers publish through :class:`~qbotd.telemetry.sink.TelemetrySink`; :func:`~qbotd.telemetry.build.build_sink`
+makes one (the CLI's flags for it are in :mod:`qbotd.cli.telemetry_args`).  Heavy modules
 (foxglove, cv2, matplotlib) are imported only when a sink or a tool is actually built.
 """
-
-from qbotd.telemetry.build import add_telemetry_arguments, build_sink, describe, sink_from_args
-
-__all__ = ["add_telemetry_arguments", "build_sink", "describe", "sink_from_args"]

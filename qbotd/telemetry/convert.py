@@ -38,7 +38,7 @@ from foxglove.messages import (
     Vector3,
 )
 
-from qbotd.perception.observation import TargetObservation
+from qbotd.core.observation import TargetObservation
 
 ImageFormat = Literal["jpeg", "png"]
 WORLD_FRAME = "world"

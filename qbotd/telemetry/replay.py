@@ -23,9 +23,9 @@ from typing import Any, Protocol
 import numpy as np
 import numpy.typing as npt
 
-from qbotd.camera_model import CameraIntrinsics
-from qbotd.drivers.contracts import RgbdFrame
-from qbotd.perception.observation import Perception, TargetObservation
+from qbotd.core.camera import CameraIntrinsics
+from qbotd.core.observation import Perception, TargetObservation
+from qbotd.core.robot import RgbdFrame
 from qbotd.telemetry import sink
 from qbotd.telemetry.protowire import WireError, decode_compressed_image
 from qbotd.telemetry.reading import Recording

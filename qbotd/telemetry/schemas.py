@@ -16,7 +16,7 @@ import json
 from collections.abc import Mapping
 from typing import Any
 
-from qbotd.jsonsafe import finite_json
+from qbotd.core.jsonsafe import finite_json
 from qbotd.telemetry import sink
 
 _NUM: dict[str, Any] = {"type": ["number", "null"]}

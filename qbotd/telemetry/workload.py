@@ -19,9 +19,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from qbotd.camera_model import CameraIntrinsics
-from qbotd.drivers.contracts import RgbdFrame
-from qbotd.perception.observation import TargetObservation
+from qbotd.core.camera import CameraIntrinsics
+from qbotd.core.observation import TargetObservation
+from qbotd.core.robot import RgbdFrame
 from qbotd.telemetry import sink
 from qbotd.telemetry.convert import target_annotations
 from qbotd.telemetry.scene3d import scene_payload

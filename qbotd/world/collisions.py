@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from typing import Literal, NamedTuple
 
-from qbotd.geometry import Pose2D
+from qbotd.core.geometry import Pose2D
 from qbotd.world.scene import Box, CircularChamber, RectRoom
 
 BumperSide = Literal["left", "center", "right"]

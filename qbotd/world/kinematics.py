@@ -13,19 +13,15 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from qbotd.behaviors.diffdrive import base_wheel_speeds, body_to_wheels, integrate_arc, saturate_wheels, wheels_to_body
-from qbotd.drivers.contracts import DriverLimits
-from qbotd.geometry import Pose2D
-
-__all__ = [
-    "ActuatorNoise",
-    "DiffDrive",
-    "WheelState",
-    "body_to_wheels",
-    "integrate_arc",
-    "saturate_wheels",
-    "wheels_to_body",
-]
+from qbotd.core.geometry import Pose2D
+from qbotd.core.kinematics import (
+    base_wheel_speeds,
+    body_to_wheels,
+    integrate_arc,
+    saturate_wheels,
+    wheels_to_body,
+)
+from qbotd.core.robot import DriverLimits
 
 
 @dataclass(frozen=True, slots=True)

@@ -4,9 +4,9 @@ Frames (all metres, radians):
 
 * world — REP-103, z up, floor at z = 0 (``qbotd.world.scene``);
 * robot — x forward, y left, z up, origin on the floor below the wheel axle (``Pose2D``);
-* optical — x right, y down, z forward along the optical axis (``qbotd.camera_model``).
+* optical — x right, y down, z forward along the optical axis (``qbotd.core.camera``).
 
-The robot ↔ optical step is ``qbotd.camera_model.robot_to_optical`` / ``optical_to_robot`` with the
+The robot ↔ optical step is ``qbotd.core.camera.robot_to_optical`` / ``optical_to_robot`` with the
 camera's ``CameraMount``; this module only adds the planar world ↔ robot step.  The renderer, the
 geometric sensor and the tests all use these functions, so "where is the ball in the image" has one
 answer.
@@ -23,8 +23,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from qbotd.camera_model import CameraIntrinsics, CameraMount, optical_to_robot, robot_to_optical
-from qbotd.geometry import Pose2D
+from qbotd.core.camera import CameraIntrinsics, CameraMount, optical_to_robot, robot_to_optical
+from qbotd.core.geometry import Pose2D
 from qbotd.world.scene import Box, CameraPose, Cylinder, RectRoom, Scene, Sphere
 
 Vec3 = tuple[float, float, float]

@@ -34,7 +34,8 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from qbotd.camera_model import CameraIntrinsics
+from qbotd.codecs.kinect import RAW_OFFSET, RAW_SLOPE
+from qbotd.core.camera import CameraIntrinsics
 from qbotd.world.projection import check_camera, project_sphere
 from qbotd.world.scene import Box, CameraPose, Cylinder, Lighting, Rgb, Scene, Sphere
 
@@ -46,10 +47,6 @@ BoolA = npt.NDArray[np.bool_]
 
 SKY_RGB: Rgb = (228, 230, 234)
 """What the camera sees where no surface is (above the walls): a bright ceiling."""
-
-# Kinect v1 disparity ↔ depth (OpenKinect, first order): z = 1 / (raw·A + B).
-_RAW_A = -0.0030711016
-_RAW_B = 3.3309495161
 
 # Label values of ``Renderer.render_labels``.
 LABEL_NONE = 0
@@ -311,7 +308,7 @@ class Renderer:
         # depth noise pre-scaled by its σ (metres per m², or disparity units): one multiply less a frame
         nz = self.noise
         sigma = nz.depth_sigma_mm_per_m2 * 1e-3
-        self._zpool = self._npool * np.float32(sigma / -_RAW_A if nz.depth_model == "disparity" else sigma)
+        self._zpool = self._npool * np.float32(sigma / -RAW_SLOPE if nz.depth_model == "disparity" else sigma)
         self._rgb_pool: tuple[U8, U8] | None = None
         if self.noise.rgb_sigma > 0:
             self._rgb_pool = _rgb_noise_pool(seed, 3 * n + 3 * _POOL_SLACK, self.noise.rgb_sigma)
@@ -901,12 +898,12 @@ class Renderer:
             n = self._pool_slice(z.size, self._zpool).reshape(z.shape)
             with np.errstate(divide="ignore"):
                 raw = np.float32(1.0) / z
-            raw -= np.float32(_RAW_B)
-            raw *= np.float32(1.0 / _RAW_A)
+            raw -= np.float32(RAW_OFFSET)
+            raw *= np.float32(1.0 / RAW_SLOPE)
             raw += n
             np.rint(raw, out=raw)
-            raw *= np.float32(_RAW_A)
-            raw += np.float32(_RAW_B)
+            raw *= np.float32(RAW_SLOPE)
+            raw += np.float32(RAW_OFFSET)
             with np.errstate(divide="ignore"):
                 np.divide(np.float32(1.0), raw, out=z)
             z[~(z > 0)] = 0.0

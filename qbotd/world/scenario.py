@@ -1,6 +1,6 @@
 """The scenario format: one TOML file describes a fake world (room, obstacles, robots, target, light).
 
-Loaded with :func:`qbotd.config.loader.load_struct`, so every problem (unknown key, wrong type, a
+Loaded with :func:`qbotd.core.toml.load_struct`, so every problem (unknown key, wrong type, a
 speed over 0.7 m/s, a robot outside the room) is one ``ConfigError`` naming the file and the key
 path.  All structs are frozen; lengths in metres, angles in degrees where the key says ``_deg``,
 colours as ``[r, g, b]`` 0–255.  See ``docs/world.md`` for the full schema and
@@ -16,8 +16,9 @@ from typing import Annotated, Any, Literal
 
 import msgspec
 
-from qbotd.config.loader import ConfigError, load_struct
-from qbotd.config.robot import DEFAULT_CONFIG_DIR, RobotId
+from qbotd.core.errors import ConfigError
+from qbotd.core.robot import RobotId
+from qbotd.core.toml import DEFAULT_CONFIG_DIR, load_struct
 
 MAX_TARGET_SPEED_MPS = 0.7
 """The target never moves faster than a QBot2 can drive (issue 2)."""

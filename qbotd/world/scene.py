@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from qbotd.camera_model import CameraMount
-from qbotd.geometry import Pose2D
+from qbotd.core.camera import CameraMount
+from qbotd.core.geometry import Pose2D
 
 Rgb = tuple[int, int, int]
 
@@ -114,7 +114,7 @@ class Scene:
 
 @dataclass(frozen=True, slots=True)
 class CameraPose:
-    """Where a camera is: the robot's pose plus its mount (see ``qbotd.camera_model``)."""
+    """Where a camera is: the robot's pose plus its mount (see ``qbotd.core.camera``)."""
 
     robot: Pose2D
     height_m: float = 0.30

@@ -9,7 +9,7 @@ colour but reports range NaN — with seeded noise of the size vision shows on r
 is how ``qbotd sim`` runs many robots faster than real time with rendering off.
 
 All geometry comes from ``qbotd.world.projection`` (the same exact sphere projection the renderer
-is tested against) and ``qbotd.camera_model``.
+is tested against) and ``qbotd.core.camera``.
 """
 
 from __future__ import annotations
@@ -20,11 +20,17 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from qbotd.camera_model import CameraIntrinsics, CameraMount, optical_to_robot, sphere_centre_pixel
-from qbotd.geometry import Pose2D
-from qbotd.perception.observation import ObstacleReport, Perception, TargetObservation
+from qbotd.core.camera import CameraIntrinsics, CameraMount, optical_to_robot, sphere_centre_pixel
+from qbotd.core.geometry import Pose2D
+from qbotd.core.observation import ObstacleReport, Perception, TargetObservation
 from qbotd.perception.settings import VisionSettings
-from qbotd.world.projection import SphereProjection, check_camera, pixel_ray, project_world_sphere, sphere_visibility_of
+from qbotd.world.projection import (
+    SphereProjection,
+    check_camera,
+    pixel_ray,
+    project_world_sphere,
+    sphere_visibility_of,
+)
 from qbotd.world.scene import CameraPose, Scene, Sphere
 
 F64 = npt.NDArray[np.float64]

@@ -16,20 +16,12 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from qbotd.camera_model import CameraIntrinsics
-from qbotd.geometry import Pose2D
-from qbotd.perception.observation import TargetObservation
+from qbotd.core.camera import CameraIntrinsics
+from qbotd.core.geometry import Pose2D
+from qbotd.core.observation import TargetObservation
 from qbotd.world.projection import SphereVisibility, sphere_visibility
 from qbotd.world.render import LABEL_SPHERE, KinectNoise, Renderer
-from qbotd.world.scene import (
-    Box,
-    CameraPose,
-    Cylinder,
-    Lighting,
-    RectRoom,
-    Scene,
-    Sphere,
-)
+from qbotd.world.scene import Box, CameraPose, Cylinder, Lighting, RectRoom, Scene, Sphere
 
 TARGET_RGB = (235, 205, 30)
 TARGET_RADIUS_M = 0.12

@@ -31,12 +31,13 @@ import msgspec
 import numpy as np
 import numpy.typing as npt
 
-from qbotd.camera_model import CameraMount
-from qbotd.drivers.contracts import BatteryState, DriverLimits, Odometry, SafetyState
-from qbotd.drivers.qbot2.protocol import battery_percent
-from qbotd.geometry import Pose2D, wrap_angle
+from qbotd.codecs.kobuki import battery_percent
+from qbotd.core.camera import CameraMount
+from qbotd.core.geometry import Pose2D, wrap_angle
+from qbotd.core.kinematics import integrate_arc, wheels_to_body
+from qbotd.core.robot import BatteryState, DriverLimits, Odometry, SafetyState
 from qbotd.world.collisions import Contact, bumper_side, disc_box, disc_chamber, disc_disc, disc_room
-from qbotd.world.kinematics import ActuatorNoise, DiffDrive, integrate_arc, wheels_to_body
+from qbotd.world.kinematics import ActuatorNoise, DiffDrive
 from qbotd.world.scenario import RobotSpec, Scenario, load_scenario
 from qbotd.world.scene import Box, CameraPose, CircularChamber, Cylinder, Lighting, RectRoom, Scene, Sphere
 from qbotd.world.target import TargetPath, TargetState

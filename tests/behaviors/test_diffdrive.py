@@ -7,8 +7,9 @@ import math
 from hypothesis import given
 from hypothesis import strategies as st
 
-from qbotd.behaviors.commands import VelocityCommand
-from qbotd.behaviors.diffdrive import (
+from qbotd.core.commands import VelocityCommand
+from qbotd.core.geometry import Pose2D, wrap_angle
+from qbotd.core.kinematics import (
     base_wheel_speeds,
     body_to_wheels,
     integrate_arc,
@@ -17,8 +18,7 @@ from qbotd.behaviors.diffdrive import (
     saturate_wheels,
     wheels_to_body,
 )
-from qbotd.drivers.contracts import DriverLimits
-from qbotd.geometry import Pose2D, wrap_angle
+from qbotd.core.robot import DriverLimits
 
 speeds = st.floats(-5.0, 5.0, allow_nan=False)
 bases = st.floats(0.05, 1.0)

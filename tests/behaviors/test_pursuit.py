@@ -6,16 +6,21 @@ import math
 from dataclasses import replace
 
 import numpy as np
-
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from qbotd.behaviors.diffdrive import body_to_wheels
-from qbotd.behaviors.pursuit import PursuitGains, PursuitLaw, closing_speed, free_heading, obstacle_speed_scale
+from qbotd.behaviors.pursuit import (
+    PursuitGains,
+    PursuitLaw,
+    closing_speed,
+    free_heading,
+    obstacle_speed_scale,
+)
 from qbotd.behaviors.settings import ControlSettings
-from qbotd.drivers.contracts import DriverLimits
-from qbotd.perception.observation import ObstacleReport, TargetObservation
+from qbotd.core.kinematics import body_to_wheels
+from qbotd.core.observation import ObstacleReport, TargetObservation
+from qbotd.core.robot import DriverLimits
 from qbotd.sim.pursuit import PursuitScenario, PursuitSetup, evaluate, run_pursuit
 from qbotd.world.scene import Box
 
@@ -259,7 +264,8 @@ def test_close_passes_the_previous_law_lost_are_now_held() -> None:
 
 
 def test_pursuit_filter_and_braking_come_from_the_config() -> None:
-    from qbotd.config import load_robot_config, parse_override
+    from qbotd.config import load_robot_config
+    from qbotd.core.toml import parse_override
 
     cfg = load_robot_config(
         None, [parse_override("control.pursuit_range_filter=lowpass"), parse_override("control.pursuit_brake_fraction=0.5")]

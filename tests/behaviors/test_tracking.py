@@ -12,7 +12,6 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from qbotd.behaviors.commands import STOP
 from qbotd.behaviors.tracking import (
     DflGains,
     DynamicFeedbackLinearization,
@@ -25,8 +24,9 @@ from qbotd.behaviors.tracking import (
     tracking_error,
 )
 from qbotd.behaviors.trajectories import Circle, FigureEight, ReferenceState, Trajectory
-from qbotd.drivers.contracts import DriverLimits
-from qbotd.geometry import Pose2D
+from qbotd.core.commands import STOP
+from qbotd.core.geometry import Pose2D
+from qbotd.core.robot import DriverLimits
 from qbotd.sim.track import (
     ERROR_GRID,
     TrackConfig,

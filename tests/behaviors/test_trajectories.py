@@ -9,7 +9,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from qbotd.behaviors.trajectories import Circle, FigureEight, feasibility, make_trajectory
-from qbotd.drivers.contracts import DriverLimits
+from qbotd.core.robot import DriverLimits
 
 radii = st.floats(0.2, 3.0)
 gammas = st.floats(0.05, 1.5) | st.floats(-1.5, -0.05)

@@ -8,8 +8,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from qbotd.behaviors.turn import pixel_offset_angle, turn_in_place, turn_in_place_wheels
-from qbotd.camera_model import CameraIntrinsics
-from qbotd.drivers.contracts import DriverLimits
+from qbotd.core.camera import CameraIntrinsics
+from qbotd.core.robot import DriverLimits
 
 LIMITS = DriverLimits()
 

@@ -9,12 +9,11 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from daemon_harness import REPO, robot_config, start_daemon, write_scenario
 
+from qbotd.core.geometry import Pose2D
 from qbotd.daemon.app import DaemonCrashed
 from qbotd.daemon.control_socket import RequestError
-from qbotd.geometry import Pose2D
-
-from daemon_harness import REPO, robot_config, start_daemon, write_scenario
 
 SINGLE = REPO / "config" / "scenarios" / "single.toml"
 

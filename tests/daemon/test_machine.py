@@ -8,8 +8,8 @@ import pytest
 from transitions.extensions.asyncio import AsyncMachine
 
 from qbotd.config.robot import RobotConfig
+from qbotd.core.robot import DriverLimits
 from qbotd.daemon.machine import FAULT, PREVIOUS, ModeEnv, ModeMachine, ModeSpec, default_modes, safe_trigger
-from qbotd.drivers.contracts import DriverLimits
 
 CONFIG = RobotConfig()
 

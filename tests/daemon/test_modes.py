@@ -6,7 +6,6 @@ import math
 
 import pytest
 
-from qbotd.behaviors.commands import VelocityCommand
 from qbotd.behaviors.modes import (
     DetectionBehavior,
     FollowBehavior,
@@ -17,10 +16,11 @@ from qbotd.behaviors.modes import (
     TargetMemory,
 )
 from qbotd.behaviors.settings import ControlSettings
-from qbotd.drivers.contracts import DriverLimits, SafetyState
-from qbotd.estimation.views import EstimateView
-from qbotd.geometry import Pose2D
-from qbotd.perception.observation import TargetObservation
+from qbotd.core.commands import VelocityCommand
+from qbotd.core.geometry import Pose2D
+from qbotd.core.observation import TargetObservation
+from qbotd.core.robot import DriverLimits, SafetyState
+from qbotd.core.views import EstimateView
 
 LIMITS = DriverLimits()
 

@@ -18,7 +18,6 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-
 from daemon_harness import REPO
 
 PYTHON = sys.executable
@@ -196,7 +195,7 @@ def test_sigterm_stops_the_wheels_in_a_shared_world(short_tmp: Path) -> None:
 
 
 async def world_state(endpoint: str) -> tuple[tuple[float, float], tuple[float, float]]:
-    from qbotd.world.remote import WorldClient
+    from qbotd.worldio.client import WorldClient
 
     client = WorldClient(endpoint)
     client.connect()

@@ -10,11 +10,11 @@ from typing import Any
 
 import numpy as np
 
+from qbotd.core.observation import ObstacleReport, Perception, TargetObservation
+from qbotd.core.robot import RgbdFrame
 from qbotd.daemon.capture import CapturedFrame
 from qbotd.daemon.slots import LatestSlot
 from qbotd.daemon.vision_task import VisionWorker
-from qbotd.drivers.contracts import RgbdFrame
-from qbotd.perception.observation import ObstacleReport, Perception, TargetObservation
 
 
 class RecordingPipeline:

@@ -11,12 +11,12 @@ from types import SimpleNamespace
 import pytest
 
 from qbotd.config.fleet import FleetConfig
-from qbotd.drivers.contracts import Odometry
-from qbotd.estimation.fleet import FleetKnowledge
+from qbotd.core.geometry import Pose2D
+from qbotd.core.observation import TargetObservation
+from qbotd.core.robot import Odometry
 from qbotd.estimation.target import WorldObservation
-from qbotd.geometry import Pose2D
-from qbotd.mesh.component import FleetComponent
-from qbotd.perception.observation import TargetObservation
+from qbotd.fleet.component import FleetComponent
+from qbotd.fleet.knowledge import FleetKnowledge
 
 
 async def test_estimate_for_the_daemon_is_restamped_consistently(tmp_path: Path) -> None:

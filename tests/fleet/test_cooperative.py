@@ -12,10 +12,10 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
+from qbotd.core.geometry import Pose2D
 from qbotd.estimation.cooperative import CooperativeFilter, OdometryCorrection
-from qbotd.estimation.fleet import JointSettings
 from qbotd.estimation.target import TargetFilter, WorldObservation
-from qbotd.geometry import Pose2D
+from qbotd.fleet.knowledge import JointSettings
 from qbotd.sim.fleet import FleetSim, SimOptions
 from tests.conftest import configured_fleet_settings
 
@@ -175,8 +175,8 @@ def test_the_ring_holds_its_spacing_over_80_s_only_with_the_odometry_errors_esti
 
 def test_the_joint_filter_is_used_up_to_joint_max_robots_and_refused_below_one() -> None:
     from qbotd.config.fleet import load_fleet_config
-    from qbotd.config.loader import ConfigError
-    from qbotd.estimation.fleet import FleetKnowledge
+    from qbotd.core.errors import ConfigError
+    from qbotd.fleet.knowledge import FleetKnowledge
 
     assert FleetKnowledge("qbot1", joint=JointSettings(max_robots=3), fleet_size=3).joint is not None
     assert FleetKnowledge("qbot1", joint=JointSettings(max_robots=3), fleet_size=4).joint is None  # classic
@@ -190,7 +190,7 @@ def test_the_joint_filter_is_used_up_to_joint_max_robots_and_refused_below_one()
 def test_the_daemons_own_modes_get_the_estimate_in_their_odometry_frame() -> None:
     """Detection and follow steer on the raw odometry pose: the fleet-frame estimate is mapped
     back through the robot's own estimated error, so that pose sees the target where it is."""
-    from qbotd.estimation.fleet import FleetKnowledge
+    from qbotd.fleet.knowledge import FleetKnowledge
 
     joint, _, robots, _ = _fly(40.0)
     knowledge = FleetKnowledge("qbot2")

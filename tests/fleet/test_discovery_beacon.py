@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from qbotd.config.fleet import load_fleet_config
-from qbotd.config.loader import ConfigError
+from qbotd.core.errors import ConfigError
 from qbotd.mesh import keys
 from qbotd.mesh.beacon import BEACON_VERSION, Beacon, BeaconFilter, encode_beacon
 

@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from qbotd.estimation.fleet import FleetKnowledge
+from qbotd.core.geometry import Pose2D
+from qbotd.core.observation import TargetObservation
 from qbotd.estimation.target import FilterSettings, TargetFilter, WorldObservation, observation_in_world
-from qbotd.geometry import Pose2D
+from qbotd.fleet.knowledge import FleetKnowledge
 from qbotd.mesh.schema import VERSION, State, TargetReport
-from qbotd.perception.observation import TargetObservation
 
 
 def _circle(t: float) -> tuple[float, float]:

@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import math
 
+from qbotd.core.geometry import Pose2D
+from qbotd.core.observation import TargetObservation
 from qbotd.estimation.target import FilterSettings, TargetFilter, WorldObservation, observation_in_world
-from qbotd.geometry import Pose2D
-from qbotd.perception.observation import TargetObservation
 
 
 def _seen_at(x: float, y: float) -> bool:

@@ -14,9 +14,15 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 
-from qbotd.estimation.target import FilterSettings, ObservationNoise, TargetFilter, WorldObservation, observation_in_world
-from qbotd.geometry import Pose2D
-from qbotd.perception.observation import TargetObservation
+from qbotd.core.geometry import Pose2D
+from qbotd.core.observation import TargetObservation
+from qbotd.estimation.target import (
+    FilterSettings,
+    ObservationNoise,
+    TargetFilter,
+    WorldObservation,
+    observation_in_world,
+)
 
 Matrix = npt.NDArray[np.float64]
 

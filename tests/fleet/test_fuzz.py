@@ -13,7 +13,7 @@ import zmq
 import zmq.asyncio
 
 from qbotd.config.fleet import load_fleet_config
-from qbotd.estimation.fleet import FleetKnowledge
+from qbotd.fleet.knowledge import FleetKnowledge
 from qbotd.mesh import keys
 from qbotd.mesh.node import LocalState, MeshNode
 from qbotd.mesh.schema import STATE_TOPIC, VERSION, Ack, Command, State, TargetReport, encode

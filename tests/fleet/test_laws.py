@@ -27,7 +27,7 @@ from qbotd.behaviors.encircle import (
     spacing_errors_rad,
 )
 from qbotd.behaviors.formation import FormationParams, formation_velocity, offsets
-from qbotd.world.kinematics import body_to_wheels
+from qbotd.core.kinematics import body_to_wheels
 from tests.conftest import configured_fleet_settings
 
 finite = st.floats(-3, 3, allow_nan=False)
@@ -155,8 +155,8 @@ def test_formation_reaches_shape_around_anchor() -> None:
 # -- the camera-aware unicycle mapping (behaviors.fleet_modes) ---------------------------------
 
 from qbotd.behaviors.fleet_modes import FleetController, FleetInputs, FleetSettings  # noqa: E402
-from qbotd.estimation.views import EstimateView, PeerView  # noqa: E402
-from qbotd.geometry import Pose2D  # noqa: E402
+from qbotd.core.geometry import Pose2D  # noqa: E402
+from qbotd.core.views import EstimateView, PeerView  # noqa: E402
 
 
 def _alone(controller: FleetController, theta: float) -> float:

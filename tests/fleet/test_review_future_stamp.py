@@ -3,7 +3,7 @@ shared filter there, after which every real observation was "too late" and ignor
 
 from __future__ import annotations
 
-from qbotd.estimation.fleet import FleetKnowledge
+from qbotd.fleet.knowledge import FleetKnowledge
 from qbotd.mesh.schema import VERSION, State, TargetReport
 
 

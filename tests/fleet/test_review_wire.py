@@ -3,16 +3,16 @@ the decoders (mesh inbox, world server) instead of being dropped and counted."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
+import msgspec
 import pytest
 
-from qbotd.drivers.contracts import DriverLimits
+from qbotd.core.robot import DriverLimits
 from qbotd.mesh.schema import Inbox
-from qbotd.world import wire
-from qbotd.world.server import WorldServer
 from qbotd.world.world import World
+from qbotd.worldio import wire
+from qbotd.worldio.server import WorldServer
 
 DEEP = b"\x91" * 3000 + b"\xc0"
 """A MessagePack array nested 3000 deep (3 kB, under the size limit): deeper than Python's
@@ -36,11 +36,14 @@ def test_deeply_nested_payload_is_dropped_not_raised() -> None:
 @pytest.mark.parametrize("value", [0.0, -1.0, math.nan, math.inf])
 def test_hello_with_unusable_limits_is_refused_and_the_world_keeps_running(field: str, value: float) -> None:
     """Zero, negative or non-finite limits reached the physics (a division by the wheel base
-    or the top speed raised ZeroDivisionError out of the server on the next step)."""
+    or the top speed raised ZeroDivisionError out of the server on the next step).  Decoding
+    the hello validates DriverLimits' ranges, so the reply names the offending key."""
     server = WorldServer(World.from_file("demo"), "tcp://127.0.0.1:0", lockstep=True)
-    limits = dataclasses.replace(DriverLimits(), **{field: value})
+    limits = msgspec.structs.replace(DriverLimits(), **{field: value})
     reply = server.handle(wire.encode(wire.Hello(robot="qbot1", limits=limits)))
-    assert isinstance(reply, wire.Error) and reply.code == "bad_request"
+    assert isinstance(reply, wire.Error) and reply.code == "malformed"
+    assert f"limits.{field}" in reply.message
+    assert server.malformed == 1
     assert isinstance(server.handle(wire.encode(wire.VelocityCommand(robot="qbot1", linear_mps=0.3, angular_radps=0.5))), wire.Ok)
     assert isinstance(server.handle(wire.encode(wire.Step(dt_s=1.0))), wire.Ok)
     pose = server.world.pose("qbot1")

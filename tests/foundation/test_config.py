@@ -6,7 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from qbotd.config import ConfigError, load_fleet_config, load_robot_config, parse_override
+from qbotd.config import load_fleet_config, load_robot_config
+from qbotd.core.errors import ConfigError
+from qbotd.core.toml import parse_override
 from tests.conftest import REPO, run_qbotd
 
 
@@ -150,8 +152,9 @@ def test_cli_set_flag_overrides_file(tmp_path: Path) -> None:
 
 def test_shipped_robot_toml_documents_the_defaults() -> None:
     """config/robot.toml lists every key with its default value, so reading it tells the truth."""
-    import msgspec
     import tomllib
+
+    import msgspec
 
     from qbotd.config.robot import RobotConfig
 

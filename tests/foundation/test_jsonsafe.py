@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import math
 
-from qbotd.jsonsafe import finite_json
+from qbotd.core.jsonsafe import finite_json
 
 
 def test_non_finite_floats_become_null_at_any_depth_and_finite_values_stay() -> None:

@@ -8,7 +8,7 @@ import sys
 
 SCRIPT = """
 import logging
-from qbotd.logsetup import configure, get_logger
+from qbotd.core.logsetup import configure, get_logger
 configure("qbot7", "info")
 get_logger("vision").info("frame_processed", ms=0.8)
 logging.getLogger("zmq").warning("socket closed")

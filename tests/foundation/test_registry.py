@@ -50,7 +50,8 @@ def test_third_party_plugin_registers_through_entry_points(tmp_path: Path) -> No
         f"""
         import sys
         sys.path.insert(0, {str(tmp_path)!r})
-        from qbotd.config import load_robot_config, parse_override
+        from qbotd.config import load_robot_config
+        from qbotd.core.toml import parse_override
         from qbotd.drivers.registry import create_driver
         cfg = load_robot_config(None, [parse_override("robot.driver=mybot")])
         print(create_driver(cfg))

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from qbotd.drivers.contracts import RgbdFrame
 
-from qbotd.camera_model import CameraIntrinsics, CameraMount
+from qbotd.core.camera import CameraIntrinsics, CameraMount
+from qbotd.core.robot import RgbdFrame
 from qbotd.perception.pipeline import VisionPipeline
 from qbotd.perception.settings import VisionSettings
 

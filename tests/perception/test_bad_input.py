@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from qbotd.drivers.contracts import RgbdFrame
 
-from qbotd.camera_model import CameraIntrinsics
+from qbotd.core.camera import CameraIntrinsics
+from qbotd.core.robot import RgbdFrame
 from qbotd.perception.errors import FrameError
 from qbotd.perception.frames import depth_to_mm, read_depth_mm, read_rgb
 from tests.perception.helpers import frame, make_pipeline

@@ -8,10 +8,10 @@ import cv2
 import numpy as np
 import pytest
 
-from qbotd.camera_model import CameraIntrinsics
-from qbotd.world import synthetic
+from qbotd.core.camera import CameraIntrinsics
 from qbotd.perception.blobs import components
 from qbotd.perception.overlay import RED, draw_overlay
+from qbotd.world import synthetic
 from tests.perception.helpers import frame, make_pipeline
 
 YELLOW = (235, 205, 30)

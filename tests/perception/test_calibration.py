@@ -8,9 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qbotd.camera_model import CameraIntrinsics, CameraMount
-from qbotd.config.loader import ConfigError
-from qbotd.world import synthetic
+from qbotd.core.camera import CameraIntrinsics, CameraMount
+from qbotd.core.errors import ConfigError
 from qbotd.perception.calibration import (
     ColorCalibration,
     Recalibrator,
@@ -19,6 +18,7 @@ from qbotd.perception.calibration import (
     save_calibration,
 )
 from qbotd.perception.settings import VisionSettings
+from qbotd.world import synthetic
 from qbotd.world.projection import project_world_sphere
 from qbotd.world.render import Renderer
 from tests.perception.helpers import ROBOCUP, frame, make_pipeline, needs_data

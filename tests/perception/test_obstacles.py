@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import math
 
-from qbotd.camera_model import CameraIntrinsics, CameraMount
-from qbotd.geometry import Pose2D
+from qbotd.core.camera import CameraIntrinsics, CameraMount
+from qbotd.core.geometry import Pose2D
 from qbotd.perception.pipeline import VisionPipeline
 from qbotd.perception.settings import VisionSettings
 from qbotd.world.render import KinectNoise, Renderer

@@ -10,9 +10,9 @@ import math
 
 import numpy as np
 import pytest
-from qbotd.drivers.contracts import RgbdFrame
 
-from qbotd.camera_model import CameraIntrinsics, CameraMount
+from qbotd.core.camera import CameraIntrinsics, CameraMount
+from qbotd.core.robot import RgbdFrame
 from qbotd.perception.evaluation import Label, evaluate, read_labels, sample_calibration, split_calibration
 from qbotd.perception.frames import read_depth_mm, read_rgb
 from qbotd.perception.pipeline import Detection, VisionPipeline

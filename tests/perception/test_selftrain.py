@@ -10,7 +10,7 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 
-from qbotd.config.loader import ConfigError
+from qbotd.core.errors import ConfigError
 from qbotd.perception.blobs import Candidate
 from qbotd.perception.calibration import ColorCalibration, load_calibration, save_calibration
 from qbotd.perception.selftrain import FOLD_INTERVAL_S, SelfTraining

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from qbotd.camera_model import CameraIntrinsics, sphere_centre_pixel
+from qbotd.core.camera import CameraIntrinsics, sphere_centre_pixel
 from qbotd.world import synthetic
 from qbotd.world.projection import project_sphere
 from tests.perception.helpers import frame, make_pipeline

@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from qbotd.camera_model import CameraIntrinsics
+from qbotd.core.camera import CameraIntrinsics
 from qbotd.world import synthetic
 from tests.perception.helpers import frame, make_pipeline
 

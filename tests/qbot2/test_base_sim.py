@@ -6,16 +6,17 @@ import asyncio
 import math
 import time
 from collections.abc import AsyncIterator, Callable, Iterator
-from dataclasses import replace
 
+import msgspec
 import pytest
 
-from qbotd.drivers.contracts import Base, DriverLimits, SafetyState
-from qbotd.drivers.qbot2 import protocol as p
+from qbotd.codecs import kobuki as p
+from qbotd.core.geometry import Pose2D
+from qbotd.core.robot import DriverLimits, SafetyState
+from qbotd.drivers.contracts import Base
 from qbotd.drivers.qbot2.base import KobukiBase, KobukiUnavailable
 from qbotd.drivers.qbot2.transport import LinkStatus, SerialLink
-from qbotd.geometry import Pose2D
-from qbotd.world.kobuki_sim import SimKobukiSettings, SimulatedKobuki
+from qbotd.worldio.kobuki_pty import SimKobukiSettings, SimulatedKobuki
 
 LIMITS = DriverLimits(wheel_base_m=0.23)
 
@@ -189,7 +190,7 @@ async def test_close_sends_a_stop(sim: SimulatedKobuki) -> None:
 
 
 async def test_saturation_keeps_curvature(base: KobukiBase, sim: SimulatedKobuki) -> None:
-    fast = replace(LIMITS, max_linear_accel_mps2=50.0, max_angular_accel_radps2=500.0)
+    fast = msgspec.structs.replace(LIMITS, max_linear_accel_mps2=50.0, max_angular_accel_radps2=500.0)
     base._limits = fast
     await hold(base, 1.0, 2.0, 0.3)  # wheels would be 1.23 / 0.77 m/s: scaled by 0.7/1.23
     command = sim.last_base_control()

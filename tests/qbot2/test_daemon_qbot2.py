@@ -25,8 +25,8 @@ from typing import Any
 
 import pytest
 
-from qbotd.drivers.qbot2 import protocol as p
-from qbotd.world.kobuki_sim import SimulatedKobuki
+from qbotd.codecs import kobuki as p
+from qbotd.worldio.kobuki_pty import SimulatedKobuki
 
 REPO = Path(__file__).resolve().parents[2]
 FAKENECT_LIB = Path("/usr/lib/x86_64-linux-gnu/fakenect/libfreenect.so")
@@ -270,11 +270,11 @@ def test_kinect_through_the_daemon_detects_frames_stopping_stop_the_wheels_and_i
     tmp_path: Path, sim: SimulatedKobuki
 ) -> None:
     pytest.importorskip("freenect", reason="python binding 'freenect' not installed: pip install 'qbotd[kinect]'")
-    from qbotd.camera_model import CameraIntrinsics
-    from qbotd.geometry import Pose2D
-    from qbotd.world.fakenect import write_recording
+    from qbotd.core.camera import CameraIntrinsics
+    from qbotd.core.geometry import Pose2D
     from qbotd.world.render import KinectNoise, Renderer
     from qbotd.world.scene import CameraPose, RectRoom, Scene, Sphere
+    from qbotd.worldio.fakenect import write_recording
 
     scene = Scene(spheres=(Sphere(2.0, 0.2, 0.12, 0.12, (235, 205, 30), is_target=True),), room=RectRoom(-3, -3, 5, 3))
     frame = Renderer(CameraIntrinsics(), KinectNoise.ideal()).render(scene, CameraPose(Pose2D()))

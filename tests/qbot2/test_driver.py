@@ -14,13 +14,14 @@ from pathlib import Path
 
 import pytest
 
-from qbotd.config import ConfigError, load_robot_config
-from qbotd.config.robot import DEFAULT_CONFIG_DIR
+from qbotd.codecs import kobuki as p
+from qbotd.config import load_robot_config
+from qbotd.core.errors import ConfigError
+from qbotd.core.toml import DEFAULT_CONFIG_DIR
 from qbotd.drivers.contracts import Driver
-from qbotd.drivers.qbot2 import protocol as p
 from qbotd.drivers.qbot2.driver import QBot2Driver
 from qbotd.drivers.registry import create_driver
-from qbotd.world.kobuki_sim import SimulatedKobuki
+from qbotd.worldio.kobuki_pty import SimulatedKobuki
 
 FAKENECT_LIB = Path("/usr/lib/x86_64-linux-gnu/fakenect/libfreenect.so")
 
@@ -76,7 +77,7 @@ def test_fake_camera_is_refused_with_a_clear_message() -> None:
 def test_whole_driver_with_kinect_on_fakenect(sim: SimulatedKobuki, tmp_path: Path) -> None:
     import numpy as np
 
-    from qbotd.world.fakenect import write_recording
+    from qbotd.worldio.fakenect import write_recording
 
     rgb = np.full((480, 640, 3), 90, np.uint8)
     depth = np.full((480, 640), 1500, np.uint16)
@@ -85,7 +86,7 @@ def test_whole_driver_with_kinect_on_fakenect(sim: SimulatedKobuki, tmp_path: Pa
         f"""
         import asyncio, json, os
         from qbotd.config import load_robot_config
-        from qbotd.config.robot import DEFAULT_CONFIG_DIR
+        from qbotd.core.toml import DEFAULT_CONFIG_DIR
         from qbotd.drivers.registry import create_driver
 
         async def main():

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qbotd.drivers.contracts import RgbdFrame
-from qbotd.drivers.qbot2.depth import RAW_TO_MM, mm_to_raw, raw_to_mm
-from qbotd.world.fakenect import read_recording, write_recording
+from qbotd.codecs.kinect import RAW_TO_MM, mm_to_raw, raw_to_mm
+from qbotd.core.robot import RgbdFrame
+from qbotd.worldio.fakenect import read_recording, write_recording
 
 # fakenect: sscanf(line, "%c-%lf-%u-%*s", &type, &seconds, &timestamp)
 NAME = re.compile(r"^([adr])-(\d+\.\d{6})-(\d+)\.(pgm|ppm|dump)$")

@@ -1,7 +1,7 @@
 """The real Kinect driver through the real ``freenect`` module, replaying fakenect recordings.
 
 Each test runs a subprocess with ``LD_PRELOAD`` = Debian's fakenect and ``FAKENECT_PATH`` = a
-recording written by :func:`qbotd.world.fakenect.write_recording` from frames of the synthetic
+recording written by :func:`qbotd.worldio.fakenect.write_recording` from frames of the synthetic
 Kinect renderer, so the production code path (import, sync API in a thread, depth conversion,
 latest-value slot, fault detection) runs unchanged.  Skipped with the reason when libfreenect or
 the binding is missing (CI installs libfreenect-dev + libusb-1.0-0-dev and ``qbotd[kinect]``).
@@ -21,9 +21,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from qbotd.camera_model import CameraIntrinsics, CameraMount
-from qbotd.geometry import Pose2D
-from qbotd.world.fakenect import write_recording
+from qbotd.core.camera import CameraIntrinsics, CameraMount
+from qbotd.core.geometry import Pose2D
+from qbotd.worldio.fakenect import write_recording
 
 FAKENECT_LIB = Path("/usr/lib/x86_64-linux-gnu/fakenect/libfreenect.so")
 BALL = (2.0, 0.3)  # robot frame, metres
@@ -77,7 +77,7 @@ SCRIPT = textwrap.dedent(
             result.update(shape_rgb=list(frames[-1].rgb.shape), shape_depth=list(frames[-1].depth_mm.shape),
                           dtype_depth=str(frames[-1].depth_mm.dtype))
         if sys.argv[2] == "detect":
-            from qbotd.camera_model import CameraMount
+            from qbotd.core.camera import CameraMount
             from qbotd.perception.pipeline import VisionPipeline
             from qbotd.perception.settings import VisionSettings
             obs = VisionPipeline(VisionSettings(), frames[-1].intrinsics, CameraMount()).process(frames[-1]).target
@@ -207,7 +207,7 @@ async def test_the_first_frame_may_take_longer_than_the_steady_frame_timeout() -
     import asyncio
     import threading
 
-    from qbotd.drivers.contracts import RgbdFrame
+    from qbotd.core.robot import RgbdFrame
     from qbotd.drivers.qbot2.kinect import CameraFault, KinectCamera
 
     cam = KinectCamera(frame_timeout_s=0.05, first_frame_timeout_s=2.0)

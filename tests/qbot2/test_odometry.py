@@ -6,11 +6,11 @@ import math
 
 import pytest
 
-from qbotd.drivers.qbot2 import protocol as p
+from qbotd.codecs import kobuki as p
+from qbotd.codecs.kobuki import battery_percent
+from qbotd.core.geometry import Pose2D
 from qbotd.drivers.qbot2.base import battery_state, safety_state
 from qbotd.drivers.qbot2.odometry import KobukiOdometry, OdometryParams, delta16
-from qbotd.drivers.qbot2.protocol import battery_percent
-from qbotd.geometry import Pose2D
 
 B = 0.23
 

@@ -6,7 +6,7 @@ import struct
 
 import pytest
 
-from qbotd.drivers.qbot2 import protocol as p
+from qbotd.codecs import kobuki as p
 
 B_FIXTURE = 0.23
 
@@ -51,7 +51,7 @@ def test_conversion_rules() -> None:
 @pytest.mark.parametrize(("v", "w"), [(0.3, 0.0), (0.0, 1.2), (0.0, -2.0), (0.25, 0.8), (-0.2, 0.6), (0.4, -1.5),
                                      (-0.001, 0.7), (0.0015, -0.9)])
 def test_firmware_inverse_recovers_body_velocity(v: float, w: float) -> None:
-    from qbotd.world.kinematics import wheels_to_body
+    from qbotd.core.kinematics import wheels_to_body
 
     speed, radius = p.velocity_to_speed_radius(v, w, p.FIRMWARE_WHEEL_BASE_M)
     left, right = p.speed_radius_to_wheels(speed, radius)
@@ -210,7 +210,7 @@ def test_garbage_alone_keeps_memory_bounded() -> None:
 
 
 def test_simulated_default_feedback_packet_has_the_reference_shape() -> None:
-    from qbotd.world.kobuki_sim import SimulatedKobuki
+    from qbotd.worldio.kobuki_pty import SimulatedKobuki
 
     sim = SimulatedKobuki()
     packet = sim.feedback_packet()

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from qbotd.cli.common import CliError
-from qbotd.telemetry import add_telemetry_arguments, build_sink, describe, sink_from_args
-from qbotd.telemetry.build import TelemetryError, record_path
+from qbotd.cli.telemetry_args import add_telemetry_arguments, sink_from_args
+from qbotd.core.errors import QbotdError
+from qbotd.telemetry.build import TelemetryError, build_sink, describe, record_path
 from qbotd.telemetry.foxglove_live import FoxgloveLive
 from qbotd.telemetry.mcap_recorder import McapRecorder
 from qbotd.telemetry.reading import open_recording
@@ -63,8 +63,9 @@ def test_record_and_live_together_through_a_tee(tmp_path: Path) -> None:
 def test_existing_file_is_refused_with_one_line(tmp_path: Path) -> None:
     existing = tmp_path / "run.mcap"
     existing.write_bytes(b"keep me")
-    with pytest.raises(CliError, match="already exists"):
+    with pytest.raises(QbotdError, match="already exists") as refused:
         sink_from_args(_parse("--record", str(existing)), robot_id="qbot1")
+    assert refused.value.exit_code == 1
     assert existing.read_bytes() == b"keep me"
     with pytest.raises(TelemetryError, match="image format"):
         build_sink(str(tmp_path / "x.mcap"), None, robot_id="qbot1", image_format="gif")

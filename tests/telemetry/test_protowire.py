@@ -9,7 +9,7 @@ from foxglove.messages import CompressedImage, Timestamp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from qbotd.perception.observation import TargetObservation
+from qbotd.core.observation import TargetObservation
 from qbotd.telemetry.convert import image_annotations, pose_messages, target_annotations
 from qbotd.telemetry.protowire import (
     WireError,

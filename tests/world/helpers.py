@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from qbotd.config.loader import convert
+from qbotd.core.toml import convert
 from qbotd.world.scenario import Scenario
 
 

@@ -14,7 +14,7 @@ import sys
 
 from qbotd.config import load_robot_config
 from qbotd.drivers.fake.driver import FakeDriver
-from qbotd.world.remote import WorldClient
+from qbotd.worldio.client import WorldClient
 
 
 async def main(endpoint: str, name: str, speed: float, seconds: float) -> None:

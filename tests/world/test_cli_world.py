@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qbotd.world.fakenect import read_recording
+from qbotd.worldio.fakenect import read_recording
 from tests.conftest import run_qbotd
 
 

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from qbotd.geometry import Pose2D
+from qbotd.core.geometry import Pose2D
 from qbotd.world.collisions import disc_disc
 from qbotd.world.world import World
 from tests.world.helpers import scenario

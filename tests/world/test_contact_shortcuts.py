@@ -7,7 +7,7 @@ from __future__ import annotations
 import pytest
 
 import qbotd.world.world as world_module
-from qbotd.geometry import Pose2D
+from qbotd.core.geometry import Pose2D
 from qbotd.world.world import World
 from tests.world.helpers import scenario
 from tests.world.test_collisions import _ExhaustiveWorld as _AllPairsWorld

@@ -9,13 +9,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qbotd.config import ConfigError, RobotConfig, load_robot_config
-from qbotd.drivers.contracts import Base, Camera, Driver, SafetyState
-from qbotd.drivers.contracts import DriverLimits
+from qbotd.config import RobotConfig, load_robot_config
+from qbotd.core.errors import ConfigError
+from qbotd.core.robot import DriverLimits, SafetyState
+from qbotd.drivers.contracts import Base, Camera, Driver
 from qbotd.drivers.fake.driver import FakeBase, FakeDriver
 from qbotd.drivers.fake.link import LocalLink, LoopClock
-from qbotd.world.scenario import load_scenario
 from qbotd.drivers.registry import create_driver
+from qbotd.world.scenario import load_scenario
 from qbotd.world.world import RobotSnapshot, World
 from tests.conftest import REPO
 

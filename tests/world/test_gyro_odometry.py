@@ -12,7 +12,7 @@ import statistics
 
 import pytest
 
-from qbotd.geometry import wrap_angle
+from qbotd.core.geometry import wrap_angle
 from qbotd.world.world import World
 from tests.world.helpers import scenario
 

@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from qbotd.camera_model import CameraIntrinsics, CameraMount, optical_to_robot, robot_to_optical
-from qbotd.geometry import Pose2D
+from qbotd.core.camera import CameraIntrinsics, CameraMount, optical_to_robot, robot_to_optical
+from qbotd.core.geometry import Pose2D
 from qbotd.world.projection import (
     camera_origin_world,
     line_of_sight_blocker,

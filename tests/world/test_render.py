@@ -11,10 +11,19 @@ import math
 import numpy as np
 import pytest
 
-from qbotd.camera_model import CameraIntrinsics
-from qbotd.geometry import Pose2D
+from qbotd.core.camera import CameraIntrinsics
+from qbotd.core.geometry import Pose2D
 from qbotd.world.projection import project_world_sphere, world_to_optical
-from qbotd.world.render import DEPTH_MODELS, LABEL_BOX, LABEL_CYLINDER, LABEL_SPHERE, LABEL_WALL, DepthModel, KinectNoise, Renderer
+from qbotd.world.render import (
+    DEPTH_MODELS,
+    LABEL_BOX,
+    LABEL_CYLINDER,
+    LABEL_SPHERE,
+    LABEL_WALL,
+    DepthModel,
+    KinectNoise,
+    Renderer,
+)
 from qbotd.world.scene import Box, CameraPose, CircularChamber, Cylinder, Lighting, RectRoom, Scene, Sphere
 
 INTR = CameraIntrinsics()

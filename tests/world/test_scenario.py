@@ -7,13 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from qbotd.config import ConfigError, load_fleet_config
-from qbotd.world.scenario import (
-    CircleMotion,
-    default_scenario_path,
-    load_scenario,
-    resolve_scenario_path,
-)
+from qbotd.config import load_fleet_config
+from qbotd.core.errors import ConfigError
+from qbotd.world.scenario import CircleMotion, default_scenario_path, load_scenario, resolve_scenario_path
 from tests.conftest import REPO, run_qbotd
 
 GOOD = """

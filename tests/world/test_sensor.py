@@ -9,8 +9,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from qbotd.camera_model import CameraIntrinsics, CameraMount
-from qbotd.geometry import Pose2D
+from qbotd.core.camera import CameraIntrinsics, CameraMount
+from qbotd.core.geometry import Pose2D
 from qbotd.world.projection import project_world_sphere
 from qbotd.world.render import LABEL_SPHERE, KinectNoise, Renderer
 from qbotd.world.scene import Box, CameraPose, CircularChamber, Cylinder, RectRoom, Scene, Sphere

@@ -9,10 +9,10 @@ import math
 import numpy as np
 import pytest
 
-from qbotd.camera_model import CameraIntrinsics, CameraMount
-from qbotd.drivers.contracts import RgbdFrame
-from qbotd.geometry import Pose2D
-from qbotd.perception.observation import TargetObservation
+from qbotd.core.camera import CameraIntrinsics, CameraMount
+from qbotd.core.geometry import Pose2D
+from qbotd.core.observation import TargetObservation
+from qbotd.core.robot import RgbdFrame
 from qbotd.perception.pipeline import VisionPipeline
 from qbotd.perception.settings import VisionSettings
 from qbotd.world.render import KinectNoise, Renderer

@@ -16,12 +16,13 @@ import pytest
 import zmq
 import zmq.asyncio
 
-from qbotd.config import ConfigError, load_robot_config
+from qbotd.config import load_robot_config
+from qbotd.core.errors import ConfigError
 from qbotd.drivers.fake.driver import FakeDriver
-from qbotd.world import wire
-from qbotd.world.remote import WorldClient, WorldLinkError
-from qbotd.world.server import WorldServer
 from qbotd.world.world import World
+from qbotd.worldio import wire
+from qbotd.worldio.client import WorldClient, WorldLinkError
+from qbotd.worldio.server import WorldServer
 from tests.conftest import REPO
 
 HERE = Path(__file__).resolve().parent

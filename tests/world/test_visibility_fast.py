@@ -14,23 +14,23 @@ import math
 import numpy as np
 import pytest
 
-from qbotd.camera_model import CameraIntrinsics, CameraMount
-from qbotd.geometry import Pose2D
+from qbotd.core.camera import CameraIntrinsics, CameraMount
+from qbotd.core.geometry import Pose2D
 from qbotd.world.projection import (
+    _RINGS,
+    _clearly_whole,
     _cross,
+    _crosses_room_walls,
     _normalise,
     _occluder_candidates,
-    _crosses_room_walls,
     _segment_crosses_room,
-    line_of_sight_blocker,
     camera_origin_world,
     in_image,
+    line_of_sight_blocker,
     project_point,
     project_world_sphere,
     sphere_visibility,
     world_to_optical,
-    _RINGS,
-    _clearly_whole,
 )
 from qbotd.world.scene import Box, CameraPose, CircularChamber, Cylinder, RectRoom, Scene, Sphere
 

@@ -6,10 +6,10 @@ import math
 
 import pytest
 
-from qbotd.camera_model import CameraMount
-from qbotd.drivers.contracts import DriverLimits
-from qbotd.drivers.qbot2.protocol import battery_percent
-from qbotd.geometry import Pose2D, wrap_angle
+from qbotd.codecs.kobuki import battery_percent
+from qbotd.core.camera import CameraMount
+from qbotd.core.geometry import Pose2D, wrap_angle
+from qbotd.core.robot import DriverLimits
 from qbotd.world.world import World
 from tests.world.helpers import scenario
 

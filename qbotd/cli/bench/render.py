@@ -59,9 +59,9 @@ def vision_errors(frames_per_distance: int = 12) -> list[dict[str, Any]]:
     geometric sensor's default noise, against exact geometry, at several distances."""
     import numpy as np
 
-    from qbotd.camera_model import CameraIntrinsics, CameraMount
-    from qbotd.drivers.contracts import RgbdFrame
-    from qbotd.geometry import Pose2D
+    from qbotd.core.camera import CameraIntrinsics, CameraMount
+    from qbotd.core.geometry import Pose2D
+    from qbotd.core.robot import RgbdFrame
     from qbotd.perception.pipeline import VisionPipeline
     from qbotd.perception.settings import VisionSettings
     from qbotd.world.render import KinectNoise, Renderer
@@ -110,9 +110,9 @@ def run(args: argparse.Namespace) -> int:
     import cv2
     import numpy as np
 
-    from qbotd.camera_model import CameraIntrinsics, CameraMount
     from qbotd.cli.common import CliError, print_json
-    from qbotd.geometry import Pose2D
+    from qbotd.core.camera import CameraIntrinsics, CameraMount
+    from qbotd.core.geometry import Pose2D
     from qbotd.world.render import KinectNoise, Renderer
     from qbotd.world.scene import CameraPose
     from qbotd.world.sensor import GeometricSensor

@@ -1,8 +1,10 @@
 """Kinect v1 raw 11-bit disparity ↔ millimetres (first-order model from OpenKinect).
 
 ``z [m] = 1 / (raw·(−0.0030711016) + 3.3309495161)``, valid for raw below ≈ 1084 (beyond that the
-denominator reaches zero); 2047 means "no reading".  Used when libfreenect cannot register depth
-for us (Debian's fakenect serves only 11-bit depth) and by the fakenect recording writer.
+denominator reaches zero); 2047 means "no reading".  The one disparity model of qbotd: the QBot2
+driver uses it when libfreenect cannot register depth for us (Debian's fakenect serves only 11-bit
+depth), the fakenect recording writer to encode, and the synthetic Kinect to put its noise on the
+disparity the sensor really measures.
 Resolution: ≈ 3 mm at 1 m, 12 mm at 2 m, 49 mm at 4 m.
 """
 
@@ -12,7 +14,9 @@ import numpy as np
 import numpy.typing as npt
 
 RAW_SLOPE = -0.0030711016
+"""A of z = 1 / (raw·A + B), 1/m per disparity step."""
 RAW_OFFSET = 3.3309495161
+"""B of z = 1 / (raw·A + B), 1/m."""
 RAW_NO_READING = 2047
 MAX_RANGE_MM = 10_000
 """Readings beyond 10 m are noise; they become 0 (no reading)."""

@@ -1,6 +1,6 @@
 """What estimation hands the fleet behaviors: peers' states and the shared target estimate.
 
-Produced by :mod:`qbotd.estimation.fleet` from mesh messages and observations, consumed by
+Produced by :mod:`qbotd.fleet.knowledge` from mesh messages and observations, consumed by
 :mod:`qbotd.behaviors.fleet_modes` (data flows estimation → behavior).  Stamps are on the fleet
 clock; positions in the shared world frame, metres.
 """
@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-
 
 
 @dataclass(frozen=True, slots=True)

@@ -17,7 +17,7 @@ The format (OpenKinect ``fakenect/record.c`` and ``fakenect.c``):
   status).
 
 Depth is therefore stored as raw 11-bit values converted from the given millimetres with the
-first-order model of :mod:`qbotd.drivers.qbot2.depth`; Debian's fakenect (0.5.x) serves only
+first-order model of :mod:`qbotd.codecs.kinect`; Debian's fakenect (0.5.x) serves only
 11-bit depth (DEPTH_REGISTERED aborts it), and the Kinect driver converts back under fakenect.
 The synthetic frames are already registered, so what comes back is registered depth in mm
 (quantised: ≈ 3 mm at 1 m, 12 mm at 2 m, 49 mm at 4 m).
@@ -40,7 +40,7 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
-from qbotd.drivers.qbot2.depth import mm_to_raw, raw_to_mm
+from qbotd.codecs.kinect import mm_to_raw, raw_to_mm
 
 WIDTH_PX, HEIGHT_PX = 640, 480
 _DEPTH_HEADER = f"P5 {WIDTH_PX} {HEIGHT_PX} 65535\n".encode()

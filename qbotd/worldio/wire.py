@@ -14,8 +14,8 @@ from typing import Literal
 
 import msgspec
 
-from qbotd.drivers.contracts import BatteryState, DriverLimits, Odometry, SafetyState
-from qbotd.geometry import Pose2D
+from qbotd.core.geometry import Pose2D
+from qbotd.core.robot import BatteryState, DriverLimits, Odometry, SafetyState
 from qbotd.world.scene import Scene
 
 PROTOCOL_VERSION = 1

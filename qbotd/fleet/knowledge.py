@@ -1,8 +1,8 @@
 """What one robot knows about the fleet: its peers' latest states and the shared target estimate.
 
 Pure glue between the mesh (decoded :class:`~qbotd.mesh.schema.State` messages), perception (this
-robot's :class:`~qbotd.perception.observation.TargetObservation`) and the fleet modes
-(:class:`~qbotd.estimation.views.PeerView`, :class:`~qbotd.estimation.views.EstimateView`).  The
+robot's :class:`~qbotd.core.observation.TargetObservation`) and the fleet modes
+(:class:`~qbotd.core.views.PeerView`, :class:`~qbotd.core.views.EstimateView`).  The
 daemon's mesh component and ``qbotd sim`` both drive exactly this class.
 
 Each peer's own observation (``State.target``) is fused once — keyed by (peer, observation stamp),
@@ -22,8 +22,10 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
+from qbotd.core.geometry import Pose2D
+from qbotd.core.observation import TargetObservation
+from qbotd.core.views import EstimateView, PeerView
 from qbotd.estimation.cooperative import CooperativeFilter, OdometryCorrection, OdometryErrorModel
-from qbotd.estimation.views import EstimateView, PeerView
 from qbotd.estimation.target import (
     FilterSettings,
     ObservationNoise,
@@ -32,9 +34,7 @@ from qbotd.estimation.target import (
     WorldObservation,
     observation_in_world,
 )
-from qbotd.geometry import Pose2D
 from qbotd.mesh.schema import State, TargetReport
-from qbotd.perception.observation import TargetObservation
 
 
 def report_of(obs: WorldObservation) -> TargetReport:

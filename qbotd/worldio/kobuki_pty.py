@@ -18,7 +18,7 @@ keeps streaming whatever the caller's event loop does.
 
 Run it standalone for manual bring-up::
 
-    python -m qbotd.world.kobuki_sim --link /tmp/kobuki
+    python -m qbotd.worldio.kobuki_pty --link /tmp/kobuki
 """
 
 from __future__ import annotations
@@ -35,9 +35,9 @@ import tty
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from qbotd.drivers.contracts import DriverLimits
-from qbotd.drivers.qbot2 import protocol as p
-from qbotd.geometry import Pose2D
+from qbotd.codecs import kobuki as p
+from qbotd.core.geometry import Pose2D
+from qbotd.core.robot import DriverLimits
 from qbotd.world.kinematics import ActuatorNoise, DiffDrive
 
 PERIOD_S = 0.02
@@ -349,8 +349,8 @@ class SimulatedKobuki:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m qbotd.world.kobuki_sim``: serve a simulated Kobuki until Ctrl-C / SIGTERM."""
-    parser = argparse.ArgumentParser(prog="python -m qbotd.world.kobuki_sim", description=__doc__.splitlines()[0])
+    """``python -m qbotd.worldio.kobuki_pty``: serve a simulated Kobuki until Ctrl-C / SIGTERM."""
+    parser = argparse.ArgumentParser(prog="python -m qbotd.worldio.kobuki_pty", description=__doc__.splitlines()[0])
     parser.add_argument("--link", default="", help="also create this symlink to the pty (e.g. /tmp/kobuki)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(

@@ -1,7 +1,7 @@
 """Serve one :class:`~qbotd.world.world.World` to robots in other processes over ZeroMQ.
 
-One ROUTER socket; each robot process connects a DEALER (:mod:`qbotd.world.remote`) and sends wheel
-commands and state requests (:mod:`qbotd.world.wire`).  Two time modes:
+One ROUTER socket; each robot process connects a DEALER (:mod:`qbotd.worldio.client`) and sends wheel
+commands and state requests (:mod:`qbotd.worldio.wire`).  Two time modes:
 
 * **real time** — world time follows this process's monotonic clock (the event loop's), advanced
   before every request and every 20 ms, so robots in separate processes share one physical now;
@@ -15,7 +15,6 @@ stop the server.  ``stop()`` closes the socket with linger 0.
 from __future__ import annotations
 
 import asyncio
-import dataclasses
 import math
 from typing import Any
 
@@ -23,10 +22,9 @@ import msgspec
 import zmq
 import zmq.asyncio
 
-from qbotd.drivers.contracts import DriverLimits
-from qbotd.logsetup import get_logger
-from qbotd.world import wire
+from qbotd.core.logsetup import get_logger
 from qbotd.world.world import World
+from qbotd.worldio import wire
 
 TICK_S = 0.02
 """Real-time mode: how often the world is advanced even without requests."""
@@ -144,7 +142,7 @@ class WorldServer:
         rid = request.id
         if isinstance(request, wire.Hello):
             if request.limits is not None:
-                _usable(request.limits)
+                # decoding validated every range (DriverLimits' constraints): usable physics
                 world.set_limits(request.robot, request.limits)
             return wire.Welcome(
                 id=rid,
@@ -216,11 +214,3 @@ def _finite(world: World, robot: str, *values: float) -> None:
     if not all(math.isfinite(v) for v in values):
         world.stop(robot)
         raise ValueError(f"command values must be finite, got {values}; {robot} stopped")
-
-
-def _usable(limits: DriverLimits) -> None:
-    """Every limit must be finite and positive: the physics divides by the wheel base and the top
-    speed, and the watchdog compares against the timeout."""
-    bad = {k: v for k, v in dataclasses.asdict(limits).items() if not (math.isfinite(v) and v > 0.0)}
-    if bad:
-        raise ValueError(f"hello: limits must be finite and positive, got {bad}")

@@ -40,13 +40,13 @@ def _run(args: argparse.Namespace) -> int:
     import cv2
     import numpy as np
 
-    from qbotd.camera_model import CameraIntrinsics, CameraMount
     from qbotd.cli.common import CliError, print_json
-    from qbotd.drivers.contracts import RgbdFrame
-    from qbotd.world import synthetic
+    from qbotd.core.camera import CameraIntrinsics, CameraMount
+    from qbotd.core.robot import RgbdFrame
     from qbotd.perception.baseline import baseline_detect
     from qbotd.perception.pipeline import VisionPipeline
     from qbotd.perception.settings import VisionSettings
+    from qbotd.world import synthetic
 
     if args.frames < 1 or args.iterations < 10 or args.baseline_iterations < 5:
         raise CliError("need --frames >= 1, --iterations >= 10, --baseline-iterations >= 5")

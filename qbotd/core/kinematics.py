@@ -11,9 +11,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from qbotd.behaviors.commands import STOP, VelocityCommand
-from qbotd.drivers.contracts import DriverLimits
-from qbotd.geometry import Pose2D, wrap_angle
+from qbotd.core.commands import STOP, VelocityCommand
+from qbotd.core.geometry import Pose2D, wrap_angle
+from qbotd.core.robot import DriverLimits
 
 
 def wheels_to_body(left_mps: float, right_mps: float, wheel_base_m: float) -> tuple[float, float]:

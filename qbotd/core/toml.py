@@ -21,13 +21,14 @@ from typing import Any, TypeVar
 
 import msgspec
 
+from qbotd.core.errors import ConfigError
+
 T = TypeVar("T")
 
+DEFAULT_CONFIG_DIR = Path(__file__).resolve().parent.parent.parent / "config"
+"""The repository's ``config/`` directory: default robot, fleet and scenario files."""
+
 _AT = re.compile(r"^(?P<what>.*?)(?: - at `\$(?P<path>[^`]*)`)?$", re.DOTALL)
-
-
-class ConfigError(Exception):
-    """A configuration problem, already phrased for the operator (file: key.path: what)."""
 
 
 def _key_path(raw: str) -> str:

@@ -15,8 +15,8 @@ import msgspec
 import zmq
 import zmq.asyncio
 
-from qbotd.drivers.contracts import DriverLimits
-from qbotd.world import wire
+from qbotd.core.robot import DriverLimits
+from qbotd.worldio import wire
 
 
 class WorldLinkError(ConnectionError):

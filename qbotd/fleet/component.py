@@ -5,7 +5,7 @@
 - runs a :class:`~qbotd.mesh.node.MeshNode` publishing this robot's state at ``mesh.rate_hz``
   (odometry pose and velocity, mode, its latest own observation in the world frame, its fused
   estimate, the signed distance of the point its safety layer controls);
-- feeds :class:`~qbotd.estimation.fleet.FleetKnowledge` with every new perception of this robot
+- feeds :class:`~qbotd.fleet.knowledge.FleetKnowledge` with every new perception of this robot
   (on the daemon's tick) and every peer state the node accepts;
 - gives the daemon ``estimate_source`` (so ``follow`` can pursue the fleet's estimate too) and
   ``ctx.extras["fleet"]`` (:class:`~qbotd.behaviors.fleet_modes.FleetSnapshot`) for the fleet modes;
@@ -41,13 +41,13 @@ from qbotd.behaviors.fleet_modes import (
     settings_from_config,
 )
 from qbotd.config.fleet import FleetConfig
-from qbotd.drivers.contracts import Odometry
-from qbotd.estimation.fleet import FleetKnowledge, JointSettings, report_of_estimate
-from qbotd.estimation.views import EstimateView
-from qbotd.logsetup import get_logger
+from qbotd.core.kinematics import integrate_arc
+from qbotd.core.logsetup import get_logger
+from qbotd.core.robot import Odometry
+from qbotd.core.views import EstimateView
+from qbotd.fleet.knowledge import FleetKnowledge, JointSettings, report_of_estimate
 from qbotd.mesh.node import LocalState, MeshNode
 from qbotd.mesh.schema import VERSION, Ack, Command
-from qbotd.world.kinematics import integrate_arc
 
 if TYPE_CHECKING:
     import zmq.asyncio

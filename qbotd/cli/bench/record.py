@@ -68,7 +68,7 @@ def _pcts(ns: list[int]) -> dict[str, float]:
 
 
 def _machine() -> dict[str, Any]:
-    from qbotd.bench.render import machine
+    from qbotd.cli.bench.render import machine
 
     return {**machine(), "load_1min": round(os.getloadavg()[0], 2)}
 

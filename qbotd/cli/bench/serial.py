@@ -34,7 +34,7 @@ def register(sub: Any) -> None:
 
 
 def _stream(packets: int) -> bytes:
-    from qbotd.world.kobuki_sim import SimulatedKobuki
+    from qbotd.worldio.kobuki_pty import SimulatedKobuki
 
     sim = SimulatedKobuki()
     sim.body.command_body(0.3, 0.8)
@@ -42,7 +42,7 @@ def _stream(packets: int) -> bytes:
 
 
 def _throughput(stream: bytes, packets: int, level: str) -> float:
-    from qbotd.drivers.qbot2 import protocol as pr
+    from qbotd.codecs import kobuki as pr
     from qbotd.drivers.qbot2.base import battery_state, safety_state
     from qbotd.drivers.qbot2.odometry import KobukiOdometry, OdometryParams
 
@@ -73,7 +73,7 @@ async def _latency(commands: int, rate_hz: float) -> tuple[list[float], list[flo
     """Per tick: seconds from the ``set_velocity`` call to the arrival of its Base Control at the
     base (−1 = never), and seconds until the call returned (its ``write(2)`` on the pty done).
 
-    The simulated base runs in a child process (``python -m qbotd.world.kobuki_sim
+    The simulated base runs in a child process (``python -m qbotd.worldio.kobuki_pty
     --log-commands``) so its reader thread does not wait for this process's GIL; both sides stamp
     with ``time.monotonic`` (CLOCK_MONOTONIC, system-wide).
     """
@@ -81,11 +81,11 @@ async def _latency(commands: int, rate_hz: float) -> tuple[list[float], list[flo
     import sys
 
     from qbotd.cli.common import CliError
-    from qbotd.drivers.contracts import DriverLimits
+    from qbotd.core.robot import DriverLimits
     from qbotd.drivers.qbot2.base import KobukiBase
 
     proc = subprocess.Popen(
-        [sys.executable, "-m", "qbotd.world.kobuki_sim", "--log-commands"],
+        [sys.executable, "-m", "qbotd.worldio.kobuki_pty", "--log-commands"],
         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
     )
     assert proc.stdout is not None

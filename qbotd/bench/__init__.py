@@ -1,1 +1,0 @@
-"""Benchmarks behind ``qbotd bench``; each module registers one sub-command."""
