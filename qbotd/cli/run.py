@@ -18,7 +18,7 @@ from qbotd.cli.common import CliError, add_config_options, robot_config_from_arg
 if TYPE_CHECKING:
     from qbotd.config.fleet import FleetConfig
     from qbotd.config.robot import RobotConfig
-    from qbotd.daemon.app import Component
+    from qbotd.daemon.extension import Component
     from qbotd.daemon.machine import ModeSpec
     from qbotd.telemetry.sink import TelemetrySink
 

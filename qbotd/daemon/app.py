@@ -24,49 +24,32 @@ import asyncio
 import contextlib
 import math
 import traceback
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 from qbotd.behaviors.modes import ManualCommand, ModeContext, TargetMemory
 from qbotd.config.robot import RobotConfig
 from qbotd.core.commands import STOP, VelocityCommand
-from qbotd.core.errors import ConfigError
 from qbotd.core.kinematics import limit_command
 from qbotd.core.logsetup import get_logger
 from qbotd.core.robot import BatteryState, Odometry, RgbdFrame, SafetyState
 from qbotd.core.views import EstimateView
 from qbotd.daemon.capture import CameraCapture
+from qbotd.daemon.commands import operator_commands
 from qbotd.daemon.control_loop import ControlLoop
 from qbotd.daemon.control_socket import ControlServer, Handler, RequestError
-from qbotd.daemon.machine import FAULT, PREVIOUS, STARTUP, ModeEnv, ModeMachine, ModeSpec, default_modes
-from qbotd.daemon.status import build_status, obstacles_dict, target_dict
+from qbotd.daemon.extension import Component, DaemonSnapshot
+from qbotd.daemon.machine import FAULT, STARTUP, ModeEnv, ModeMachine, ModeSpec, default_modes
+from qbotd.daemon.recalibration import Recalibration, calibration_path
+from qbotd.daemon.safety import SAFE_MODES, SafetyMonitor, SensingWatch
+from qbotd.daemon.startup import build_pipeline, first_mode, startup_checks
+from qbotd.daemon.status import DaemonCounters, build_status, obstacles_dict, target_dict
 from qbotd.daemon.vision_task import PerceptionPipeline, Processed, VisionWorker
 from qbotd.drivers.contracts import Driver
 from qbotd.telemetry import sink as tm
 from qbotd.telemetry.sink import NullSink, TelemetrySink
-
-SAFE_MODES = frozenset({"stopped", "manual", "recalibration"})
-"""Modes that may be entered while a safety sensor is active (they never drive forward on their own)."""
-
-
-class Component(Protocol):
-    """An extension the daemon supervises (e.g. the fleet mesh).
-
-    ``start(daemon)`` runs after the driver started and before any task (bind sockets, register
-    status sections / socket commands / an estimate source); ``run()`` is a task in the daemon's
-    TaskGroup (a crash there is a daemon crash); ``stop()`` runs at shutdown, after the wheels
-    stopped, and must be idempotent and quick.
-    """
-
-    name: str
-
-    async def start(self, daemon: Daemon) -> None: ...
-
-    async def run(self) -> None: ...
-
-    async def stop(self) -> None: ...
 
 
 class DaemonCrashed(Exception):
@@ -97,13 +80,6 @@ class DaemonOptions:
     vision_stall_s: float = 1.0
     """A frame in the vision pipeline for longer than this (it takes ~1 ms) is a vision fault:
     the behaviors would otherwise keep driving on the last perception."""
-
-
-@dataclass(slots=True)
-class _Counters:
-    safety_events: int = 0
-    recalibrations: int = 0
-    nonfinite_commands: int = 0
 
 
 class Daemon:
@@ -154,16 +130,18 @@ class Daemon:
             self.vision.pipeline = pipeline
         self.latest: Processed | None = None
         """The newest perception the control loop took (``.perception``, ``.local``, ``.arrival_s``)."""
-        self.vision_stalled = False
-        """The vision pipeline has held one frame longer than ``options.vision_stall_s``."""
         self.memory = TargetMemory()
         self.odometry: Odometry | None = None
-        self.safety = SafetyState()
         self.battery: BatteryState | None = None
         self.manual: ManualCommand | None = None
         self.last_command = STOP
         self.last_wheels = (0.0, 0.0)
-        self.counters = _Counters()
+        self.counters = DaemonCounters()
+        self.safety_monitor = SafetyMonitor(
+            driver.base, self.sink, self.robot_id, self.counters, mode=lambda: self.mode, wheels_stopped=self._stopped
+        )
+        self.sensing: SensingWatch | None = None
+        """Camera/vision faults (made with the machine in :meth:`start`)."""
         self.estimate_source: Callable[[], EstimateView | None] | None = None
         """Set by the fleet component: the fused target estimate behaviors see as ``ctx.estimate``."""
         self.context_sources: dict[str, Callable[[], object]] = {}
@@ -183,20 +161,19 @@ class Daemon:
         self.crash: str | None = None
         self._server: ControlServer | None = None
         self._stop_event: asyncio.Event | None = None
-        self._safety_event: asyncio.Event | None = None
-        self._recalibrator: Any = None
-        self._recal_since_s = 0.0
         self._last_image_s = -math.inf
-        self._safety_key: tuple[str, ...] = ()
         self._started = False
         self._closed = False
         self._tasks_running: list[asyncio.Task[Any]] = []
         self.socket_path = options.socket_path or config.socket_path()
+        self.recalibration = Recalibration(
+            config, driver.camera, self.counters, path=self.calibration_path, settle_s=options.recalibration_settle_s
+        )
         self.socket_commands.update(
-            ping=lambda req: {"pong": True, "robot_id": self.robot_id},
-            status=lambda req: self.status(),
-            mode=self._cmd_mode,
-            drive=self._cmd_drive,
+            operator_commands(
+                robot_id=self.robot_id, status=self.status, mode=lambda: self.mode, request_mode=self.request_mode,
+                limits=self.limits, manual_expiry_s=config.modes.manual_command_expiry_s, set_manual=self._set_manual,
+            )
         )
 
     # -- lifecycle ------------------------------------------------------------------------------
@@ -209,19 +186,19 @@ class Daemon:
         loop = asyncio.get_running_loop()
         self.started_s = loop.time()
         self._stop_event = asyncio.Event()
-        self._safety_event = asyncio.Event()
         self.machine = ModeMachine(
             self.mode_specs, self._mode_env, loop.time, camera=self.has_camera, config=self.config
         )
         self.machine.listeners.append(self._mode_changed)
+        self.sensing = SensingWatch(self.machine, self.loop.wake, self.robot_id)
         try:
             await self.driver.start()
-            self.driver.base.add_safety_listener(self._on_safety)
+            self.driver.base.add_safety_listener(self.safety_monitor.latch)
             if self.options.serve_socket:
                 self._server = ControlServer(self.socket_path, self.socket_commands)
                 await self._server.start()
             for component in self.components:
-                await component.start(self)
+                await component.start(_Host(self))
         except BaseException:
             await self._shutdown()
             raise
@@ -273,8 +250,9 @@ class Daemon:
             await self._shutdown()
 
     def _tasks(self) -> list[tuple[str, Any]]:
+        assert self.machine is not None
         tasks: list[tuple[str, Any]] = [
-            ("safety", self._safety_task()),
+            ("safety", self.safety_monitor.run(self.machine)),
             ("modes", self._modes_task()),
             ("control", self.loop.run()),
             ("status", self._status_task()),
@@ -332,9 +310,9 @@ class Daemon:
         now = asyncio.get_running_loop().time()
         self.sink.record(tm.topic(self.robot_id, tm.MODE), now, {"mode": mode, "previous": previous, "cause": cause})
         if mode == "recalibration":
-            self._start_recalibration(now)
+            self.recalibration.start(now)
         elif previous == "recalibration":
-            self._recalibrator = None
+            self.recalibration.cancel()
         if mode != "manual":
             self.manual = None
         for listener in self.on_mode:
@@ -360,7 +338,7 @@ class Daemon:
             return "vision fault: the pipeline is not returning results"
         spec = next((s for s in self.mode_specs if s.name == mode), None)
         if spec is not None and spec.entry_check is not None:
-            return spec.entry_check(self)
+            return spec.entry_check(self.snapshot())
         return None
 
     def request_mode(self, name: str, cause: str = "operator") -> str:
@@ -378,146 +356,59 @@ class Daemon:
 
     async def _modes_task(self) -> None:
         assert self.machine is not None
-        reason = await self._startup_checks()
+        reason = await startup_checks(
+            self.driver.base, self.config.modes, self.capture, self.vision,
+            build_pipeline=lambda: build_pipeline(self.config, self.driver.camera, self.limits),
+            rate_window_s=self.options.startup_rate_window_s, readings=self._startup_readings,
+        )
         if reason is not None:
             await self.machine.apply(FAULT, f"startup: {reason}")
         else:
-            initial: str = self.config.modes.initial_mode
-            if initial not in self.machine.specs:
-                self.log.warning("initial mode unavailable", initial_mode=initial, reason="no camera")
-                initial = "stopped"
-            if self.safety.triggered and initial not in SAFE_MODES:
-                # A sensor went active after the checks: hold still (the safety task stopped the wheels).
-                initial = "stopped" if all(n.startswith("bumper") for n in self.safety.active()) else FAULT
-            cause = "startup passed" if initial != FAULT else f"safety: {', '.join(self.safety.active())}"
-            if self.camera_stalled and initial not in (FAULT, "stopped", "manual"):
-                # The stall was reported while still in startup (ignored there): do not search blind.
-                # The cause matches _camera_stall's, so frames resuming leave the fault.
-                initial, cause = FAULT, "fault: camera stalled during startup"
+            initial, cause, unavailable = first_mode(
+                self.config.modes.initial_mode, self.machine.specs, self.safety, self.camera_stalled
+            )
+            if unavailable:
+                self.log.warning("initial mode unavailable", initial_mode=self.config.modes.initial_mode, reason="no camera")
             await self.machine.apply(initial, cause)
             self.ready = True
             for listener in self.on_ready:
                 listener(initial)
         await self.machine.run()
 
-    async def _startup_checks(self) -> str | None:
-        """Self-diagnostics (seed §4.3 startup); ``None`` = pass, else the reason."""
-        loop = asyncio.get_running_loop()
-        base = self.driver.base
-        modes = self.config.modes
-        try:
-            self.battery = await base.read_battery()
-            self.safety = await base.read_safety()
-        except Exception as exc:
-            return f"base does not answer: {exc!r}"
-        if self.battery.percent < modes.min_battery_percent:
-            return f"battery {self.battery.percent:.0f}% < {modes.min_battery_percent:.0f}%"
-        if self.safety.triggered:
-            return f"safety sensor active: {', '.join(self.safety.active())}"
-        capture, vision = self.capture, self.vision
-        if capture is None or vision is None:
-            return None
-        try:
-            if vision.pipeline is None:
-                vision.pipeline = await vision.call(self._build_pipeline)
-        except (ConfigError, OSError, ValueError) as exc:
-            return f"calibration/vision setup failed: {exc}"
-        deadline = loop.time() + modes.startup_frame_timeout_s
-        while capture.received == 0:
-            if loop.time() >= deadline:
-                return f"camera delivered no frame within {modes.startup_frame_timeout_s:g} s"
-            await asyncio.sleep(0.01)
-        first, t0 = capture.received, loop.time()
-        await asyncio.sleep(self.options.startup_rate_window_s)
-        rate = (capture.received - first) / (loop.time() - t0)
-        if rate < modes.min_frame_rate_hz:
-            return f"camera frame rate {rate:.1f} Hz < {modes.min_frame_rate_hz:g} Hz"
-        return None
-
-    def _build_pipeline(self) -> PerceptionPipeline:
-        from qbotd.perception.pipeline import VisionPipeline
-
-        camera = self.driver.camera
-        intrinsics = camera.intrinsics if camera is not None else self.config.camera.intrinsics()
-        return VisionPipeline(
-            self.config.vision, intrinsics, self.config.camera.mount(), robot_radius_m=self.limits.robot_radius_m
-        )
-
-    # -- safety ---------------------------------------------------------------------------------
-
-    def _on_safety(self, state: SafetyState) -> None:
-        """Driver callback (loop thread): latch and wake the safety task at once."""
-        was = set(self.safety.active())
-        self.safety = state
-        self._safety_key = tuple(state.active())
-        # Any newly active sensor is an event, also one rising while another is still active
-        # (a cliff while the bumper is pressed must fault, not stay "stopped").
-        if set(self._safety_key) - was and self._safety_event is not None:
-            self._safety_event.set()
-
-    async def _safety_task(self) -> None:
-        assert self._safety_event is not None and self.machine is not None
-        while True:
-            await self._safety_event.wait()
-            self._safety_event.clear()
-            if not self.safety.triggered:
-                continue
-            await self.driver.base.stop()
-            self.last_command = STOP
-            active = self.safety.active()
-            self.counters.safety_events += 1
-            now = asyncio.get_running_loop().time()
-            self.sink.record(tm.topic(self.robot_id, tm.SAFETY), now, {"active": active})
-            self.log.warning("safety stop", active=active, mode=self.mode)
-            if self.mode == STARTUP:
-                continue
-            bumper_only = all(name.startswith("bumper") for name in active)
-            target = "stopped" if bumper_only else FAULT
-            if self.mode not in (target, FAULT):
-                self.machine.request(target, f"safety: {', '.join(active)}")
+    def _startup_readings(self, battery: BatteryState, safety: SafetyState) -> None:
+        self.battery = battery
+        self.safety_monitor.state = safety
 
     # -- capture and vision ---------------------------------------------------------------------
+
+    @property
+    def safety(self) -> SafetyState:
+        """The latest safety state (driver callback, startup read, periodic poll)."""
+        return self.safety_monitor.state
+
+    def _stopped(self, command: VelocityCommand) -> None:
+        self.last_command = command
 
     @property
     def camera_stalled(self) -> bool:
         return self.capture is not None and self.capture.stalled
 
     @property
+    def vision_stalled(self) -> bool:
+        """The vision pipeline has held one frame longer than ``options.vision_stall_s``."""
+        return self.sensing is not None and self.sensing.vision_stalled
+
+    @property
     def pipeline(self) -> PerceptionPipeline | None:
         return self.vision.pipeline if self.vision is not None else None
 
-    def _sensing_fault(self, source: str, detail: str) -> None:
-        """Camera or vision stopped delivering: fault (wheels stop at the next tick, woken now)
-        unless the robot is not driving on perception anyway."""
-        assert self.machine is not None
-        if self.mode not in (STARTUP, "stopped", "manual", FAULT):
-            self.machine.request(FAULT, f"fault: {source} {detail}")
-            self.loop.wake()  # the fault tick stops the wheels now, not at the next period
-        self.log.error(f"{source} fault, stopping", reason=detail)
-
-    def _sensing_resumed(self, source: str, event: str) -> None:
-        """Leave a fault this source caused: detection, or back to manual/stopped if that was it."""
-        assert self.machine is not None
-        self.log.info(event)
-        if self.mode == FAULT and self.machine.fault_reason.startswith(f"fault: {source}"):
-            resume = self.machine.resume_mode
-            self.machine.request("detection" if resume not in ("manual", "stopped") else resume, f"event: {event}")
-
     def _camera_stall(self, reason: str) -> None:
-        self._sensing_fault("camera", reason)
+        if self.sensing is not None:
+            self.sensing.fault("camera", reason)
 
     def _camera_resumed(self) -> None:
-        self._sensing_resumed("camera", "camera frames resumed")
-
-    def _watch_vision(self, now: float, fresh: bool) -> None:
-        """Fault when the pipeline hangs on a frame; leave the fault when results return."""
-        busy = self.vision.busy_for_s(now) if self.vision is not None else 0.0
-        if not self.vision_stalled and busy > self.options.vision_stall_s:
-            self.vision_stalled = True
-            self._sensing_fault("vision", f"stalled (a frame in the pipeline for {busy:.1f} s)")
-        elif self.vision_stalled and fresh:
-            self.vision_stalled = False
-            self._sensing_resumed("vision", "vision results resumed")
+        if self.sensing is not None:
+            self.sensing.resumed("camera", "camera frames resumed")
 
     def _perceived(self, processed: Processed, frame: RgbdFrame) -> None:
         """A new perception: run a control tick now, and record it."""
@@ -533,49 +424,14 @@ class Daemon:
 
     # -- recalibration --------------------------------------------------------------------------
 
-    def _start_recalibration(self, now: float) -> None:
-        from qbotd.perception.calibration import Recalibrator
-
-        camera = self.driver.camera
-        intrinsics = camera.intrinsics if camera is not None else self.config.camera.intrinsics()
-        self._recalibrator = Recalibrator(self.config.vision, intrinsics, self.config.camera.mount())
-        self._recal_since_s = now
-        self.counters.recalibrations += 1
-
     def calibration_path(self) -> Path:
-        if self.options.calibration_out is not None:
-            return self.options.calibration_out
-        if self.config.vision.calibration_file:
-            return Path(self.config.vision.calibration_file)
-        return self.socket_path.with_name(f"qbotd-{self.robot_id}.calibration.toml")
+        """Where recalibration saves: ``options.calibration_out``, ``vision.calibration_file`` or
+        next to the socket."""
+        return calibration_path(self.config, self.options.calibration_out, self.socket_path)
 
     async def _recalibrate_step(self, frame: RgbdFrame, processed: Processed) -> None:
-        """After each processed frame while recalibrating: feed the recalibrator, apply its result."""
-        from qbotd.perception.calibration import save_calibration
-
-        recal, vision, pipeline = self._recalibrator, self.vision, self.pipeline
-        if recal is None or vision is None or pipeline is None or self.machine is None:
-            return
-        if processed.done_s - self._recal_since_s < self.options.recalibration_settle_s:
-            return
-        await vision.call(recal.add, frame, processed.perception.target)
-        cal = await vision.call(recal.result)
-        if self._recalibrator is not recal:
-            return
-        if cal is None:
-            if recal.frames >= 10:
-                self._recalibrator = None
-                self.machine.request(PREVIOUS, "event: recalibration found no target, thresholds kept")
-            return
-        self._recalibrator = None
-        await vision.call(pipeline.apply_calibration, cal)
-        path = self.calibration_path()
-        try:
-            await vision.call(save_calibration, cal, path)
-        except OSError as exc:
-            self.log.warning("calibration not saved", path=str(path), error=str(exc))
-        self.log.info("recalibrated", frames=recal.frames, path=str(path))
-        self.machine.request(PREVIOUS, f"event: recalibrated from {recal.frames} frames")
+        if self.vision is not None and self.machine is not None:
+            await self.recalibration.step(frame, processed, self.vision, self.machine)
 
     # -- control --------------------------------------------------------------------------------
 
@@ -606,7 +462,8 @@ class Daemon:
         if fresh is not None:
             self.latest = fresh
             self.memory.observe(fresh.local.target, self.odometry.pose)
-        self._watch_vision(now, fresh is not None)
+        if self.sensing is not None and self.vision is not None:
+            self.sensing.watch_vision(self.vision.busy_for_s(now), fresh is not None, self.options.vision_stall_s)
         mode = self.machine.mode
         step = self.machine.behavior.step(self.context(now))
         if step.request is not None and step.request.mode != mode:
@@ -652,9 +509,7 @@ class Daemon:
             if now >= next_battery:
                 next_battery = now + self.options.battery_period_s
                 self.battery = await base.read_battery()
-                polled = await base.read_safety()
-                if tuple(polled.active()) != self._safety_key:
-                    self._on_safety(polled)
+                self.safety_monitor.poll(await base.read_safety())
             if self.odometry is not None:
                 pose = self.odometry.pose
                 self.sink.record(
@@ -667,36 +522,66 @@ class Daemon:
         """The ``status`` reply (see docs/daemon.md for the fields)."""
         return build_status(self)
 
-    # -- control socket commands ----------------------------------------------------------------
+    def snapshot(self) -> DaemonSnapshot:
+        """The daemon's state now, read-only (what a component may see)."""
+        latest = self.latest
+        return DaemonSnapshot(
+            self.robot_id, self.mode, self.ready, self.odometry,
+            latest.perception if latest is not None else None, self.safety,
+        )
 
-    def _cmd_mode(self, req: Mapping[str, Any]) -> Mapping[str, Any]:
-        name = req.get("mode")
-        if not isinstance(name, str):
-            raise RequestError("mode: expected a string field 'mode'")
-        mode = self.request_mode(name, "operator")
-        return {"mode": mode, "previous": self.mode}
-
-    def _cmd_drive(self, req: Mapping[str, Any]) -> Mapping[str, Any]:
-        values = []
-        for key in ("linear_mps", "angular_radps"):
-            value = req.get(key, 0.0)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise RequestError(f"drive: {key} must be a finite number, got {value!r}")
-            values.append(float(value))
-        if self.mode != "manual":
-            raise RequestError(f"drive: not in manual mode (mode is {self.mode}; run `qbotd mode manual` first)")
-        asked = VelocityCommand(values[0], values[1])
-        limited = limit_command(asked, self.limits).command
-        self.manual = ManualCommand(limited, asyncio.get_running_loop().time())
-        return {
-            "linear_mps": limited.linear_mps,
-            "angular_radps": limited.angular_radps,
-            "limited": limited != asked,
-            "expires_s": self.config.modes.manual_command_expiry_s,
-        }
+    def _set_manual(self, command: ManualCommand) -> None:
+        self.manual = command
 
     # -- fault injection (tests, bring-up) ------------------------------------------------------
 
     def inject_control_stall(self, duration_s: float) -> None:
         """Hold the control loop for ``duration_s`` (the base's own watchdog must stop the wheels)."""
         self.loop.stall(duration_s)
+
+
+class _Host:
+    """The :class:`~qbotd.daemon.extension.ComponentHost` a component receives: the daemon's
+    extension points and a read-only snapshot, not the daemon."""
+
+    def __init__(self, daemon: Daemon) -> None:
+        self._daemon = daemon
+
+    @property
+    def robot_id(self) -> str:
+        return self._daemon.robot_id
+
+    @property
+    def driver_clock(self) -> Callable[[], float] | None:
+        clock = getattr(self._daemon.driver, "clock", None)
+        return clock if callable(clock) else None
+
+    def add_status_section(self, key: str, provider: Callable[[], Any]) -> None:
+        self._daemon.status_sections[key] = provider
+
+    def add_command(self, name: str, handler: Handler) -> None:
+        self._daemon.socket_commands[name] = handler
+
+    def add_context_source(self, key: str, source: Callable[[], object]) -> None:
+        self._daemon.context_sources[key] = source
+
+    def set_estimate_source(self, source: Callable[[], EstimateView | None]) -> None:
+        self._daemon.estimate_source = source
+
+    def on_tick(self, callback: Callable[[float], object]) -> None:
+        self._daemon.on_tick.append(callback)
+
+    def on_mode(self, callback: Callable[[str, str, str], object]) -> None:
+        self._daemon.on_mode.append(callback)
+
+    def on_ready(self, callback: Callable[[str], object]) -> None:
+        self._daemon.on_ready.append(callback)
+
+    def check_mode(self, mode: str) -> str | None:
+        return self._daemon.check_mode(mode)
+
+    def request_mode(self, mode: str, cause: str) -> str:
+        return self._daemon.request_mode(mode, cause)
+
+    def snapshot(self) -> DaemonSnapshot:
+        return self._daemon.snapshot()

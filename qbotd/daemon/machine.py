@@ -34,6 +34,7 @@ from qbotd.behaviors.modes import (
 from qbotd.config.robot import RobotConfig
 from qbotd.core.logsetup import get_logger
 from qbotd.core.robot import DriverLimits
+from qbotd.daemon.extension import DaemonSnapshot
 
 STARTUP = "startup"
 FAULT = "fault"
@@ -61,8 +62,8 @@ class ModeSpec:
     ``aliases`` are extra names the operator may use (``qbotd mode detect``).  ``requires_camera``
     modes are not offered with ``camera.kind = "none"``.  ``timeout_s(config)`` (``None`` or ≤ 0 =
     no timeout) makes the state an ``AsyncTimeout`` that requests ``timeout_mode`` (or
-    :data:`PREVIOUS`) with ``timeout_cause``.  ``entry_check(daemon)`` returns a reason to refuse
-    entry, or ``None`` (e.g. the fleet's encircle needs a shared estimate).
+    :data:`PREVIOUS`) with ``timeout_cause``.  ``entry_check(snapshot)`` (a
+    :class:`~qbotd.daemon.extension.DaemonSnapshot`) returns a reason to refuse entry, or ``None`` (e.g. the fleet's encircle needs a shared estimate).
     """
 
     name: str
@@ -76,7 +77,7 @@ class ModeSpec:
     timeout_cause: str = "timeout"
     remember_previous: bool = True
     """Whether this mode becomes the 'previous' mode that recalibration returns to."""
-    entry_check: Callable[[Any], str | None] | None = None
+    entry_check: Callable[[DaemonSnapshot], str | None] | None = None
 
 
 def default_modes() -> list[ModeSpec]:

@@ -1,16 +1,84 @@
-"""The daemon's ``status`` reply and telemetry payloads: plain JSON-able dicts, SI units in the keys."""
+"""The daemon's ``status`` reply and telemetry payloads: plain JSON-able dicts, SI units in the keys.
+
+:func:`build_status` reads the daemon through :class:`StatusSource`, the read-only view it needs
+(the :class:`~qbotd.daemon.app.Daemon` is one), so this module does not import the daemon.
+"""
 
 from __future__ import annotations
 
 import asyncio
-from typing import TYPE_CHECKING, Any
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any, Protocol
 
+from qbotd.behaviors.modes import TargetMemory
+from qbotd.config.robot import RobotConfig
+from qbotd.core.commands import VelocityCommand
 from qbotd.core.observation import ObstacleReport, TargetObservation
-from qbotd.daemon.control_loop import percentile
-from qbotd.daemon.machine import FAULT
+from qbotd.core.robot import BatteryState, Odometry, SafetyState
+from qbotd.daemon.capture import CameraCapture
+from qbotd.daemon.control_loop import ControlLoop, percentile
+from qbotd.daemon.machine import FAULT, ModeMachine
+from qbotd.daemon.vision_task import Processed, VisionWorker
+from qbotd.drivers.contracts import Driver
 
-if TYPE_CHECKING:
-    from qbotd.daemon.app import Daemon
+
+@dataclass(slots=True)
+class DaemonCounters:
+    """Event counts a ``status`` reply shows."""
+
+    safety_events: int = 0
+    recalibrations: int = 0
+    nonfinite_commands: int = 0
+
+
+class StatusSource(Protocol):
+    """What :func:`build_status` reads (the daemon's state, read-only)."""
+
+    @property
+    def robot_id(self) -> str: ...
+    @property
+    def config(self) -> RobotConfig: ...
+    @property
+    def driver(self) -> Driver: ...
+    @property
+    def has_camera(self) -> bool: ...
+    @property
+    def capture(self) -> CameraCapture | None: ...
+    @property
+    def vision(self) -> VisionWorker | None: ...
+    @property
+    def camera_stalled(self) -> bool: ...
+    @property
+    def vision_stalled(self) -> bool: ...
+    @property
+    def machine(self) -> ModeMachine | None: ...
+    @property
+    def mode(self) -> str: ...
+    @property
+    def ready(self) -> bool: ...
+    @property
+    def started_s(self) -> float: ...
+    @property
+    def latest(self) -> Processed | None: ...
+    @property
+    def memory(self) -> TargetMemory: ...
+    @property
+    def odometry(self) -> Odometry | None: ...
+    @property
+    def battery(self) -> BatteryState | None: ...
+    @property
+    def safety(self) -> SafetyState: ...
+    @property
+    def last_command(self) -> VelocityCommand: ...
+    @property
+    def last_wheels(self) -> tuple[float, float]: ...
+    @property
+    def loop(self) -> ControlLoop: ...
+    @property
+    def counters(self) -> DaemonCounters: ...
+    @property
+    def status_sections(self) -> Mapping[str, Callable[[], Any]]: ...
 
 
 def target_dict(t: TargetObservation) -> dict[str, Any]:
@@ -40,7 +108,7 @@ def obstacles_dict(o: ObstacleReport) -> dict[str, Any]:
     }
 
 
-def _camera(d: Daemon) -> dict[str, Any]:
+def _camera(d: StatusSource) -> dict[str, Any]:
     capture, vision = d.capture, d.vision
     return {
         "kind": d.config.camera.kind if d.has_camera else "none",
@@ -59,7 +127,7 @@ def _camera(d: Daemon) -> dict[str, Any]:
     }
 
 
-def build_status(d: Daemon) -> dict[str, Any]:
+def build_status(d: StatusSource) -> dict[str, Any]:
     """The ``status`` reply (fields documented in docs/daemon.md)."""
     now = asyncio.get_running_loop().time()
     machine = d.machine

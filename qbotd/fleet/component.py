@@ -52,14 +52,15 @@ from qbotd.mesh.schema import VERSION, Ack, Command
 if TYPE_CHECKING:
     import zmq.asyncio
 
-    from qbotd.daemon.app import Daemon
+    from qbotd.daemon.extension import ComponentHost, DaemonSnapshot
     from qbotd.daemon.machine import ModeSpec
 
 FLEET_MODES: tuple[FleetKind, ...] = ("encircle", "formation")
 
 
 class FleetComponent:
-    """``start(daemon)`` / ``run()`` / ``stop()`` — the daemon supervises it."""
+    """A :class:`~qbotd.daemon.extension.Component`: ``start(host)`` / ``run()`` / ``stop()``, the
+    daemon supervises it."""
 
     name = "mesh"
 
@@ -75,7 +76,7 @@ class FleetComponent:
         self.keys_dir = keys_dir
         self.auto_mode = auto_mode
         self._context = context
-        self.daemon: Daemon | None = None
+        self.host: ComponentHost | None = None
         self.node: MeshNode | None = None
         self.knowledge: FleetKnowledge | None = None
         self.behaviors: dict[str, FleetBehavior] = {}
@@ -99,13 +100,13 @@ class FleetComponent:
         return stamp_s + (self.now() - asyncio.get_running_loop().time())
 
     # -- lifecycle ----------------------------------------------------------------------------
-    async def start(self, daemon: Daemon) -> None:
-        self.daemon = daemon
-        clock = getattr(daemon.driver, "clock", None)
-        if callable(clock):
+    async def start(self, host: ComponentHost) -> None:
+        self.host = host
+        clock = host.driver_clock
+        if clock is not None:
             self._clock = clock
             self._stamps_on_fleet_clock = True
-        rid = daemon.robot_id
+        rid = host.robot_id
         est = self.fleet.estimation
         self.knowledge = FleetKnowledge(
             rid, self.fleet.mesh.peer_timeout_s, joint=JointSettings(est.joint_odometry, est.joint_max_robots),
@@ -117,13 +118,13 @@ class FleetComponent:
         )
         self.node.listeners.append(lambda state, _heard: self._on_peer(state))
         await self.node.start()
-        daemon.estimate_source = self._estimate_for_daemon
-        daemon.context_sources[FLEET_EXTRA] = self.snapshot
-        daemon.status_sections["peers"] = self._peers_status
-        daemon.socket_commands["fleet"] = lambda req: self.status()
-        daemon.on_tick.append(self._on_tick)
-        daemon.on_mode.append(self._on_mode)
-        daemon.on_ready.append(self._on_ready)
+        host.set_estimate_source(self._estimate_for_daemon)
+        host.add_context_source(FLEET_EXTRA, self.snapshot)
+        host.add_status_section("peers", self._peers_status)
+        host.add_command("fleet", lambda req: self.status())
+        host.on_tick(self._on_tick)
+        host.on_mode(self._on_mode)
+        host.on_ready(self._on_ready)
 
     async def run(self) -> None:
         assert self.node is not None
@@ -143,6 +144,10 @@ class FleetComponent:
         if self.node is not None:
             await self.node.stop()
 
+    def _daemon(self) -> DaemonSnapshot | None:
+        """The daemon's state now (``None`` before ``start``)."""
+        return self.host.snapshot() if self.host is not None else None
+
     # -- inputs -------------------------------------------------------------------------------
     def _on_peer(self, state: Any) -> None:
         assert self.knowledge is not None
@@ -154,17 +159,17 @@ class FleetComponent:
         The perception reaches the control tick a frame period or more after the frame was
         taken; a robot turning at 2 rad/s has turned ~0.1 rad by then, which is 10 cm at 1 m.
         """
-        daemon = self.daemon
+        daemon = self._daemon()
         if daemon is None:
             return
         if daemon.odometry is not None and (not self._odometry or daemon.odometry is not self._odometry[-1]):
             self._odometry.append(daemon.odometry)
             if self.knowledge is not None and daemon.odometry.frame_id == "world":
                 self.knowledge.track(daemon.odometry.pose)
-        if daemon.latest is None or daemon.latest is self._last_perception:
+        if daemon.perception is None or daemon.perception is self._last_perception:
             return
-        self._last_perception = daemon.latest
-        target = daemon.latest.perception.target
+        self._last_perception = daemon.perception
+        target = daemon.perception.target
         odom = pose_at(self._odometry, target.stamp_s)
         if odom is not None and self.knowledge is not None:
             fleet_stamped = dataclasses.replace(target, stamp_s=self.to_fleet(target.stamp_s))
@@ -172,7 +177,7 @@ class FleetComponent:
 
     # -- outputs ------------------------------------------------------------------------------
     def _local_state(self) -> LocalState | None:
-        daemon = self.daemon
+        daemon = self._daemon()
         if daemon is None or daemon.odometry is None or self.knowledge is None:
             return None
         odom = daemon.odometry
@@ -187,7 +192,7 @@ class FleetComponent:
         )
 
     def snapshot(self) -> FleetSnapshot | None:
-        daemon = self.daemon
+        daemon = self._daemon()
         if daemon is None or self.knowledge is None:
             return None
         now = self.now()
@@ -198,7 +203,8 @@ class FleetComponent:
         if self.knowledge is None:
             return None
         now = self.now()
-        odometry = self.daemon.odometry if self.daemon is not None else None
+        daemon = self._daemon()
+        odometry = daemon.odometry if daemon is not None else None
         # The daemon's own modes steer on the raw odometry pose: the estimate goes into that frame.
         view = self.knowledge.estimate_view(now) if odometry is None else self.knowledge.estimate_in_odometry(now, odometry.pose)
         if view is None:
@@ -221,23 +227,23 @@ class FleetComponent:
             self._resume = self.auto_mode
 
     def _maybe_resume(self) -> None:
-        daemon = self.daemon
-        if not self._resume or daemon is None or self.knowledge is None or daemon.mode in FLEET_MODES:
+        host, daemon = self.host, self._daemon()
+        if not self._resume or host is None or daemon is None or self.knowledge is None or daemon.mode in FLEET_MODES:
             return
         if daemon.mode == "fault":  # a fault is lifted by the operator or its own recovery, never by the fleet
             return
-        if self.knowledge.estimate(self.now()) is None or daemon.check_mode(self._resume) is not None:
+        if self.knowledge.estimate(self.now()) is None or host.check_mode(self._resume) is not None:
             return
         mode, self._resume = self._resume, ""
-        daemon.request_mode(mode, "event: shared target estimate available")
+        host.request_mode(mode, "event: shared target estimate available")
 
     def _on_command(self, command: Command) -> Ack:
-        daemon = self.daemon
-        rid = daemon.robot_id if daemon else ""
-        if daemon is None:
+        host = self.host
+        rid = host.robot_id if host else ""
+        if host is None:
             return Ack(VERSION, rid, command.seq, False, "not started")
         try:
-            mode = daemon.request_mode(command.mode if command.kind == "set_mode" else "stopped",
+            mode = host.request_mode(command.mode if command.kind == "set_mode" else "stopped",
                                        f"mesh: {command.sender}")
         except Exception as exc:  # RequestError: the reason goes back to the sender
             return Ack(VERSION, rid, command.seq, False, str(exc)[:256])
@@ -251,10 +257,10 @@ class FleetComponent:
 
     def status(self) -> dict[str, Any]:
         est = self.knowledge.estimate(self.now()) if self.knowledge else None
-        node = self.node
+        node, daemon = self.node, self._daemon()
         return {
-            "robot_id": self.daemon.robot_id if self.daemon else "",
-            "mode": self.daemon.mode if self.daemon else "",
+            "robot_id": daemon.robot_id if daemon else "",
+            "mode": daemon.mode if daemon else "",
             "peers": self._peers_status(),
             "estimate": None if est is None else {
                 "x_m": est.x_m, "y_m": est.y_m, "vx_mps": est.vx_mps, "vy_mps": est.vy_mps,
@@ -299,7 +305,7 @@ def fleet_mode_specs(component: FleetComponent) -> list[ModeSpec]:
 
         return build
 
-    def needs_estimate(daemon: Any) -> str | None:
+    def needs_estimate(_daemon: DaemonSnapshot) -> str | None:
         if component.knowledge is None or component.knowledge.estimate(component.now()) is None:
             return "no shared target estimate yet (nobody sees the target)"
         return None

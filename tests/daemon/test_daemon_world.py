@@ -134,7 +134,7 @@ async def test_bumper_hit_stops_at_once_and_moves_to_stopped(tmp_path: Path) -> 
     await h.wait_mode("manual", 10)
 
     def drive() -> None:
-        h.daemon._cmd_drive({"linear_mps": 0.3, "angular_radps": 0.0})
+        h.daemon.socket_commands["drive"]({"linear_mps": 0.3, "angular_radps": 0.0})
 
     drive()
     # Keep the command alive like `qbotd drive --duration` does, until the bumper stops it all.
@@ -152,7 +152,7 @@ async def test_bumper_hit_stops_at_once_and_moves_to_stopped(tmp_path: Path) -> 
     h.daemon.request_mode("manual")
     await h.wait_mode("manual", 2)
     for _ in range(10):
-        h.daemon._cmd_drive({"linear_mps": -0.2, "angular_radps": 0.0})
+        h.daemon.socket_commands["drive"]({"linear_mps": -0.2, "angular_radps": 0.0})
         await asyncio.sleep(0.1)
     assert not h.daemon.safety.triggered
     await h.stop()
@@ -162,7 +162,7 @@ async def test_bumper_hit_stops_at_once_and_moves_to_stopped(tmp_path: Path) -> 
 async def test_manual_command_expires_after_half_a_second() -> None:
     h = await start_daemon(robot_config(SINGLE, ("modes.initial_mode", "manual")))
     await h.wait_mode("manual", 10)
-    reply = h.daemon._cmd_drive({"linear_mps": 0.2, "angular_radps": 0.0})
+    reply = h.daemon.socket_commands["drive"]({"linear_mps": 0.2, "angular_radps": 0.0})
     assert reply["linear_mps"] == pytest.approx(0.2) and reply["expires_s"] == 0.5
     await asyncio.sleep(0.4)
     assert h.daemon.last_command.linear_mps == pytest.approx(0.2)
@@ -172,7 +172,7 @@ async def test_manual_command_expires_after_half_a_second() -> None:
     await asyncio.sleep(0.5)
     assert h.wheel_speeds() == pytest.approx((0.0, 0.0), abs=1e-3)
     with pytest.raises(RequestError, match="finite number"):
-        h.daemon._cmd_drive({"linear_mps": "fast"})
+        h.daemon.socket_commands["drive"]({"linear_mps": "fast"})
     await h.stop()
 
 
@@ -180,10 +180,10 @@ async def test_manual_command_expires_after_half_a_second() -> None:
 async def test_stalled_control_loop_is_stopped_by_the_base_watchdog() -> None:
     h = await start_daemon(robot_config(SINGLE, ("modes.initial_mode", "manual")))
     await h.wait_mode("manual", 10)
-    h.daemon._cmd_drive({"linear_mps": 0.0, "angular_radps": 1.0})
+    h.daemon.socket_commands["drive"]({"linear_mps": 0.0, "angular_radps": 1.0})
     await asyncio.sleep(0.3)
     assert abs(h.wheel_speeds()[1]) > 0.05
-    h.daemon._cmd_drive({"linear_mps": 0.0, "angular_radps": 1.0})
+    h.daemon.socket_commands["drive"]({"linear_mps": 0.0, "angular_radps": 1.0})
     h.daemon.inject_control_stall(1.0)  # the loop sends nothing for a second
     await asyncio.sleep(0.5)
     assert h.wheel_speeds() == pytest.approx((0.0, 0.0), abs=1e-3)

@@ -29,7 +29,7 @@ async def test_cliff_rising_while_bumper_pressed_faults(tmp_path: Path) -> None:
     h = await start_daemon(robot_config(write_scenario(tmp_path, WALL_THEN_CLIFF), ("modes.initial_mode", "manual")))
     await h.wait_mode("manual", 10)
     while h.daemon.mode == "manual":
-        h.daemon._cmd_drive({"linear_mps": 0.3, "angular_radps": 0.0})
+        h.daemon.socket_commands["drive"]({"linear_mps": 0.3, "angular_radps": 0.0})
         await asyncio.sleep(0.1)
         assert asyncio.get_running_loop().time() < 5.5
     assert h.daemon.mode == "stopped"

@@ -12,8 +12,9 @@ import pytest
 
 from qbotd.config.fleet import FleetConfig
 from qbotd.core.geometry import Pose2D
-from qbotd.core.observation import TargetObservation
-from qbotd.core.robot import Odometry
+from qbotd.core.observation import ObstacleReport, Perception, TargetObservation
+from qbotd.core.robot import Odometry, SafetyState
+from qbotd.daemon.extension import DaemonSnapshot
 from qbotd.estimation.target import WorldObservation
 from qbotd.fleet.component import FleetComponent
 from qbotd.fleet.knowledge import FleetKnowledge
@@ -47,7 +48,9 @@ async def test_without_a_driver_clock_the_fleet_clock_is_the_wall_clock_and_own_
     frame_s = loop_now - 0.05  # the frame was taken 50 ms ago
     odom = Odometry(frame_s, Pose2D(0.0, 0.0, 0.0), 0.0, 0.0, "world")
     target = TargetObservation(True, frame_s, range_m=1.0, x_m=1.0, y_m=0.0, bearing_rad=0.0, confidence=0.9)
-    comp.daemon = SimpleNamespace(odometry=odom, mode="encircle", latest=SimpleNamespace(perception=SimpleNamespace(target=target)))  # type: ignore[assignment]
+    perception = Perception(target, ObstacleReport(frame_s))
+    snapshot = DaemonSnapshot("qbot1", "encircle", True, odom, perception, SafetyState())
+    comp.host = SimpleNamespace(snapshot=lambda: snapshot, robot_id="qbot1")  # type: ignore[assignment]
     comp._on_tick(loop_now)
     report = comp.knowledge.own_report
     assert report is not None and (report.x_m, report.y_m) == pytest.approx((1.0, 0.0))

@@ -1,0 +1,65 @@
+"""The daemon's own control-socket commands: ``ping``, ``status``, ``mode`` and ``drive``.
+
+Each is a :data:`~qbotd.daemon.control_socket.Handler` (request object in, reply object out,
+:class:`~qbotd.daemon.control_socket.RequestError` to refuse); components add theirs through
+:meth:`~qbotd.daemon.extension.ComponentHost.add_command`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from qbotd.behaviors.modes import ManualCommand
+from qbotd.core.commands import VelocityCommand
+from qbotd.core.kinematics import limit_command
+from qbotd.core.robot import DriverLimits
+from qbotd.daemon.control_socket import Handler, RequestError
+
+
+def operator_commands(
+    *,
+    robot_id: str,
+    status: Callable[[], Mapping[str, Any]],
+    mode: Callable[[], str],
+    request_mode: Callable[[str, str], str],
+    limits: DriverLimits,
+    manual_expiry_s: float,
+    set_manual: Callable[[ManualCommand], None],
+) -> dict[str, Handler]:
+    """The handlers, by command name."""
+
+    def mode_command(req: Mapping[str, Any]) -> Mapping[str, Any]:
+        name = req.get("mode")
+        if not isinstance(name, str):
+            raise RequestError("mode: expected a string field 'mode'")
+        entered = request_mode(name, "operator")
+        return {"mode": entered, "previous": mode()}
+
+    def drive_command(req: Mapping[str, Any]) -> Mapping[str, Any]:
+        values = []
+        for key in ("linear_mps", "angular_radps"):
+            value = req.get(key, 0.0)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise RequestError(f"drive: {key} must be a finite number, got {value!r}")
+            values.append(float(value))
+        if mode() != "manual":
+            raise RequestError(f"drive: not in manual mode (mode is {mode()}; run `qbotd mode manual` first)")
+        asked = VelocityCommand(values[0], values[1])
+        limited = limit_command(asked, limits).command
+        set_manual(ManualCommand(limited, asyncio.get_running_loop().time()))
+        return {
+            "linear_mps": limited.linear_mps,
+            "angular_radps": limited.angular_radps,
+            "limited": limited != asked,
+            "expires_s": manual_expiry_s,
+        }
+
+    return {
+        "ping": lambda req: {"pong": True, "robot_id": robot_id},
+        "status": lambda req: status(),
+        "mode": mode_command,
+        "drive": drive_command,
+    }
