@@ -3,8 +3,8 @@
 
 A file-level import is one a module makes when it is imported: its top level, including ``try``/
 ``if``/class bodies, excluding imports inside functions and (unless ``--with-type-imports``) under
-``if TYPE_CHECKING:``, which never run.  Modules are named as installed (``drivers/`` is
-``qbotd.drivers``, ``behaviors/`` is ``qbotd.behaviors``).  The layers contract
+``if TYPE_CHECKING:``, which never run.  Modules are named as installed (pyproject.toml's
+``package-dir``: ``drivers/`` is ``qbotd.drivers``, ``config/`` is ``qbotd.defaults``, …).  The layers contract
 (``tools/lint-imports.sh``) already rules out cycles between packages of different layers; this
 also catches cycles inside one package (``a.py`` ↔ ``b.py``).
 
@@ -15,18 +15,26 @@ from __future__ import annotations
 
 import ast
 import sys
+import tomllib
 from collections.abc import Iterator
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-ROOTS = {"qbotd": REPO / "qbotd", "qbotd.drivers": REPO / "drivers", "qbotd.behaviors": REPO / "behaviors"}
+ROOTS = {
+    package: REPO / folder
+    for package, folder in tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["package-dir"].items()
+}
+"""Package → folder, as setuptools installs them (``[tool.setuptools] package-dir``)."""
 
 
 def modules() -> dict[str, Path]:
     """Every module of the installed package, by dotted name."""
     found: dict[str, Path] = {}
+    nested = {root for root in ROOTS.values()}
     for prefix, root in ROOTS.items():
         for path in sorted(root.rglob("*.py")):
+            if any(other != root and other in path.parents and root in other.parents for other in nested):
+                continue  # a folder mapped to its own package elsewhere
             parts = list(path.relative_to(root).with_suffix("").parts)
             if parts[-1] == "__init__":
                 parts = parts[:-1]

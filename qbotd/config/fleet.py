@@ -13,9 +13,10 @@ import msgspec
 from qbotd.behaviors.barrier import SafetyParams
 from qbotd.behaviors.settings import EncircleSection, FormationSection
 from qbotd.config.robot import RobotConfig, StartPose, _Table
+from qbotd.core import defaults
 from qbotd.core.errors import ConfigError
 from qbotd.core.robot import RobotId
-from qbotd.core.toml import DEFAULT_CONFIG_DIR, load_struct
+from qbotd.core.toml import load_struct
 
 Positive = Annotated[float, msgspec.Meta(gt=0.0)]
 Endpoint = Annotated[str, msgspec.Meta(pattern=r"^(tcp|ipc|inproc)://.+$")]
@@ -183,12 +184,15 @@ class FleetConfig(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True)
         return self
 
 
-DEFAULT_FLEET_PATH = DEFAULT_CONFIG_DIR / "fleet.toml"
-"""The fleet file used when none is named (``load_fleet_config()``, ``qbotd fleet``, ``qbotd keys``)."""
+def default_fleet_config_path() -> Path:
+    """The fleet file used when none is named (``load_fleet_config()``, ``qbotd fleet``, ``qbotd keys``):
+    ``$QBOTD_FLEET``, ``/etc/qbotd/fleet.toml`` or the packaged ``fleet.toml``, in that order."""
+    return defaults.fleet_config_path()
 
 
 def load_fleet_config(
     path: Path | str | None = None, overrides: Iterable[tuple[str, Any]] = ()
 ) -> FleetConfig:
-    path = Path(path) if path is not None else DEFAULT_FLEET_PATH
+    """Load and validate a fleet config; ``None`` means :func:`default_fleet_config_path`."""
+    path = Path(path) if path is not None else default_fleet_config_path()
     return load_struct(path, FleetConfig, overrides).check(str(path))

@@ -11,10 +11,11 @@ from typing import Annotated, Any, Literal
 import msgspec
 
 from qbotd.behaviors.settings import ControlSettings
+from qbotd.core import defaults
 from qbotd.core.camera import CameraIntrinsics, CameraMount
 from qbotd.core.errors import ConfigError
 from qbotd.core.robot import DriverLimits, RobotId
-from qbotd.core.toml import DEFAULT_CONFIG_DIR, load_struct
+from qbotd.core.toml import load_struct
 from qbotd.perception.settings import VisionSettings
 
 Positive = Annotated[float, msgspec.Meta(gt=0.0)]
@@ -130,12 +131,8 @@ class RobotConfig(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True)
 
 
 def default_robot_config_path() -> Path:
-    """``$QBOTD_CONFIG`` or ``/etc/qbotd/robot.toml`` or the repository's ``config/robot.toml``."""
-    env = os.environ.get("QBOTD_CONFIG")
-    if env:
-        return Path(env)
-    etc = Path("/etc/qbotd/robot.toml")
-    return etc if etc.exists() else DEFAULT_CONFIG_DIR / "robot.toml"
+    """``$QBOTD_CONFIG``, ``/etc/qbotd/robot.toml`` or the packaged ``robot.toml``, in that order."""
+    return defaults.robot_config_path()
 
 
 def load_robot_config(

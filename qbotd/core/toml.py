@@ -25,9 +25,6 @@ from qbotd.core.errors import ConfigError
 
 T = TypeVar("T")
 
-DEFAULT_CONFIG_DIR = Path(__file__).resolve().parent.parent.parent / "config"
-"""The repository's ``config/`` directory: default robot, fleet and scenario files."""
-
 _AT = re.compile(r"^(?P<what>.*?)(?: - at `\$(?P<path>[^`]*)`)?$", re.DOTALL)
 
 

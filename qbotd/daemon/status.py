@@ -11,6 +11,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+from qbotd import __version__
 from qbotd.behaviors.modes import TargetMemory
 from qbotd.config.robot import RobotConfig
 from qbotd.core.commands import VelocityCommand
@@ -137,6 +138,7 @@ def build_status(d: StatusSource) -> dict[str, Any]:
     camera = _camera(d)
     result: dict[str, Any] = {
         "robot_id": d.robot_id,
+        "version": __version__,
         "driver": d.driver.name,
         "mode": d.mode,
         "mode_since_s": now - machine.since_s if machine else 0.0,

@@ -16,9 +16,10 @@ from typing import Annotated, Any, Literal
 
 import msgspec
 
+from qbotd.core import defaults
 from qbotd.core.errors import ConfigError
 from qbotd.core.robot import RobotId
-from qbotd.core.toml import DEFAULT_CONFIG_DIR, load_struct
+from qbotd.core.toml import load_struct
 
 MAX_TARGET_SPEED_MPS = 0.7
 """The target never moves faster than a QBot2 can drive (issue 2)."""
@@ -329,7 +330,8 @@ class Scenario(_Table, frozen=True):
         return c.x_m - c.radius_m, c.y_m - c.radius_m, c.x_m + c.radius_m, c.y_m + c.radius_m
 
 
-SCENARIO_DIR = DEFAULT_CONFIG_DIR / "scenarios"
+SCENARIO_DIR = defaults.packaged_scenario_dir()
+"""The packaged scenarios: ``config/scenarios/`` of the repository."""
 
 
 def default_scenario_path() -> Path:

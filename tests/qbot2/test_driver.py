@@ -16,8 +16,8 @@ import pytest
 
 from qbotd.codecs import kobuki as p
 from qbotd.config import load_robot_config
+from qbotd.core import defaults
 from qbotd.core.errors import ConfigError
-from qbotd.core.toml import DEFAULT_CONFIG_DIR
 from qbotd.drivers.contracts import Driver
 from qbotd.drivers.qbot2.driver import QBot2Driver
 from qbotd.drivers.registry import create_driver
@@ -37,7 +37,7 @@ def sim() -> Iterator[SimulatedKobuki]:
 def config(device: str, camera: str = "none", **extra: object):  # type: ignore[no-untyped-def]
     overrides = [("robot.driver", "qbot2"), ("serial.device", device), ("camera.kind", camera)]
     overrides += list(extra.items())
-    return load_robot_config(DEFAULT_CONFIG_DIR / "robot.toml", overrides)
+    return load_robot_config(defaults.packaged_dir() / "robot.toml", overrides)
 
 
 async def test_registry_builds_a_working_qbot2(sim: SimulatedKobuki) -> None:
@@ -86,11 +86,11 @@ def test_whole_driver_with_kinect_on_fakenect(sim: SimulatedKobuki, tmp_path: Pa
         f"""
         import asyncio, json, os
         from qbotd.config import load_robot_config
-        from qbotd.core.toml import DEFAULT_CONFIG_DIR
+        from qbotd.core import defaults
         from qbotd.drivers.registry import create_driver
 
         async def main():
-            cfg = load_robot_config(DEFAULT_CONFIG_DIR / "robot.toml", [("robot.driver", "qbot2"),
+            cfg = load_robot_config(defaults.packaged_dir() / "robot.toml", [("robot.driver", "qbot2"),
                 ("serial.device", {sim.device!r}), ("camera.kind", "kinect")])
             driver = create_driver(cfg)
             await driver.start()
