@@ -16,6 +16,8 @@ from collections.abc import Callable
 from importlib.metadata import EntryPoint, entry_points
 from typing import TYPE_CHECKING, Any
 
+from qbotd.core.errors import QbotdError
+
 if TYPE_CHECKING:
     from qbotd.config.robot import RobotConfig
     from qbotd.drivers.contracts import Driver
@@ -25,8 +27,10 @@ GROUP = "qbotd.drivers"
 DriverFactory = Callable[["RobotConfig"], "Driver"]
 
 
-class DriverRegistryError(Exception):
+class DriverRegistryError(QbotdError):
     """A driver name is unknown, duplicated, or its entry point cannot be loaded."""
+
+    exit_code = 2
 
 
 def _entry_points() -> list[EntryPoint]:

@@ -26,6 +26,7 @@ import asyncio
 import math
 
 from qbotd.codecs import kobuki as p
+from qbotd.core.errors import QbotdError
 from qbotd.core.geometry import Pose2D
 from qbotd.core.kinematics import base_wheel_speeds, wheels_to_body
 from qbotd.core.logsetup import get_logger
@@ -45,7 +46,7 @@ _EXTRA_ALL = p.RequestExtra.HARDWARE_VERSION | p.RequestExtra.FIRMWARE_VERSION |
 _EXTRA_RETRY_S = 1.0
 
 
-class KobukiUnavailable(ConnectionError):
+class KobukiUnavailable(QbotdError, ConnectionError):
     """The base did not answer at start-up (no device, wrong port, powered off).
 
     An ``OSError`` (``ConnectionError``), so callers that report device errors report this one.

@@ -32,6 +32,7 @@ import numpy as np
 
 from qbotd.codecs.kinect import raw_to_mm
 from qbotd.core.camera import CameraIntrinsics
+from qbotd.core.errors import QbotdError
 from qbotd.core.logsetup import get_logger
 from qbotd.core.robot import RgbdFrame
 
@@ -45,14 +46,14 @@ INSTALL_HINT = (
 KINECT_WIDTH_PX, KINECT_HEIGHT_PX = 640, 480
 
 
-class KinectUnavailable(OSError):
+class KinectUnavailable(QbotdError, OSError):
     """The freenect module (or libfreenect) is not installed; the message says what to install.
 
     An ``OSError`` like a missing shared library, so ``qbotd run`` reports it in one line.
     """
 
 
-class CameraFault(RuntimeError):
+class CameraFault(QbotdError, RuntimeError):
     """The camera delivered no frame in time or is unplugged; the driver keeps retrying."""
 
 

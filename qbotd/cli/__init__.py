@@ -3,8 +3,8 @@
 Every module in this package that defines ``register(subparsers)`` adds its sub-commands, so a
 feature brings its own commands without editing a central list.  Handlers take the parsed
 ``argparse.Namespace`` and return an exit code.  Expected failures (bad config, bad arguments,
-unreadable input) are ``CliError``/``ConfigError``: one line on stderr and a non-zero exit, never a
-traceback.
+unreadable input, a daemon that is not running, …) are ``QbotdError``s (``CliError``, ``ConfigError``,
+…), caught here once: one line on stderr and the error's ``exit_code``, never a traceback.
 """
 
 from __future__ import annotations
@@ -16,8 +16,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 from qbotd import __version__
-from qbotd.cli.common import CliError
-from qbotd.core.errors import ConfigError
+from qbotd.core.errors import QbotdError
 
 Handler = Callable[[argparse.Namespace], int]
 
@@ -53,9 +52,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     handler: Handler = args.handler
     try:
         return handler(args)
-    except (CliError, ConfigError) as exc:
+    except QbotdError as exc:
         print(f"qbotd: error: {exc}", file=sys.stderr)
-        return exc.exit_code if isinstance(exc, CliError) else 2
+        return exc.exit_code
     except KeyboardInterrupt:
         return 130
     except BrokenPipeError:

@@ -62,12 +62,9 @@ def socket_path(args: argparse.Namespace) -> Path:
 
 def call(path: Path, payload: dict[str, Any]) -> dict[str, Any]:
     """Send one request to the daemon on ``path``; raise ``CliError`` on no daemon or an error reply."""
-    from qbotd.daemon.control_socket import DaemonNotRunning, request
+    from qbotd.daemon.control_socket import request
 
-    try:
-        reply = request(path, payload)
-    except DaemonNotRunning as exc:
-        raise CliError(str(exc)) from None
+    reply = request(path, payload)  # DaemonNotRunning: one line, exit 1
     if not reply.get("ok"):
         raise CliError(str(reply.get("error", "the daemon refused the request")))
     result: dict[str, Any] = reply.get("result", {})

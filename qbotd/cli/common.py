@@ -10,16 +10,14 @@ from pathlib import Path
 from typing import Any
 
 from qbotd.config import RobotConfig, load_robot_config
+from qbotd.core.errors import QbotdError
 from qbotd.core.jsonsafe import finite_json
 from qbotd.core.toml import parse_override
 
 
-class CliError(Exception):
-    """A user-facing failure: printed as one line, exit code ``exit_code``."""
-
-    def __init__(self, message: str, exit_code: int = 1) -> None:
-        super().__init__(message)
-        self.exit_code = exit_code
+class CliError(QbotdError):
+    """A user-facing failure of a command (bad arguments, unusable input): printed as one line,
+    exit code ``exit_code`` (1 unless given)."""
 
 
 def print_json(payload: Any) -> None:

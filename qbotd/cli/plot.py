@@ -20,12 +20,9 @@ def register(sub: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from qbotd.telemetry.plots import plot_all
-    from qbotd.telemetry.reading import RecordingError, open_recording
+    from qbotd.telemetry.reading import open_recording
 
-    try:
-        recording = open_recording(args.file)
-    except RecordingError as exc:
-        raise CliError(str(exc)) from None
+    recording = open_recording(args.file)
     if not recording.messages:
         raise CliError(f"{args.file}: recording has no messages")
     try:

@@ -32,14 +32,11 @@ def register(sub: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     from qbotd.perception.calibration import load_calibration
     from qbotd.perception.pipeline import VisionPipeline
-    from qbotd.telemetry.reading import RecordingError, open_recording
+    from qbotd.telemetry.reading import open_recording
     from qbotd.telemetry.replay import replay
 
     config = robot_config_from_args(args)
-    try:
-        recording = open_recording(args.file)
-    except RecordingError as exc:
-        raise CliError(str(exc)) from None
+    recording = open_recording(args.file)
     robots = args.robot or recording.robots()
     if not any(recording.on(f"/{r}/image") for r in robots):
         raise CliError(f"{args.file}: no camera frames recorded for {', '.join(robots) or 'any robot'} (record with --record-image-hz > 0)")

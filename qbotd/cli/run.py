@@ -132,19 +132,15 @@ async def _main(
     import asyncio
     import signal
 
-    from qbotd.core.errors import ConfigError
+    from qbotd.core.errors import QbotdError
     from qbotd.core.logsetup import get_logger
     from qbotd.daemon.app import Daemon, DaemonCrashed
-    from qbotd.daemon.control_socket import SocketInUseError
     from qbotd.daemon.notify import Notifier
-    from qbotd.drivers.registry import DriverRegistryError, create_driver
+    from qbotd.drivers.registry import create_driver
 
     log = get_logger("run")
     notifier = Notifier.from_env()
-    try:
-        driver = create_driver(config)
-    except DriverRegistryError as exc:
-        raise CliError(str(exc), exit_code=2) from None
+    driver = create_driver(config)  # DriverRegistryError: one line, exit 2
     daemon = Daemon(config, driver, sink=sink, components=components, modes=modes)
     daemon.on_ready.append(lambda mode: notifier.ready(f"{config.robot.id}: {mode}"))
     daemon.on_mode.append(
@@ -158,8 +154,8 @@ async def _main(
     try:
         try:
             await daemon.start()
-        except (ConfigError, SocketInUseError) as exc:
-            raise CliError(str(exc), exit_code=2) from None
+        except QbotdError:
+            raise  # bad config, socket in use, …: one line and its exit code
         except OSError as exc:
             raise CliError(f"cannot start: {exc}") from None
         except Exception as exc:

@@ -32,6 +32,7 @@ from typing import Any
 from qbotd.behaviors.modes import ManualCommand, ModeContext, TargetMemory
 from qbotd.config.robot import RobotConfig
 from qbotd.core.commands import STOP, VelocityCommand
+from qbotd.core.errors import QbotdError
 from qbotd.core.kinematics import limit_command
 from qbotd.core.logsetup import get_logger
 from qbotd.core.robot import BatteryState, Odometry, RgbdFrame, SafetyState
@@ -52,7 +53,7 @@ from qbotd.telemetry import sink as tm
 from qbotd.telemetry.sink import NullSink, TelemetrySink
 
 
-class DaemonCrashed(Exception):
+class DaemonCrashed(QbotdError):
     """A daemon task failed; the wheels were stopped and the driver closed."""
 
 

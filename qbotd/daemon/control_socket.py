@@ -28,6 +28,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+from qbotd.core.errors import QbotdError
 from qbotd.core.jsonsafe import finite_json
 from qbotd.core.logsetup import get_logger
 
@@ -40,12 +41,14 @@ Handler = Callable[[Mapping[str, Any]], Mapping[str, Any]]
 """A command: takes the request object, returns the result object or raises :class:`RequestError`."""
 
 
-class RequestError(Exception):
+class RequestError(QbotdError):
     """A request the daemon refuses; its message goes back to the client."""
 
 
-class SocketInUseError(Exception):
+class SocketInUseError(QbotdError):
     """Another live daemon already serves the socket path."""
+
+    exit_code = 2
 
 
 def encode(obj: Mapping[str, Any]) -> bytes:
@@ -188,7 +191,7 @@ class ControlServer:
             writer.close()
 
 
-class DaemonNotRunning(Exception):
+class DaemonNotRunning(QbotdError):
     """No daemon answers on the socket."""
 
 

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from qbotd.core.errors import QbotdError
 
-class FrameError(ValueError):
+
+class FrameError(QbotdError, ValueError):
     """A frame (or image file) that cannot be processed: wrong shape, dtype, size, or unreadable.
 
     The daemon's vision task logs it, counts it and goes on with the next frame; the CLI prints the

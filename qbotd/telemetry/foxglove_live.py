@@ -17,6 +17,7 @@ from typing import Any
 import foxglove
 from foxglove.websocket import Capability
 
+from qbotd.core.errors import QbotdError
 from qbotd.telemetry.bridge import ImageSettings, ThreadedFoxgloveSink
 from qbotd.telemetry.convert import stamp_ns
 
@@ -24,7 +25,7 @@ DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
 
 
-class LiveServerError(Exception):
+class LiveServerError(QbotdError):
     """The server could not start (address in use, bad host)."""
 
 

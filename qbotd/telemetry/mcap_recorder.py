@@ -21,6 +21,7 @@ import foxglove
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
 from qbotd import __version__
+from qbotd.core.errors import QbotdError
 from qbotd.telemetry.bridge import ImageSettings, ThreadedFoxgloveSink
 
 OnFull = Literal["rotate", "stop"]
@@ -29,7 +30,7 @@ SUMMARY_RESERVE_BYTES = 64 * 1024
 MIN_MAX_BYTES = 256 * 1024
 
 
-class RecorderError(Exception):
+class RecorderError(QbotdError):
     """The recording cannot be started (path exists, directory not writable, bad limits)."""
 
 

@@ -13,10 +13,12 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass
 
+from qbotd.core.errors import QbotdError
+
 Fields = dict[int, list[int | bytes]]
 
 
-class WireError(ValueError):
+class WireError(QbotdError, ValueError):
     """The bytes are not a well-formed protobuf message."""
 
 

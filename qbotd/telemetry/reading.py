@@ -20,8 +20,10 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
+from qbotd.core.errors import QbotdError
 
-class RecordingError(Exception):
+
+class RecordingError(QbotdError):
     """The file is missing, not MCAP, or unreadable from the start."""
 
 

@@ -15,11 +15,12 @@ import msgspec
 import zmq
 import zmq.asyncio
 
+from qbotd.core.errors import QbotdError
 from qbotd.core.robot import DriverLimits
 from qbotd.worldio import wire
 
 
-class WorldLinkError(ConnectionError):
+class WorldLinkError(QbotdError, ConnectionError):
     """The world server did not answer in time, or answered with an error."""
 
     def __init__(self, message: str, code: str = "timeout") -> None:
