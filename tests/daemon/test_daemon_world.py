@@ -9,11 +9,12 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from daemon_harness import REPO, robot_config, start_daemon, write_scenario
 
 from qbotd.core.geometry import Pose2D
 from qbotd.daemon.app import DaemonCrashed
 from qbotd.daemon.control_socket import RequestError
+from qbotd.testing.checkout import REPO
+from qbotd.testing.daemon import WALL_AHEAD, robot_config, start_daemon, write_scenario
 
 SINGLE = REPO / "config" / "scenarios" / "single.toml"
 
@@ -39,22 +40,6 @@ HIDDEN = """
     [target]
     motion = { kind = "static", x_m = 2.4, y_m = 0.0 }
 """.replace("    {ROOM}", ROOM)
-
-WALL = """
-    name = "wall"
-    description = "a wall 0.6 m ahead of the robot"
-    [room]
-    min_x_m = -3.0
-    min_y_m = -3.0
-    max_x_m = 1.0
-    max_y_m = 3.0
-    [[robots]]
-    name = "qbot1"
-    x_m = 0.2
-    [target]
-    motion = { kind = "static", x_m = -2.0, y_m = 2.0 }
-"""
-
 
 @pytest.mark.looptime
 async def test_target_behind_is_found_and_followed_to_standoff() -> None:
@@ -130,7 +115,7 @@ async def test_nothing_found_for_detection_timeout_goes_to_recalibration_and_bac
 
 @pytest.mark.looptime
 async def test_bumper_hit_stops_at_once_and_moves_to_stopped(tmp_path: Path) -> None:
-    h = await start_daemon(robot_config(write_scenario(tmp_path, WALL), ("modes.initial_mode", "manual")))
+    h = await start_daemon(robot_config(write_scenario(tmp_path, WALL_AHEAD), ("modes.initial_mode", "manual")))
     await h.wait_mode("manual", 10)
 
     def drive() -> None:

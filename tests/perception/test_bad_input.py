@@ -11,7 +11,7 @@ from qbotd.core.camera import CameraIntrinsics
 from qbotd.core.robot import RgbdFrame
 from qbotd.perception.errors import FrameError
 from qbotd.perception.frames import depth_to_mm, read_depth_mm, read_rgb
-from tests.perception.helpers import frame, make_pipeline
+from qbotd.testing.vision import frame, make_pipeline
 
 GOOD = np.zeros((480, 640, 3), np.uint8)
 

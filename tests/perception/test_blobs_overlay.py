@@ -11,8 +11,8 @@ import pytest
 from qbotd.core.camera import CameraIntrinsics
 from qbotd.perception.blobs import components
 from qbotd.perception.overlay import RED, draw_overlay
+from qbotd.testing.vision import frame, make_pipeline
 from qbotd.world import synthetic
-from tests.perception.helpers import frame, make_pipeline
 
 YELLOW = (235, 205, 30)
 

@@ -18,10 +18,11 @@ from qbotd.perception.calibration import (
     save_calibration,
 )
 from qbotd.perception.settings import VisionSettings
+from qbotd.testing.checkout import ROBOCUP, needs_data
+from qbotd.testing.vision import frame, make_pipeline
 from qbotd.world import synthetic
 from qbotd.world.projection import project_world_sphere
 from qbotd.world.render import Renderer
-from tests.perception.helpers import ROBOCUP, frame, make_pipeline, needs_data
 
 
 def stationary_frames(level: float, count: int) -> tuple[list[object], object]:

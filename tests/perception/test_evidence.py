@@ -12,9 +12,8 @@ import numpy.typing as npt
 
 from qbotd.perception import blobs
 from qbotd.perception.calibration import learn_from_labels, load_calibration, save_calibration
-from tests.perception.helpers import frame, make_pipeline
-from tests.perception.test_context import BALL_RGB as BALL_RGB_NOISELESS
-from tests.perception.test_context import calibration, scene
+from qbotd.testing.vision import BALL_RGB as BALL_RGB_NOISELESS
+from qbotd.testing.vision import calibration, frame, make_pipeline, scene
 
 SMALL_BALL = (330, 380, 3)
 

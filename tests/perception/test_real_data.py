@@ -17,7 +17,7 @@ from qbotd.perception.evaluation import Label, evaluate, read_labels, sample_cal
 from qbotd.perception.frames import read_depth_mm, read_rgb
 from qbotd.perception.pipeline import Detection, VisionPipeline
 from qbotd.perception.settings import VisionSettings
-from tests.perception.helpers import KINECT, ROBOCUP, needs_data
+from qbotd.testing.checkout import KINECT, ROBOCUP, needs_data
 
 pytestmark = needs_data
 

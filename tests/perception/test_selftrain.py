@@ -14,9 +14,8 @@ from qbotd.core.errors import ConfigError
 from qbotd.perception.blobs import Candidate
 from qbotd.perception.calibration import ColorCalibration, load_calibration, save_calibration
 from qbotd.perception.selftrain import FOLD_INTERVAL_S, SelfTraining
-from tests.perception.helpers import frame, make_pipeline
-from tests.perception.test_context import calibration as learned_calibration
-from tests.perception.test_context import scene
+from qbotd.testing.vision import calibration as learned_calibration
+from qbotd.testing.vision import frame, make_pipeline, scene
 
 
 def calibration() -> ColorCalibration:

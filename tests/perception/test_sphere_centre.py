@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from qbotd.core.camera import CameraIntrinsics, sphere_centre_pixel
+from qbotd.testing.vision import frame, make_pipeline
 from qbotd.world import synthetic
 from qbotd.world.projection import project_sphere
-from tests.perception.helpers import frame, make_pipeline
 
 
 @pytest.mark.parametrize("range_m", [0.6, 1.0, 3.0])

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from qbotd.core.camera import CameraIntrinsics
+from qbotd.testing.vision import frame, make_pipeline
 from qbotd.world import synthetic
-from tests.perception.helpers import frame, make_pipeline
 
 
 @pytest.fixture(scope="module")

@@ -24,7 +24,7 @@ from pathlib import Path
 import pytest
 
 from qbotd import __version__
-from tests.conftest import DATA, REPO
+from qbotd.testing.checkout import DATA, REPO
 
 pytestmark = pytest.mark.slow
 

@@ -16,8 +16,9 @@ from qbotd.perception.pipeline import VisionPipeline
 from qbotd.telemetry.bridge import ImageSettings, wait_idle
 from qbotd.telemetry.mcap_recorder import McapRecorder
 from qbotd.telemetry.workload import FleetWorkload
+from qbotd.testing.checkout import REPO
 
-CONFIG = Path(__file__).resolve().parents[2] / "config" / "robot.toml"
+CONFIG = REPO / "config" / "robot.toml"
 
 
 def _record(path: Path, image_format: str) -> int:

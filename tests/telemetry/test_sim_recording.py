@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from tests.conftest import run_qbotd
+from qbotd.testing.cli import run_qbotd
 
 
 @pytest.mark.slow

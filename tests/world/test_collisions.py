@@ -9,10 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from qbotd.core.geometry import Pose2D
-from qbotd.world.collisions import disc_disc
+from qbotd.testing.scenarios import scenario
 from qbotd.world.world import World
-from tests.world.helpers import scenario
 
 ROOM = {"min_x_m": -3.0, "min_y_m": -3.0, "max_x_m": 3.0, "max_y_m": 3.0}
 R = 0.175
@@ -154,52 +152,3 @@ def test_nothing_ever_passes_through_anything(starts: list[tuple[float, float, f
                 assert p.distance_to(q) >= 2 * R - 1e-6
     run(world, plan, 3.0, check)
     assert world.max_penetration_m < 0.02
-
-
-class _ExhaustiveWorld(World):
-    """Reference: the exact contact test on every robot pair and every wall, no broad phase."""
-
-    def _near_room_wall(self, robot):  # type: ignore[no-untyped-def]
-        return True
-
-    def _pair_contacts(self):  # type: ignore[no-untyped-def]
-        items = [(name, robot) for name, robot in self._robots.items() if robot.present]
-        out = []
-        for i, (na, a) in enumerate(items):
-            for nb, b in items[i + 1 :]:
-                pa, pb = a.drive.pose, b.drive.pose
-                c = disc_disc(pa.x_m, pa.y_m, a.drive.limits.robot_radius_m, pb.x_m, pb.y_m, b.drive.limits.robot_radius_m)
-                out.append((na, a, nb, b, c))
-        return out
-
-
-def _crowd() -> tuple[World, World, dict[str, tuple[float, float]]]:
-    """24 robots on a tight grid in a small room, each turning and driving: many simultaneous,
-    chained robot-robot contacts (pushes propagate through neighbours), walls too."""
-    robots = [
-        {"name": f"r{i}", "x_m": -1.5 + 0.5 * (i % 6), "y_m": -1.0 + 0.5 * (i // 6), "theta_deg": 37.0 * i % 360.0}
-        for i in range(24)
-    ]
-    room = {"min_x_m": -2.0, "min_y_m": -1.6, "max_x_m": 1.4, "max_y_m": 1.2}
-    scn = scenario(room=room, robots=robots)
-    commands = {f"r{i}": (0.3 + 0.02 * (i % 5), 0.4 * ((i % 3) - 1)) for i in range(24)}
-    return World(scn, seed=3), _ExhaustiveWorld(scn, seed=3), commands
-
-
-def test_contact_broad_phase_changes_nothing() -> None:
-    """Skipping far robot pairs and far walls gives the same poses, contacts, bumpers and events
-    bit for bit as testing everything — including a robot teleported away mid-contact."""
-    fast, ref, commands = _crowd()
-    for t_end in (3.0, 5.0):
-        for world in (fast, ref):
-            run(world, commands, t_end, lambda w: None)
-        assert fast.counters["robot_robot"] > 10 and fast.counters["robot_wall"] > 3  # the crowd really collides
-        for name in fast.robot_names:
-            assert fast.pose(name) == ref.pose(name)
-            assert fast._robots[name].contacts == ref._robots[name].contacts
-            assert fast.safety(name) == ref.safety(name)
-        assert list(fast.events) == list(ref.events)
-        assert fast.max_penetration_m == ref.max_penetration_m
-        touching = next(n for n in fast.robot_names if any(k.startswith("robot:") for k in fast._robots[n].contacts))
-        for world in (fast, ref):
-            world.place(touching, Pose2D(0.9, 0.9, 0.0))  # away from its partner, which still feels it

@@ -13,8 +13,8 @@ import statistics
 import pytest
 
 from qbotd.core.geometry import wrap_angle
+from qbotd.testing.scenarios import scenario
 from qbotd.world.world import World
-from tests.world.helpers import scenario
 
 SPIN_RADPS = 1.0
 SPIN_S = 30.0

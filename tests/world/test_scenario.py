@@ -9,8 +9,9 @@ import pytest
 
 from qbotd.config import load_fleet_config
 from qbotd.core.errors import ConfigError
+from qbotd.testing.checkout import REPO
+from qbotd.testing.cli import run_qbotd
 from qbotd.world.scenario import CircleMotion, default_scenario_path, load_scenario, resolve_scenario_path
-from tests.conftest import REPO, run_qbotd
 
 GOOD = """
 name = "t"

@@ -8,9 +8,9 @@ from typing import Any
 import numpy as np
 import pytest
 
+from qbotd.testing.scenarios import scenario
 from qbotd.world.scenario import MAX_TARGET_SPEED_MPS
 from qbotd.world.target import TargetPath
-from tests.world.helpers import scenario
 
 ROOM = {"min_x_m": -3.0, "min_y_m": -2.0, "max_x_m": 3.0, "max_y_m": 2.0}
 CHAMBER = {"radius_m": 2.5}

@@ -10,8 +10,8 @@ from qbotd.codecs.kobuki import battery_percent
 from qbotd.core.camera import CameraMount
 from qbotd.core.geometry import Pose2D, wrap_angle
 from qbotd.core.robot import DriverLimits
+from qbotd.testing.scenarios import scenario
 from qbotd.world.world import World
-from tests.world.helpers import scenario
 
 STIFF = DriverLimits(max_linear_accel_mps2=1e6, max_angular_accel_radps2=1e6)
 """Acceleration limits so high the command is reached within the first substep (closed form)."""
