@@ -15,7 +15,7 @@ from collections.abc import Callable
 from typing import Protocol, runtime_checkable
 
 from qbotd.core.camera import CameraIntrinsics
-from qbotd.core.robot import BatteryState, DriverLimits, Odometry, RgbdFrame, SafetyState
+from qbotd.core.robot import BatteryState, DockIr, DriverLimits, Odometry, RgbdFrame, SafetyState
 
 SafetyListener = Callable[[SafetyState], None]
 """Called from the driver (on the event loop) the moment a safety sensor changes."""
@@ -48,6 +48,24 @@ class Base(Protocol):
 
     def info(self) -> dict[str, object]:
         """Static facts for status: model, firmware version, link state, …"""
+
+
+@runtime_checkable
+class Signals(Protocol):
+    """Optional base capability: show state on LEDs and play the base's sound sequences."""
+
+    async def set_leds(self, led1: str, led2: str) -> None:
+        """Set LED1 and LED2 to one of :data:`LED_COLORS` each."""
+
+    async def play_sound(self, sequence: str) -> None:
+        """Play one of :data:`~qbotd.core.robot.SOUNDS`."""
+
+
+@runtime_checkable
+class DockSensors(Protocol):
+    """Optional base capability: the docking station's IR beacons."""
+
+    async def read_dock_ir(self) -> DockIr: ...
 
 
 @runtime_checkable

@@ -109,3 +109,29 @@ class RgbdFrame:
     stamp_s: float
     seq: int
     intrinsics: CameraIntrinsics = field(default_factory=CameraIntrinsics)
+
+
+LED_COLORS = ("off", "green", "red", "orange")
+"""What a Kobuki LED can show (orange = its red and green together)."""
+SOUNDS = ("on", "off", "recharge", "button", "error", "cleaning_start", "cleaning_end")
+"""The Kobuki's built-in sound sequences (command 4)."""
+
+
+@dataclass(frozen=True, slots=True)
+class DockIr:
+    """The docking station's IR beacons as the base's three receivers see them (Kobuki packet 3).
+
+    Each of ``right``, ``central``, ``left`` is a bit set of the dock's regions it receives:
+    :data:`DOCK_NEAR_LEFT` … :data:`DOCK_FAR_RIGHT` (the station emits a near and a far field
+    for its left, centre and right sectors).
+    """
+
+    stamp_s: float = 0.0
+    right: int = 0
+    central: int = 0
+    left: int = 0
+
+
+DOCK_NEAR_LEFT, DOCK_NEAR_CENTER, DOCK_NEAR_RIGHT = 0x01, 0x02, 0x04
+DOCK_FAR_LEFT, DOCK_FAR_CENTER, DOCK_FAR_RIGHT = 0x10, 0x08, 0x20
+"""Dock IR region bits (kobuki_core's ``DockDrive`` constants)."""

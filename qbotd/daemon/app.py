@@ -27,7 +27,7 @@ import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from qbotd.behaviors.modes import ManualCommand, ModeContext, TargetMemory
 from qbotd.config.robot import RobotConfig
@@ -37,20 +37,36 @@ from qbotd.core.kinematics import limit_command
 from qbotd.core.logsetup import get_logger
 from qbotd.core.robot import BatteryState, Odometry, RgbdFrame, SafetyState
 from qbotd.core.views import EstimateView
+from qbotd.daemon.battery import BatteryGuard, low_battery_mode
 from qbotd.daemon.capture import CameraCapture
 from qbotd.daemon.commands import operator_commands
 from qbotd.daemon.control_loop import ControlLoop
 from qbotd.daemon.control_socket import ControlServer, Handler, RequestError
 from qbotd.daemon.extension import Component, DaemonSnapshot
+from qbotd.daemon.live_params import LiveParameters
 from qbotd.daemon.machine import FAULT, STARTUP, ModeEnv, ModeMachine, ModeSpec, default_modes
 from qbotd.daemon.recalibration import Recalibration, calibration_path
 from qbotd.daemon.safety import SAFE_MODES, SafetyMonitor, SensingWatch
+from qbotd.daemon.signals import RobotSignals
 from qbotd.daemon.startup import build_pipeline, first_mode, startup_checks
 from qbotd.daemon.status import DaemonCounters, build_status, obstacles_dict, target_dict
 from qbotd.daemon.vision_task import PerceptionPipeline, Processed, VisionWorker
 from qbotd.drivers.contracts import Driver
 from qbotd.telemetry import sink as tm
 from qbotd.telemetry.sink import NullSink, TelemetrySink
+
+
+class DaemonPart(Protocol):
+    """A built-in part of the daemon (live parameters, signals, the battery policy): supervised like a
+    :class:`~qbotd.daemon.extension.Component`, but it is the daemon's own and gets the daemon."""
+
+    name: str
+
+    async def start(self, daemon: Daemon) -> None: ...
+
+    async def run(self) -> None: ...
+
+    async def stop(self) -> None: ...
 
 
 class DaemonCrashed(QbotdError):
@@ -78,6 +94,8 @@ class DaemonOptions:
     """Recalibration ignores frames for this long after entry (the robot is still braking)."""
     calibration_out: Path | None = None
     """Where recalibration saves; default ``vision.calibration_file`` or next to the socket."""
+    config_path: Path | None = None
+    """The robot.toml this config came from: ``param set --persist`` writes the override file beside it."""
     vision_stall_s: float = 1.0
     """A frame in the vision pipeline for longer than this (it takes ~1 ms) is a vision fault:
     the behaviors would otherwise keep driving on the last perception."""
@@ -100,13 +118,19 @@ class Daemon:
         self.config = config
         self.driver = driver
         self.sink: TelemetrySink = sink or NullSink()
-        self.components = list(components)
         self.options = options
+        self.params = LiveParameters(options.config_path)
+        self.signals = RobotSignals()
+        self.power = BatteryGuard()
+        self.parts: list[DaemonPart] = [self.params, self.signals, self.power]
+        """Built-in parts (live parameters, signals, the battery policy): they run like components
+        but are the daemon's own, so they get the daemon itself rather than a ComponentHost."""
+        self.components = list(components)
         self.robot_id = config.robot.id
         self.log = get_logger("daemon", robot_id=self.robot_id)
         self.has_camera = config.camera.kind != "none" and driver.camera is not None
         self.limits = driver.base.limits
-        self.mode_specs = [*default_modes(), *modes]
+        self.mode_specs = [*default_modes(), low_battery_mode(), *modes]
         self.machine: ModeMachine | None = None
         self.loop = ControlLoop(config.control.rate_hz, self._tick)
         self.capture: CameraCapture | None = None
@@ -151,6 +175,8 @@ class Daemon:
         """Extra ``status`` keys; a component replaces ``peers`` with its own provider."""
         self.socket_commands: dict[str, Handler] = {}
         """Control-socket commands; a component may add its own in ``start`` (e.g. ``fleet``)."""
+        self.mode_guards: list[Callable[[str], str | None]] = []
+        """Extra entry checks for every mode: a reason to refuse it, or ``None`` (e.g. the battery policy)."""
         self.on_ready: list[Callable[[str], object]] = []
         """Called once with the first mode after startup passed."""
         self.on_mode: list[Callable[[str, str, str], object]] = []
@@ -168,12 +194,14 @@ class Daemon:
         self._tasks_running: list[asyncio.Task[Any]] = []
         self.socket_path = options.socket_path or config.socket_path()
         self.recalibration = Recalibration(
-            config, driver.camera, self.counters, path=self.calibration_path, settle_s=options.recalibration_settle_s
+            lambda: self.config, driver.camera, self.counters, path=self.calibration_path,
+            settle_s=options.recalibration_settle_s,
         )
         self.socket_commands.update(
             operator_commands(
                 robot_id=self.robot_id, status=self.status, mode=lambda: self.mode, request_mode=self.request_mode,
-                limits=self.limits, manual_expiry_s=config.modes.manual_command_expiry_s, set_manual=self._set_manual,
+                specs=self.mode_specs,
+                limits=self.limits, manual_expiry_s=lambda: self.config.modes.manual_command_expiry_s, set_manual=self._set_manual,
             )
         )
 
@@ -198,6 +226,8 @@ class Daemon:
             if self.options.serve_socket:
                 self._server = ControlServer(self.socket_path, self.socket_commands)
                 await self._server.start()
+            for part in self.parts:
+                await part.start(self)
             for component in self.components:
                 await component.start(_Host(self))
         except BaseException:
@@ -262,7 +292,8 @@ class Daemon:
             tasks += [("capture", self.capture.run()), ("vision", self.vision.run())]
         if self._server is not None:
             tasks.append(("socket", self._server.serve_forever()))
-        tasks += [(f"component:{c.name}", c.run()) for c in self.components]
+        supervised: list[DaemonPart | Component] = [*self.parts, *self.components]
+        tasks += [(f"component:{c.name}", c.run()) for c in supervised]
         return tasks
 
     async def _watch_stop(self) -> None:
@@ -285,7 +316,8 @@ class Daemon:
             async with asyncio.timeout(0.3):
                 await self.driver.base.stop()
         self.last_command = STOP
-        for component in self.components:
+        supervised: list[DaemonPart | Component] = [*self.parts, *self.components]
+        for component in supervised:
             try:
                 async with asyncio.timeout(0.3):
                     await component.stop()
@@ -306,6 +338,11 @@ class Daemon:
 
     def _mode_env(self, previous: str, cause: str) -> ModeEnv:
         return ModeEnv(self.config, self.limits, previous, cause)
+
+    def mode_env_now(self) -> ModeEnv:
+        """The env the active mode was entered with, on the current config (live parameters)."""
+        assert self.machine is not None
+        return self._mode_env(self.machine.previous, self.machine.cause)
 
     def _mode_changed(self, mode: str, previous: str, cause: str) -> None:
         now = asyncio.get_running_loop().time()
@@ -337,6 +374,10 @@ class Daemon:
             return "camera fault: no frames"
         if self.vision_stalled and mode not in SAFE_MODES - {"recalibration"}:
             return "vision fault: the pipeline is not returning results"
+        for guard in self.mode_guards:
+            reason = guard(mode)
+            if reason is not None:
+                return reason
         spec = next((s for s in self.mode_specs if s.name == mode), None)
         if spec is not None and spec.entry_check is not None:
             return spec.entry_check(self.snapshot())
@@ -359,7 +400,7 @@ class Daemon:
         assert self.machine is not None
         reason = await startup_checks(
             self.driver.base, self.config.modes, self.capture, self.vision,
-            build_pipeline=lambda: build_pipeline(self.config, self.driver.camera, self.limits),
+            build_pipeline=lambda: self.build_pipeline(self.config),
             rate_window_s=self.options.startup_rate_window_s, readings=self._startup_readings,
         )
         if reason is not None:
@@ -375,6 +416,10 @@ class Daemon:
             for listener in self.on_ready:
                 listener(initial)
         await self.machine.run()
+
+    def build_pipeline(self, config: RobotConfig) -> PerceptionPipeline:
+        """The vision pipeline for ``config`` (run in the vision thread: it loads the calibration)."""
+        return build_pipeline(config, self.driver.camera, self.limits)
 
     def _startup_readings(self, battery: BatteryState, safety: SafetyState) -> None:
         self.battery = battery

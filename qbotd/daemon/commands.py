@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from qbotd.behaviors.modes import ManualCommand
@@ -17,6 +17,7 @@ from qbotd.core.commands import VelocityCommand
 from qbotd.core.kinematics import limit_command
 from qbotd.core.robot import DriverLimits
 from qbotd.daemon.control_socket import Handler, RequestError
+from qbotd.daemon.machine import ModeSpec
 
 
 def operator_commands(
@@ -25,8 +26,9 @@ def operator_commands(
     status: Callable[[], Mapping[str, Any]],
     mode: Callable[[], str],
     request_mode: Callable[[str, str], str],
+    specs: Sequence[ModeSpec],
     limits: DriverLimits,
-    manual_expiry_s: float,
+    manual_expiry_s: Callable[[], float],
     set_manual: Callable[[ManualCommand], None],
 ) -> dict[str, Handler]:
     """The handlers, by command name."""
@@ -35,6 +37,9 @@ def operator_commands(
         name = req.get("mode")
         if not isinstance(name, str):
             raise RequestError("mode: expected a string field 'mode'")
+        spec = next((s for s in specs if name in (s.name, *s.aliases)), None)
+        if spec is not None and not spec.operator:
+            raise RequestError(f"cannot enter {spec.name}: entered by the daemon itself, not on request")
         entered = request_mode(name, "operator")
         return {"mode": entered, "previous": mode()}
 
@@ -54,7 +59,7 @@ def operator_commands(
             "linear_mps": limited.linear_mps,
             "angular_radps": limited.angular_radps,
             "limited": limited != asked,
-            "expires_s": manual_expiry_s,
+            "expires_s": manual_expiry_s(),
         }
 
     return {

@@ -38,7 +38,7 @@ class Recalibration:
 
     def __init__(
         self,
-        config: RobotConfig,
+        config: Callable[[], RobotConfig],
         camera: Camera | None,
         counters: DaemonCounters,
         *,
@@ -53,7 +53,7 @@ class Recalibration:
         """Frames are ignored for this long after entry (the robot is still braking)."""
         self._recalibrator: Any = None
         self._since_s = 0.0
-        self.log = get_logger("daemon", robot_id=config.robot.id)
+        self.log = get_logger("daemon", robot_id=config().robot.id)
 
     @property
     def active(self) -> bool:
@@ -62,8 +62,9 @@ class Recalibration:
     def start(self, now: float) -> None:
         from qbotd.perception.calibration import Recalibrator
 
-        intrinsics = self.camera.intrinsics if self.camera is not None else self.config.camera.intrinsics()
-        self._recalibrator = Recalibrator(self.config.vision, intrinsics, self.config.camera.mount())
+        config = self.config()  # the current one: live parameters may have changed it
+        intrinsics = self.camera.intrinsics if self.camera is not None else config.camera.intrinsics()
+        self._recalibrator = Recalibrator(config.vision, intrinsics, config.camera.mount())
         self._since_s = now
         self.counters.recalibrations += 1
 
