@@ -109,7 +109,8 @@ async def _run(
     for i, name in enumerate(names):
         config = robot_config(name, opts)
         if opts.render:
-            from qbotd.world.render import KinectNoise, Renderer
+            from qbotd.world.kinect_sensor import KinectNoise
+            from qbotd.world.render import Renderer
 
             renderer: Any = Renderer(config.camera.intrinsics(), None if opts.vision_noise else KinectNoise.ideal(), opts.seed * 1000 + i)
             pipeline = None

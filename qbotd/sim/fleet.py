@@ -164,7 +164,8 @@ def _rendered_vision(intrinsics: CameraIntrinsics, mount: CameraMount, seed: int
     from qbotd.core.robot import RgbdFrame
     from qbotd.perception.pipeline import VisionPipeline
     from qbotd.perception.settings import VisionSettings
-    from qbotd.world.render import KinectNoise, Renderer
+    from qbotd.world.kinect_sensor import KinectNoise
+    from qbotd.world.render import Renderer
 
     renderer = Renderer(intrinsics, None if noisy else KinectNoise.ideal(), seed)
     pipeline = VisionPipeline(VisionSettings(), intrinsics, mount)

@@ -19,8 +19,10 @@ import numpy.typing as npt
 from qbotd.core.camera import CameraIntrinsics
 from qbotd.core.geometry import Pose2D
 from qbotd.core.observation import TargetObservation
+from qbotd.world.kinect_sensor import KinectNoise
 from qbotd.world.projection import SphereVisibility, sphere_visibility
-from qbotd.world.render import LABEL_SPHERE, KinectNoise, Renderer
+from qbotd.world.raycast import LABEL_SPHERE
+from qbotd.world.render import Renderer
 from qbotd.world.scene import Box, CameraPose, Cylinder, Lighting, RectRoom, Scene, Sphere
 
 TARGET_RGB = (235, 205, 30)

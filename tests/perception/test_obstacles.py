@@ -9,7 +9,8 @@ from qbotd.core.geometry import Pose2D
 from qbotd.perception.pipeline import VisionPipeline
 from qbotd.perception.settings import VisionSettings
 from qbotd.testing.vision import frame, make_pipeline
-from qbotd.world.render import KinectNoise, Renderer
+from qbotd.world.kinect_sensor import KinectNoise
+from qbotd.world.render import Renderer
 from qbotd.world.scene import Box, CameraPose, Lighting, RectRoom, Scene, Sphere
 
 ROOM = RectRoom(-2.0, -4.0, 3.0, 4.0, height_m=1.2)

@@ -13,17 +13,10 @@ import pytest
 
 from qbotd.core.camera import CameraIntrinsics
 from qbotd.core.geometry import Pose2D
+from qbotd.world.kinect_sensor import DEPTH_MODELS, DepthModel, KinectNoise
 from qbotd.world.projection import project_world_sphere, world_to_optical
-from qbotd.world.render import (
-    DEPTH_MODELS,
-    LABEL_BOX,
-    LABEL_CYLINDER,
-    LABEL_SPHERE,
-    LABEL_WALL,
-    DepthModel,
-    KinectNoise,
-    Renderer,
-)
+from qbotd.world.raycast import LABEL_BOX, LABEL_CYLINDER, LABEL_SPHERE, LABEL_WALL
+from qbotd.world.render import Renderer
 from qbotd.world.scene import Box, CameraPose, CircularChamber, Cylinder, Lighting, RectRoom, Scene, Sphere
 
 INTR = CameraIntrinsics()

@@ -11,8 +11,10 @@ import pytest
 
 from qbotd.core.camera import CameraIntrinsics, CameraMount
 from qbotd.core.geometry import Pose2D
+from qbotd.world.kinect_sensor import KinectNoise
 from qbotd.world.projection import project_world_sphere
-from qbotd.world.render import LABEL_SPHERE, KinectNoise, Renderer
+from qbotd.world.raycast import LABEL_SPHERE
+from qbotd.world.render import Renderer
 from qbotd.world.scene import Box, CameraPose, CircularChamber, Cylinder, RectRoom, Scene, Sphere
 from qbotd.world.sensor import GeometricSensor, SensorNoise
 

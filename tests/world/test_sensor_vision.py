@@ -15,7 +15,8 @@ from qbotd.core.observation import TargetObservation
 from qbotd.core.robot import RgbdFrame
 from qbotd.perception.pipeline import VisionPipeline
 from qbotd.perception.settings import VisionSettings
-from qbotd.world.render import KinectNoise, Renderer
+from qbotd.world.kinect_sensor import KinectNoise
+from qbotd.world.render import Renderer
 from qbotd.world.scene import Box, CameraPose, Cylinder, RectRoom, Scene, Sphere
 from qbotd.world.sensor import GeometricSensor, SensorNoise
 

@@ -64,7 +64,8 @@ def vision_errors(frames_per_distance: int = 12) -> list[dict[str, Any]]:
     from qbotd.core.robot import RgbdFrame
     from qbotd.perception.pipeline import VisionPipeline
     from qbotd.perception.settings import VisionSettings
-    from qbotd.world.render import KinectNoise, Renderer
+    from qbotd.world.kinect_sensor import KinectNoise
+    from qbotd.world.render import Renderer
     from qbotd.world.scene import CameraPose, RectRoom, Scene, Sphere
     from qbotd.world.sensor import GeometricSensor, SensorNoise
 
@@ -113,7 +114,8 @@ def run(args: argparse.Namespace) -> int:
     from qbotd.cli.common import CliError, print_json
     from qbotd.core.camera import CameraIntrinsics, CameraMount
     from qbotd.core.geometry import Pose2D
-    from qbotd.world.render import KinectNoise, Renderer
+    from qbotd.world.kinect_sensor import KinectNoise
+    from qbotd.world.render import Renderer
     from qbotd.world.scene import CameraPose
     from qbotd.world.sensor import GeometricSensor
 

@@ -196,7 +196,8 @@ def test_kinect_through_the_daemon_detects_frames_stopping_stop_the_wheels_and_i
     pytest.importorskip("freenect", reason="python binding 'freenect' not installed: pip install 'qbotd[kinect]'")
     from qbotd.core.camera import CameraIntrinsics
     from qbotd.core.geometry import Pose2D
-    from qbotd.world.render import KinectNoise, Renderer
+    from qbotd.world.kinect_sensor import KinectNoise
+    from qbotd.world.render import Renderer
     from qbotd.world.scene import CameraPose, RectRoom, Scene, Sphere
     from qbotd.worldio.fakenect import write_recording
 

@@ -48,7 +48,8 @@ def freenect_ok() -> None:
 
 
 def ball_frames(n: int) -> list[tuple[np.ndarray[Any, Any], np.ndarray[Any, Any]]]:
-    from qbotd.world.render import KinectNoise, Renderer
+    from qbotd.world.kinect_sensor import KinectNoise
+    from qbotd.world.render import Renderer
     from qbotd.world.scene import CameraPose, RectRoom, Scene, Sphere
 
     scene = Scene(
