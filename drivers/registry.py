@@ -8,6 +8,13 @@ third-party package adds one with::
 
 The entry point names a factory ``(config: RobotConfig) -> Driver``.  Two distributions claiming
 the same name is an error, never a silent pick.
+
+A driver brings its own configuration: the top-level table named after it (``[mybot]``) is kept
+as read and validated by the driver — ``config.driver_settings("mybot", MyBotSettings)``, a
+``msgspec.Struct`` of its own, errors located like the file's (``robot.toml: mybot.port: …``) — in
+its constructor and in ``check_config(config)``, which ``qbotd config check`` calls.  ``camera.kind``
+is open: the driver says which kinds it serves.  ``qbotd.testing.conformance.check_driver`` runs a
+driver through the contract the daemon relies on.
 """
 
 from __future__ import annotations
@@ -65,3 +72,10 @@ def load_factory(name: str, eps: list[EntryPoint] | None = None) -> DriverFactor
 def create_driver(config: RobotConfig, eps: list[EntryPoint] | None = None) -> Driver:
     """Build the driver named by ``config.robot.driver``."""
     return load_factory(config.robot.driver, eps)(config)
+
+
+def driver_settings(config: RobotConfig, eps: list[EntryPoint] | None = None) -> object | None:
+    """The selected driver's own settings, validated (its ``check_config(config)``; raises
+    ``ConfigError``), or ``None`` for a driver that brings none."""
+    check = getattr(load_factory(config.robot.driver, eps), "check_config", None)
+    return check(config) if callable(check) else None

@@ -1,7 +1,7 @@
 """The fake driver: one robot of the simulated world behind the real driver contracts.
 
 ``FakeDriver(config)`` is the registry's factory (``[robot] driver = "fake"``).  Where its world
-lives is ``[fake] world_endpoint``: "" builds an in-process :class:`~qbotd.world.world.World` from
+lives is ``[fake] world_endpoint`` (the driver's own table, validated by :class:`FakeSettings`): "" builds an in-process :class:`~qbotd.world.world.World` from
 ``[fake] scenario`` (default ``config/scenarios/demo.toml``); ``tcp://…`` joins a ``qbotd world``
 server shared with other robot processes.  ``FakeDriver.in_world(config, world, clock)`` puts
 several drivers into one in-process world (``qbotd sim``).
@@ -21,7 +21,9 @@ import contextlib
 import math
 import zlib
 from collections.abc import Callable
-from typing import Any, Protocol
+from typing import Annotated, Any, Protocol
+
+import msgspec
 
 from qbotd.config.robot import RobotConfig
 from qbotd.core.camera import CameraIntrinsics
@@ -186,16 +188,34 @@ class FakeBase:
             await self.stop()
 
 
+class FakeSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """The fake driver's own ``[fake]`` table: which world, which robot in it, how noisy."""
+
+    scenario: str = ""
+    """Scenario TOML for an in-process world; "" = the default demo scenario."""
+    world_endpoint: str = ""
+    """``tcp://host:port`` of a ``qbotd world`` server; "" = run the world in-process."""
+    name: str = ""
+    """This robot's name in the scenario; "" = the robot id."""
+    seed: Annotated[int, msgspec.Meta(ge=0)] = 0
+
+
+CAMERA_KINDS = ("fake", "none")
+"""``camera.kind`` values the fake driver serves: the synthetic Kinect, or no camera."""
+
+
 class FakeCamera:
     """The synthetic Kinect: frames on the world's ``1/rate_hz`` ticks, rendered off the loop."""
 
-    def __init__(self, name: str, config: RobotConfig, link: WorldLink, renderer: FrameRenderer | None = None) -> None:
+    def __init__(
+        self, name: str, config: RobotConfig, link: WorldLink, renderer: FrameRenderer | None = None, seed: int = 0
+    ) -> None:
         self.name = name
         self._intrinsics = config.camera.intrinsics()
         self._mount = config.camera.mount()
         self._period_s = 1.0 / config.camera.rate_hz
         self._link = link
-        self._seed = zlib.crc32(name.encode()) ^ config.fake.seed  # independent noise per robot
+        self._seed = zlib.crc32(name.encode()) ^ seed  # independent noise per robot
         self._renderer = renderer
         self._seq = 0
         self._last_tick = -1
@@ -235,39 +255,52 @@ class FakeDriver:
         renderer: FrameRenderer | None = None,
     ) -> None:
         self.config = config
-        self.name = config.fake.name or config.robot.id
+        self.settings = settings = self.check_config(config)
+        self.name = settings.name or config.robot.id
         self._limits = config.limits
-        self._remote = bool(config.fake.world_endpoint) and world is None
+        self._remote = bool(settings.world_endpoint) and world is None
         self._owns_world = world is None and not self._remote
         self.world: World | None = world
         if self._owns_world:
-            path = resolve_scenario_path(config.fake.scenario)
+            path = resolve_scenario_path(settings.scenario)
             scenario = load_scenario(path, robot_radius_m=self._limits.robot_radius_m)
-            self.world = World(scenario, self._limits, seed=config.fake.seed)
+            self.world = World(scenario, self._limits, seed=settings.seed)
         link: WorldLink
         if self.world is not None:
             if self.name not in self.world.robot_names:
-                source = config.fake.scenario or str(resolve_scenario_path(""))
+                source = settings.scenario or str(resolve_scenario_path(""))
                 known = ", ".join(self.world.robot_names) or "none"
                 raise ConfigError(f"{source}: robot {self.name!r} is not in the scenario (robots: {known}); set fake.name or robot.id")
             self.world.set_limits(self.name, self._limits)
             self._clock: Callable[[], float] = clock or LoopClock(self.world.time_s)
             link = LocalLink(self.world, self._clock)
         else:
-            remote = RemoteLink(WorldClient(config.fake.world_endpoint))
+            remote = RemoteLink(WorldClient(settings.world_endpoint))
             self._clock = remote.now
             link = remote
         self._link = link
         self._base = FakeBase(self.name, self._limits, link)
-        self._camera = FakeCamera(self.name, config, link, renderer) if config.camera.kind != "none" else None
+        self._camera = (
+            FakeCamera(self.name, config, link, renderer, seed=settings.seed) if config.camera.kind != "none" else None
+        )
         self._poller: asyncio.Task[None] | None = None
         self._closed = False
+
+    @staticmethod
+    def check_config(config: RobotConfig) -> FakeSettings:
+        """The driver's own ``[fake]`` table, validated, and ``camera.kind`` checked."""
+        if config.camera.kind not in CAMERA_KINDS:
+            raise ConfigError(
+                f"{config.source or 'robot config'}: camera.kind: the fake driver serves {' or '.join(CAMERA_KINDS)}, "
+                f"got {config.camera.kind!r}"
+            )
+        return config.driver_settings("fake", FakeSettings)
 
     @classmethod
     def in_world(
         cls, config: RobotConfig, world: World, clock: Callable[[], float] | None = None, renderer: FrameRenderer | None = None
     ) -> FakeDriver:
-        """A driver for robot ``config.fake.name or config.robot.id`` in an existing world.
+        """A driver for robot ``[fake] name`` (or ``config.robot.id``) in an existing world.
 
         Give every driver of one world the same ``clock`` (e.g. one :class:`LoopClock`).
         """
@@ -298,7 +331,7 @@ class FakeDriver:
                 await self._link.hello(self.name, self._limits)
             except WorldLinkError as exc:
                 if exc.code == "unknown_robot":
-                    raise ConfigError(f"fake.world_endpoint {self.config.fake.world_endpoint}: {exc}") from None
+                    raise ConfigError(f"fake.world_endpoint {self.settings.world_endpoint}: {exc}") from None
                 raise
         else:
             self._clock()  # pins the loop clock's origin now
@@ -323,4 +356,4 @@ class FakeDriver:
         await self._link.close()
 
     def info(self) -> dict[str, Any]:
-        return {**self._base.info(), "scenario": self.config.fake.scenario or "demo"}
+        return {**self._base.info(), "scenario": self.settings.scenario or "demo"}

@@ -13,7 +13,7 @@ write, not up to 20 ms).  On top of that:
 - safety: on the feedback packet where a bumper, cliff or wheel-drop bit *rises*, the base zeroes its
   command and sends a stop before anything else, then calls the safety listeners; later commands are
   obeyed again (so the daemon can back away in manual mode);
-- link loss (no bytes for ``serial.link_timeout_s``): command zeroed, a stop is attempted, the link
+- link loss (no bytes for ``qbot2.link_timeout_s``): command zeroed, a stop is attempted, the link
   reconnects with backoff; the state is in :meth:`KobukiBase.info`.
 
 On every (re)connect it asks for hardware/firmware version and unique id (re-asked each second until
@@ -142,7 +142,7 @@ class KobukiBase:
             detail = info.last_error or ("bytes but no valid packet" if info.status is LinkStatus.UP else "no feedback bytes")
             raise KobukiUnavailable(
                 f"no Kobuki answered on {info.device or 'the serial port'} within "
-                f"{self._startup_timeout_s:g} s ({detail}); check the cable, the power switch and serial.device"
+                f"{self._startup_timeout_s:g} s ({detail}); check the cable, the power switch and qbot2.device"
             )
 
     async def set_velocity(self, linear_mps: float, angular_radps: float) -> None:

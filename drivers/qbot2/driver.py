@@ -2,8 +2,8 @@
 
 Built from a :class:`~qbotd.config.robot.RobotConfig`:
 
-- base: ``serial.device`` ("" = ``/dev/kobuki``, else the first ``/dev/ttyUSB*``),
-  ``serial.link_timeout_s``, ``limits.*`` (wheel base, speed/acceleration limits, command timeout);
+- base: the driver's own ``[qbot2]`` table (:class:`QBot2Settings`: ``device`` — "" =
+  ``/dev/kobuki``, else the first ``/dev/ttyUSB*`` — ``baud``, ``link_timeout_s``), ``limits.*`` (wheel base, speed/acceleration limits, command timeout);
 - odometry in the shared ``world`` frame from ``start_pose``: the robot is assumed to be switched
   on (or the daemon started) exactly at the configured start pose in that frame (with ``--fleet``,
   its ``[[robots]] start_pose``), so dead-reckoned poses are world poses until wheel slip and gyro
@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import asyncio
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Annotated, Literal
+
+import msgspec
 
 from qbotd.core.errors import ConfigError
 from qbotd.core.geometry import Pose2D
@@ -30,25 +32,46 @@ if TYPE_CHECKING:
     from qbotd.config.robot import RobotConfig
 
 
+class QBot2Settings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """The QBot2 driver's own ``[qbot2]`` table: the Kobuki's serial link."""
+
+    device: str = ""
+    """"" = ``/dev/kobuki``, else the first ``/dev/ttyUSB*``."""
+    baud: Literal[115200] = 115200
+    link_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=5.0)] = 0.1
+
+
+CAMERA_KINDS = ("kinect", "none")
+"""``camera.kind`` values the QBot2 serves: its Kinect, or no camera (base bring-up)."""
+
+
 class QBot2Driver:
     """A QBot2: ``start()`` connects the base (and starts the Kinect), ``close()`` stops both."""
 
     name = "qbot2"
 
-    def __init__(self, config: RobotConfig) -> None:
-        start = config.start_pose
-        self._base = KobukiBase(
-            config.serial.device,
-            config.limits,
-            start_pose=Pose2D(start.x_m, start.y_m, math.radians(start.theta_deg)),
-            link_timeout_s=config.serial.link_timeout_s,
-        )
-        cam = config.camera
-        if cam.kind == "fake":
+    @staticmethod
+    def check_config(config: RobotConfig) -> QBot2Settings:
+        """The driver's own ``[qbot2]`` table, validated, and ``camera.kind`` checked."""
+        kind = config.camera.kind
+        if kind not in CAMERA_KINDS:
+            hint = " (a real robot has no simulated camera)" if kind == "fake" else ""
             raise ConfigError(
-                "camera.kind = 'fake' cannot be used with the qbot2 driver: "
+                f"camera.kind = {kind!r} cannot be used with the qbot2 driver{hint}: "
                 "use 'kinect' or 'none' (e.g. --camera none for base bring-up)"
             )
+        return config.driver_settings("qbot2", QBot2Settings)
+
+    def __init__(self, config: RobotConfig) -> None:
+        self.settings = settings = self.check_config(config)
+        start = config.start_pose
+        self._base = KobukiBase(
+            settings.device,
+            config.limits,
+            start_pose=Pose2D(start.x_m, start.y_m, math.radians(start.theta_deg)),
+            link_timeout_s=settings.link_timeout_s,
+        )
+        cam = config.camera
         self._camera: KinectCamera | None = None
         if cam.kind == "kinect":
             try:

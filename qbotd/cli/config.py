@@ -42,7 +42,15 @@ def _load(args: argparse.Namespace) -> dict[str, Any]:
         fleet = load_fleet_config(args.fleet, [parse_override(t) for t in fleet_sets])
         robot = fleet.with_start_pose(robot, str(args.fleet))  # as `qbotd run --fleet` would start it
         out["fleet"] = msgspec.to_builtins(fleet)
-    return {"robot": msgspec.to_builtins(robot), **out}
+    from qbotd.drivers.registry import driver_settings
+
+    settings = driver_settings(robot)  # the selected driver validates its own table
+    shown = msgspec.to_builtins(robot)
+    shown.pop("source", None)
+    tables = shown.pop("drivers", {})
+    if settings is not None:
+        tables[robot.robot.driver] = msgspec.to_builtins(settings)
+    return {"robot": {**shown, **tables}, **out}
 
 
 def _check(args: argparse.Namespace) -> int:

@@ -35,7 +35,7 @@ def register(sub: Any) -> None:
     add_config_options(p)
     p.add_argument("--robot-id", help="override robot.id (also names the socket and the fake robot)")
     p.add_argument("--driver", help="override robot.driver: fake or qbot2")
-    p.add_argument("--serial", metavar="PATH", help="override serial.device (qbot2 driver), e.g. /dev/kobuki")
+    p.add_argument("--serial", metavar="PATH", help="override qbot2.device (qbot2 driver), e.g. /dev/kobuki")
     p.add_argument("--camera", choices=["fake", "kinect", "none"], help="override camera.kind")
     p.add_argument("--socket", metavar="PATH", help="control socket path (default: RobotConfig.socket_path())")
     p.add_argument("--scenario", metavar="FILE", help="override fake.scenario (in-process world)")
@@ -85,7 +85,7 @@ def overrides_from_args(args: argparse.Namespace) -> list[tuple[str, Any]]:
     pairs = [
         ("robot.id", args.robot_id),
         ("robot.driver", args.driver),
-        ("serial.device", args.serial),
+        ("qbot2.device", args.serial),
         ("camera.kind", args.camera),
         ("fake.scenario", args.scenario),
         ("fake.world_endpoint", args.world),

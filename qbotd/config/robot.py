@@ -6,7 +6,8 @@ import math
 import os
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from importlib.metadata import entry_points
+from typing import Annotated, Any, Literal, TypeVar
 
 import msgspec
 
@@ -15,10 +16,11 @@ from qbotd.core import defaults
 from qbotd.core.camera import CameraIntrinsics, CameraMount
 from qbotd.core.errors import ConfigError
 from qbotd.core.robot import DriverLimits, RobotId
-from qbotd.core.toml import flatten, load_struct, read_toml
+from qbotd.core.toml import apply_overrides, flatten, read_toml, validate
 from qbotd.perception.settings import VisionSettings
 
 Positive = Annotated[float, msgspec.Meta(gt=0.0)]
+S = TypeVar("S")
 NonNegative = Annotated[float, msgspec.Meta(ge=0.0)]
 
 
@@ -34,8 +36,18 @@ class RobotSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True
     """Control socket; "" = ``$QBOTD_RUNTIME_DIR`` or ``$RUNTIME_DIRECTORY`` or /tmp, + ``qbotd-<id>.sock``."""
 
 
+DRIVER_GROUP = "qbotd.drivers"
+"""The entry-point group drivers register in (``qbotd.drivers.registry`` loads them)."""
+
+
+def installed_driver_names() -> frozenset[str]:
+    """Every installed driver's name: each may bring its own ``[<name>]`` table."""
+    return frozenset(ep.name for ep in entry_points(group=DRIVER_GROUP))
+
+
 class CameraSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
-    kind: Literal["fake", "kinect", "none"] = "fake"
+    kind: Annotated[str, msgspec.Meta(pattern=r"^[a-z][a-z0-9_-]{0,31}$")] = "fake"
+    """"none", or a camera the driver knows (the fake driver: "fake"; the QBot2: "kinect")."""
     device_index: Annotated[int, msgspec.Meta(ge=0)] = 0
     width_px: Annotated[int, msgspec.Meta(ge=16, le=4096)] = 640
     height_px: Annotated[int, msgspec.Meta(ge=16, le=4096)] = 480
@@ -68,25 +80,6 @@ class ModesSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True
     min_frame_rate_hz: NonNegative = 5.0
     min_battery_percent: Annotated[float, msgspec.Meta(ge=0.0, le=100.0)] = 10.0
     initial_mode: Literal["detection", "stopped", "manual"] = "detection"
-
-
-class FakeSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
-    """The fake driver: which world, which robot in it, how noisy."""
-
-    scenario: str = ""
-    """Scenario TOML for an in-process world; "" = the default demo scenario."""
-    world_endpoint: str = ""
-    """``tcp://host:port`` of a ``qbotd world`` server; "" = run the world in-process."""
-    name: str = ""
-    """This robot's name in the scenario; "" = the robot id."""
-    seed: Annotated[int, msgspec.Meta(ge=0)] = 0
-
-
-class SerialSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
-    device: str = ""
-    """"" = ``/dev/kobuki``, else the first ``/dev/ttyUSB*``."""
-    baud: Literal[115200] = 115200
-    link_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=5.0)] = 0.1
 
 
 class StartPose(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
@@ -168,12 +161,20 @@ class RobotConfig(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True)
     vision: VisionSettings = msgspec.field(default_factory=VisionSettings)
     control: ControlSettings = msgspec.field(default_factory=ControlSettings)
     modes: ModesSection = msgspec.field(default_factory=ModesSection)
-    fake: FakeSection = msgspec.field(default_factory=FakeSection)
-    serial: SerialSection = msgspec.field(default_factory=SerialSection)
     start_pose: StartPose = msgspec.field(default_factory=StartPose)
     signals: SignalsSection = msgspec.field(default_factory=SignalsSection)
     battery: BatterySection = msgspec.field(default_factory=BatterySection)
     calibration: CalibrationSection = msgspec.field(default_factory=CalibrationSection)
+    drivers: dict[str, dict[str, Any]] = msgspec.field(default_factory=dict)
+    """The drivers' own tables (``[fake]``, ``[qbot2]``, a plug-in's ``[<name>]``), as read: each
+    driver validates its own with :meth:`driver_settings`.  Assembled by the loader, not a key."""
+    source: str = ""
+    """Where this config came from (errors name it).  Set by the loader, not a key."""
+
+    def driver_settings(self, name: str, kind: type[S]) -> S:
+        """The ``[name]`` table validated into the driver's own struct ``kind`` (its defaults
+        when the file has no such table); errors are ``ConfigError``s located like the file's."""
+        return validate(self.drivers.get(name, {}), kind, self.source or "robot config", prefix=f"{name}.")
 
     def socket_path(self) -> Path:
         """The control socket's path (one per robot id, so daemons can run side by side)."""
@@ -213,18 +214,36 @@ def default_robot_config_path() -> Path:
     return defaults.robot_config_path()
 
 
+ASSEMBLED = ("drivers", "source")
+"""RobotConfig fields the loader fills in; a file or an override may not set them."""
+
+
+def _load(path: Path, overrides: Iterable[tuple[str, Any]], source: str) -> RobotConfig:
+    """Read, override, set the installed drivers' own tables aside, validate the rest."""
+    data = apply_overrides(read_toml(path), overrides)
+    for key in ASSEMBLED:
+        if key in data:
+            raise ConfigError(f"{source}: {key}: unknown key (check the spelling; see config/ for the keys this version knows)")
+    tables = {name: data.pop(name) for name in sorted(installed_driver_names()) if isinstance(data.get(name), dict)}
+    config = validate(data, RobotConfig, source)
+    return msgspec.structs.replace(config, drivers=tables, source=source)
+
+
 def load_robot_config(
     path: Path | str | None = None, overrides: Iterable[tuple[str, Any]] = ()
 ) -> RobotConfig:
-    """Load and validate a robot config; ``None`` means :func:`default_robot_config_path`."""
+    """Load and validate a robot config; ``None`` means :func:`default_robot_config_path`.
+
+    A top-level table named after an installed driver (``[fake]``, ``[qbot2]``, a plug-in's) is
+    that driver's: it is kept as read in ``drivers`` and validated by the driver itself
+    (:meth:`RobotConfig.driver_settings`); any other unknown key is an error here."""
     path = Path(path) if path is not None else default_robot_config_path()
     saved = override_path(path)
     if saved.is_file():
         # The override file is checked on its own first, so a bad saved value names that file.
-        load_struct(saved, RobotConfig)
+        _load(saved, (), str(saved))
         pairs = list(flatten(read_toml(saved)).items())
         source = f"{path} (+ {saved.name})"
-        config = load_struct(path, RobotConfig, [*pairs, *overrides], source=source)
-        return config.check(source)
-    return load_struct(path, RobotConfig, overrides).check(str(path))
+        return _load(path, [*pairs, *overrides], source).check(source)
+    return _load(path, overrides, str(path)).check(str(path))
 

@@ -164,12 +164,22 @@ def load_struct(
 
     ``source`` names the input in errors (default: the path)."""
     path = Path(path)
-    data = apply_overrides(read_toml(path), overrides)
-    source = source or str(path)
-    result = convert(data, kind, source)
+    return validate(apply_overrides(read_toml(path), overrides), kind, source or str(path))
+
+
+def validate(data: Mapping[str, Any], kind: type[T], source: str, prefix: str = "") -> T:
+    """:func:`convert` plus "every number finite"; errors name ``source`` and key paths start
+    with ``prefix`` (e.g. ``"fake."`` for a driver's own table)."""
+    try:
+        result = convert(data, kind, source)
+    except ConfigError as exc:
+        if not prefix:
+            raise
+        message = str(exc)
+        raise ConfigError(message.replace(f"{source}: ", f"{source}: {prefix}", 1)) from None
     # After the schema (so an unknown key is reported as such), on the converted values (so a
     # string "nan" that the lax conversion turned into a float is caught too).
     found = _nonfinite(msgspec.to_builtins(result))
     if found is not None:
-        raise ConfigError(f"{source}: {found[0]}: expected a finite number, got {found[1]!r}")
+        raise ConfigError(f"{source}: {prefix}{found[0]}: expected a finite number, got {found[1]!r}")
     return result

@@ -26,7 +26,7 @@ from typing import Any
 
 import msgspec
 
-from qbotd.config.robot import RobotConfig
+from qbotd.config.robot import RobotConfig, installed_driver_names
 from qbotd.core.errors import ConfigError
 from qbotd.core.toml import apply_overrides, convert, flatten, read_toml
 
@@ -35,7 +35,7 @@ SOURCE = "param"
 
 REFUSED: tuple[tuple[str, str], ...] = (
     ("robot.", "the robot's identity, driver and socket are fixed when the daemon starts; edit robot.toml and restart"),
-    ("serial.", "the serial port is opened when the driver starts; edit robot.toml and restart"),
+    ("qbot2.", "the serial port is opened when the driver starts; edit robot.toml and restart"),
     ("fake.", "the fake world is joined when the driver starts; restart to change it"),
     ("limits.", "the base's own limits are fixed when the driver starts (it saturates against them); restart"),
     ("start_pose.", "odometry starts from the start pose; restart to move it"),
@@ -54,13 +54,18 @@ LIVE_CAMERA = ("camera.height_m", "camera.forward_m", "camera.tilt_deg")
 
 def values(config: RobotConfig) -> dict[str, Any]:
     """Every key of ``config`` with its value, flattened (``control.k_v`` → 1.2; arrays as lists)."""
-    return {k: list(v) if isinstance(v, tuple) else v for k, v in flatten(msgspec.to_builtins(config)).items()}
+    data = msgspec.to_builtins(config)
+    data.pop("source", None)
+    data.update(data.pop("drivers", {}))  # the drivers' own tables keep their names ([fake], [qbot2])
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in flatten(data).items()}
 
 
 def refusal(key: str) -> str | None:
     """Why ``key`` cannot change while the daemon runs, or ``None`` when it is live."""
     if key in LIVE_CAMERA:
         return None
+    if key.split(".", 1)[0] in installed_driver_names() and not key.startswith(("qbot2.", "fake.")):
+        return "a driver's own table is read when the driver starts; edit robot.toml and restart"
     for prefix, reason in REFUSED:
         if key == prefix or (prefix.endswith(".") and key.startswith(prefix)):
             return reason

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import json
+import re
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -157,10 +160,15 @@ def test_shipped_robot_toml_documents_the_defaults() -> None:
 
     import msgspec
 
-    from qbotd.config.robot import RobotConfig
+    from qbotd.config.robot import ASSEMBLED, RobotConfig
+    from qbotd.drivers.fake.driver import FakeSettings
+    from qbotd.drivers.qbot2.driver import QBot2Settings
 
     shipped = tomllib.loads((REPO / "config" / "robot.toml").read_text())
-    defaults = msgspec.to_builtins(RobotConfig())
+    defaults = {k: v for k, v in msgspec.to_builtins(RobotConfig()).items() if k not in ASSEMBLED}
+    # the built-in drivers' own tables, with their own structs' defaults
+    defaults |= {"fake": msgspec.to_builtins(FakeSettings()), "qbot2": msgspec.to_builtins(QBot2Settings())}
+    assert set(shipped) == set(defaults)
     for section, values in defaults.items():
         assert set(shipped[section]) == set(values), f"[{section}] keys differ from the schema"
         for key, value in values.items():
@@ -212,3 +220,53 @@ def test_config_check_with_a_fleet_applies_and_checks_the_start_pose(capsys: pyt
     assert "robots[1].start_pose" in err and "give it in one place" in err and "\n" not in err
     assert main(["config", "check", "--fleet", fleet, "--set", "robot.id=qbot9"]) == 2
     assert "'qbot9' is not listed" in capsys.readouterr().err
+
+
+def test_a_drivers_own_table_is_validated_by_the_driver_with_located_errors(tmp_path: Path) -> None:
+    """[fake] and [qbot2] are the drivers' own: kept as read by the loader, validated by each
+    driver's own struct, errors located like the file's and raised as ConfigError."""
+    from qbotd.drivers.fake.driver import FakeDriver
+    from qbotd.drivers.qbot2.driver import QBot2Driver
+
+    path = tmp_path / "robot.toml"
+    path.write_text('[fake]\nseed = -1\n[qbot2]\ndevcie = "/dev/ttyUSB0"\n')
+    config = load_robot_config(path)
+    assert config.drivers == {"fake": {"seed": -1}, "qbot2": {"devcie": "/dev/ttyUSB0"}}
+    with pytest.raises(ConfigError, match=rf"^{re.escape(str(path))}: fake\.seed: expected a int >= 0, got -1$"):
+        FakeDriver.check_config(config)
+    qbot2 = load_robot_config(path, [("robot.driver", "qbot2"), ("camera.kind", "none")])
+    with pytest.raises(ConfigError, match=rf"^{re.escape(str(path))}: qbot2\.devcie: unknown key"):
+        QBot2Driver.check_config(qbot2)
+
+
+def test_a_table_no_installed_driver_claims_is_an_unknown_key(tmp_path: Path) -> None:
+    path = tmp_path / "robot.toml"
+    path.write_text("[fakee]\nseed = 1\n")
+    with pytest.raises(ConfigError, match=r"fakee: unknown key"):
+        load_robot_config(path)
+    path.write_text('drivers = { fake = { seed = 1 } }\n')
+    with pytest.raises(ConfigError, match=r"drivers: unknown key"):
+        load_robot_config(path)
+
+
+def test_camera_kind_is_open_and_each_driver_says_what_it_serves(tmp_path: Path) -> None:
+    from qbotd.drivers.fake.driver import FakeDriver
+    from qbotd.drivers.qbot2.driver import QBot2Driver
+
+    config = load_robot_config(None, [("camera.kind", "lidar")])  # any well-formed name loads
+    with pytest.raises(ConfigError, match=r"camera\.kind: the fake driver serves fake or none, got 'lidar'"):
+        FakeDriver.check_config(config)
+    with pytest.raises(ConfigError, match=r"cannot be used with the qbot2 driver"):
+        QBot2Driver.check_config(config)
+    with pytest.raises(ConfigError, match=r"camera\.kind"):
+        load_robot_config(None, [("camera.kind", "Not A Name")])
+
+
+def test_config_check_validates_the_selected_drivers_table(tmp_path: Path, qbotd_cli: Any) -> None:
+    path = tmp_path / "robot.toml"
+    path.write_text("[fake]\nseed = -3\n")
+    bad = qbotd_cli(["config", "check", "--config", str(path)])
+    assert bad.returncode == 2 and "fake.seed: expected a int >= 0, got -3" in bad.stderr
+    shown = qbotd_cli(["config", "show", "--config", str(REPO / "config" / "robot.toml")])
+    assert shown.returncode == 0, shown.stderr
+    assert json.loads(shown.stdout)["robot"]["fake"] == {"scenario": "", "world_endpoint": "", "name": "", "seed": 0}

@@ -53,7 +53,7 @@ def test_values_are_checked_as_the_config_file_checks_them() -> None:
     ("key", "why"),
     [
         ("robot.driver", "identity"),
-        ("serial.device", "serial port"),
+        ("qbot2.device", "serial port"),
         ("limits.max_wheel_speed_mps", "limits"),
         ("camera.rate_hz", "camera is opened"),
         ("control.rate_hz", "loop's rate"),

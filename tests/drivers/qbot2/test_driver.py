@@ -26,7 +26,7 @@ FAKENECT_LIB = Path("/usr/lib/x86_64-linux-gnu/fakenect/libfreenect.so")
 
 
 def config(device: str, camera: str = "none", **extra: object):  # type: ignore[no-untyped-def]
-    overrides = [("robot.driver", "qbot2"), ("serial.device", device), ("camera.kind", camera)]
+    overrides = [("robot.driver", "qbot2"), ("qbot2.device", device), ("camera.kind", camera)]
     overrides += list(extra.items())
     return load_robot_config(defaults.packaged_dir() / "robot.toml", overrides)
 
@@ -82,7 +82,7 @@ def test_whole_driver_with_kinect_on_fakenect(sim: SimulatedKobuki, tmp_path: Pa
 
         async def main():
             cfg = load_robot_config(defaults.packaged_dir() / "robot.toml", [("robot.driver", "qbot2"),
-                ("serial.device", {sim.device!r}), ("camera.kind", "kinect")])
+                ("qbot2.device", {sim.device!r}), ("camera.kind", "kinect")])
             driver = create_driver(cfg)
             await driver.start()
             frame = await driver.camera.read_frame()
