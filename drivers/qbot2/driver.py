@@ -3,7 +3,8 @@
 Built from a :class:`~qbotd.config.robot.RobotConfig`:
 
 - base: the driver's own ``[qbot2]`` table (:class:`QBot2Settings`: ``device`` — "" =
-  ``/dev/kobuki``, else the first ``/dev/ttyUSB*`` — ``baud``, ``link_timeout_s``), ``limits.*`` (wheel base, speed/acceleration limits, command timeout);
+  ``/dev/kobuki``, else the first ``/dev/ttyUSB*`` — ``baud``, ``link_timeout_s``, ``guard``/
+  ``guard_timeout_s`` (the base guard process)), ``limits.*`` (wheel base, speed/acceleration limits, command timeout);
 - odometry in the shared ``world`` frame from ``start_pose``: the robot is assumed to be switched
   on (or the daemon started) exactly at the configured start pose in that frame (with ``--fleet``,
   its ``[[robots]] start_pose``), so dead-reckoned poses are world poses until wheel slip and gyro
@@ -38,7 +39,12 @@ class QBot2Settings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_
     device: str = ""
     """"" = ``/dev/kobuki``, else the first ``/dev/ttyUSB*``."""
     baud: Literal[115200] = 115200
-    link_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=5.0)] = 0.1
+    link_timeout_s: Annotated[float, msgspec.Meta(ge=0.04, le=1.0)] = 0.1
+    """No valid feedback packet for this long = link lost (the Kobuki streams one every 20 ms)."""
+    guard: bool = True
+    """Run the base guard process, which stops the base when the daemon stops beating."""
+    guard_timeout_s: Annotated[float, msgspec.Meta(ge=0.05, le=0.5)] = 0.15
+    """The guard stops the base after this long without a heartbeat (the daemon beats at 50 Hz)."""
 
 
 CAMERA_KINDS = ("kinect", "none")
@@ -70,6 +76,7 @@ class QBot2Driver:
             config.limits,
             start_pose=Pose2D(start.x_m, start.y_m, math.radians(start.theta_deg)),
             link_timeout_s=settings.link_timeout_s,
+            guard_timeout_s=settings.guard_timeout_s if settings.guard else None,
         )
         cam = config.camera
         self._camera: KinectCamera | None = None

@@ -163,7 +163,7 @@ async def _main(
         try:
             await daemon.start()
         except QbotdError:
-            raise  # bad config, socket in use, …: one line and its exit code
+            raise  # bad config, socket in use or unusable, …: one line and its exit code
         except OSError as exc:
             raise CliError(f"cannot start: {exc}") from None
         except Exception as exc:

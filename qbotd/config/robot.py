@@ -5,8 +5,8 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Iterable
-from pathlib import Path
 from importlib.metadata import entry_points
+from pathlib import Path
 from typing import Annotated, Any, Literal, TypeVar
 
 import msgspec
@@ -21,7 +21,6 @@ from qbotd.perception.settings import VisionSettings
 
 Positive = Annotated[float, msgspec.Meta(gt=0.0)]
 S = TypeVar("S")
-NonNegative = Annotated[float, msgspec.Meta(ge=0.0)]
 
 
 class _Table(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
@@ -58,8 +57,14 @@ class CameraSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=Tru
     height_m: Annotated[float, msgspec.Meta(gt=0.0, lt=2.0)] = 0.30
     forward_m: Annotated[float, msgspec.Meta(ge=-0.5, le=0.5)] = 0.10
     tilt_deg: Annotated[float, msgspec.Meta(ge=-45.0, le=45.0)] = 0.0
-    rate_hz: Annotated[float, msgspec.Meta(gt=0.0, le=60.0)] = 30.0
-    frame_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 0.5
+    rate_hz: Annotated[float, msgspec.Meta(ge=1.0, le=60.0)] = 30.0
+    """Frames per second the camera is run at; the stall timeout is never less than two periods,
+    so the lower bound keeps that at most 2 s."""
+    frame_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=2.0)] = 0.5
+    """No frame for this long is a camera fault (at 0.7 m/s, 2 s is 1.4 m driven blind: the bound)."""
+    max_invalid_frames: Annotated[int, msgspec.Meta(ge=1, le=90)] = 8
+    """This many frames in a row rejected by vision (wrong size, type, …), or repeating the last
+    frame's seq/stamp, is a camera fault, as if no frame came (8 = 0.27 s at 30 Hz)."""
 
     def intrinsics(self) -> CameraIntrinsics:
         return CameraIntrinsics(
@@ -73,11 +78,12 @@ class CameraSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=Tru
 class ModesSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):
     """Mode-machine timing (seed §4.3), seconds on the event loop's clock."""
 
-    detection_timeout_s: Positive = 60.0
-    target_lost_s: Positive = 2.0
-    manual_command_expiry_s: Positive = 0.5
-    startup_frame_timeout_s: Positive = 5.0
-    min_frame_rate_hz: NonNegative = 5.0
+    detection_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=600.0)] = 60.0
+    target_lost_s: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 2.0
+    manual_command_expiry_s: Annotated[float, msgspec.Meta(gt=0.0, le=2.0)] = 0.5
+    """The manual dead-man: a drive command is obeyed for this long (bounded: it is a safety stop)."""
+    startup_frame_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=60.0)] = 5.0
+    min_frame_rate_hz: Annotated[float, msgspec.Meta(ge=0.0, le=60.0)] = 5.0
     min_battery_percent: Annotated[float, msgspec.Meta(ge=0.0, le=100.0)] = 10.0
     initial_mode: Literal["detection", "stopped", "manual"] = "detection"
 

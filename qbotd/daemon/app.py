@@ -94,6 +94,9 @@ class DaemonOptions:
     """Recalibration ignores frames for this long after entry (the robot is still braking)."""
     calibration_out: Path | None = None
     """Where recalibration saves; default ``vision.calibration_file`` or next to the socket."""
+    status_rate_limit_hz: float = 50.0
+    """``status`` requests answered per second, all clients together (a reply costs ~1 ms of the
+    loop; more requests than this get a cheap "rate limit" error instead)."""
     config_path: Path | None = None
     """The robot.toml this config came from: ``param set --persist`` writes the override file beside it."""
     vision_stall_s: float = 1.0
@@ -144,6 +147,7 @@ class Daemon:
                 first_frame_timeout_s=config.modes.startup_frame_timeout_s,
                 on_stall=self._camera_stall,
                 on_resume=self._camera_resumed,
+                max_repeats=config.camera.max_invalid_frames,
             )
             self.vision = VisionWorker(
                 self.capture.frames,
@@ -151,6 +155,9 @@ class Daemon:
                 thread_name=f"vision-{self.robot_id}",
                 on_perception=self._perceived,
                 after_frame=self._recalibrate_step,
+                invalid_limit=config.camera.max_invalid_frames,
+                on_invalid=self._camera_invalid,
+                on_valid=self._camera_valid,
             )
             self.vision.pipeline = pipeline
         self.latest: Processed | None = None
@@ -200,7 +207,7 @@ class Daemon:
         self.socket_commands.update(
             operator_commands(
                 robot_id=self.robot_id, status=self.status, mode=lambda: self.mode, request_mode=self.request_mode,
-                specs=self.mode_specs,
+                specs=self.mode_specs, link_state=lambda: self.driver.base.info().get("link"),
                 limits=self.limits, manual_expiry_s=lambda: self.config.modes.manual_command_expiry_s, set_manual=self._set_manual,
             )
         )
@@ -224,7 +231,9 @@ class Daemon:
             await self.driver.start()
             self.driver.base.add_safety_listener(self.safety_monitor.latch)
             if self.options.serve_socket:
-                self._server = ControlServer(self.socket_path, self.socket_commands)
+                self._server = ControlServer(
+                    self.socket_path, self.socket_commands, rate_limits={"status": self.options.status_rate_limit_hz}
+                )
                 await self._server.start()
             for part in self.parts:
                 await part.start(self)
@@ -437,7 +446,9 @@ class Daemon:
 
     @property
     def camera_stalled(self) -> bool:
-        return self.capture is not None and self.capture.stalled
+        """No usable frames: none at all for the stall timeout, or only invalid ones."""
+        stalled = self.capture is not None and self.capture.stalled
+        return stalled or (self.vision is not None and self.vision.invalid)
 
     @property
     def vision_stalled(self) -> bool:
@@ -453,8 +464,16 @@ class Daemon:
             self.sensing.fault("camera", reason)
 
     def _camera_resumed(self) -> None:
-        if self.sensing is not None:
+        if self.sensing is not None and not self.camera_stalled:
             self.sensing.resumed("camera", "camera frames resumed")
+
+    def _camera_invalid(self, reason: str) -> None:
+        if self.sensing is not None:
+            self.sensing.fault("camera", reason)
+
+    def _camera_valid(self) -> None:
+        if self.sensing is not None and not self.camera_stalled:
+            self.sensing.resumed("camera", "camera frames valid again")
 
     def _perceived(self, processed: Processed, frame: RgbdFrame) -> None:
         """A new perception: run a control tick now, and record it."""
@@ -469,6 +488,11 @@ class Daemon:
             self.sink.record_image(tm.topic(self.robot_id, tm.IMAGE), now, frame.rgb, marks, depth_mm=frame.depth_mm)
 
     # -- recalibration --------------------------------------------------------------------------
+
+    @property
+    def calibration_save_error(self) -> str:
+        """Why the last recalibration could not be saved ("" = it was, or none ran)."""
+        return self.recalibration.save_error
 
     def calibration_path(self) -> Path:
         """Where recalibration saves: ``options.calibration_out``, ``vision.calibration_file`` or
@@ -518,7 +542,9 @@ class Daemon:
         if not command.is_finite():
             self.counters.nonfinite_commands += 1
             command = STOP
-        hard_stop = mode in (STARTUP, FAULT) or (self.safety.triggered and mode != "manual")
+        # "stopped" stops at once as well: it is what the operator's `qbotd mode stop` asks for,
+        # and a stop ramped down at the acceleration limit still drives 0.6 s from 0.3 m/s.
+        hard_stop = mode in (STARTUP, FAULT, "stopped") or (self.safety.triggered and mode != "manual")
         limited = limit_command(STOP if hard_stop else command, self.limits)
         if hard_stop:
             await base.stop()  # at once, not ramped down at the acceleration limit

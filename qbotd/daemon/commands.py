@@ -19,6 +19,20 @@ from qbotd.core.robot import DriverLimits
 from qbotd.daemon.control_socket import Handler, RequestError
 from qbotd.daemon.machine import ModeSpec
 
+LINK_DOWN = frozenset({"connecting", "lost", "closed"})
+"""``Base.info()["link"]`` values in which the base obeys nothing but stops."""
+
+
+def finite_float(value: object) -> float | None:
+    """``value`` as a finite float, or ``None`` (booleans, strings, NaN, ±inf, ints beyond float)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    try:
+        number = float(value)
+    except OverflowError:
+        return None
+    return number if math.isfinite(number) else None
+
 
 def operator_commands(
     *,
@@ -27,6 +41,7 @@ def operator_commands(
     mode: Callable[[], str],
     request_mode: Callable[[str, str], str],
     specs: Sequence[ModeSpec],
+    link_state: Callable[[], object],
     limits: DriverLimits,
     manual_expiry_s: Callable[[], float],
     set_manual: Callable[[ManualCommand], None],
@@ -47,18 +62,23 @@ def operator_commands(
         values = []
         for key in ("linear_mps", "angular_radps"):
             value = req.get(key, 0.0)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise RequestError(f"drive: {key} must be a finite number, got {value!r}")
-            values.append(float(value))
+            number = finite_float(value)
+            if number is None:
+                shown = repr(value) if len(repr(value)) <= 40 else f"{repr(value)[:40]}…"
+                raise RequestError(f"drive: {key} must be a finite number, got {shown}")
+            values.append(number)
         if mode() != "manual":
             raise RequestError(f"drive: not in manual mode (mode is {mode()}; run `qbotd mode manual` first)")
+        link = link_state()
+        if link in LINK_DOWN:
+            raise RequestError(f"drive: the base link is {link}: the wheels are held stopped until it is up")
         asked = VelocityCommand(values[0], values[1])
-        limited = limit_command(asked, limits).command
-        set_manual(ManualCommand(limited, asyncio.get_running_loop().time()))
+        limited = limit_command(asked, limits)
+        set_manual(ManualCommand(limited.command, asyncio.get_running_loop().time()))
         return {
-            "linear_mps": limited.linear_mps,
-            "angular_radps": limited.angular_radps,
-            "limited": limited != asked,
+            "linear_mps": limited.command.linear_mps,
+            "angular_radps": limited.command.angular_radps,
+            "limited": limited.saturated,
             "expires_s": manual_expiry_s(),
         }
 

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from qbotd.config.robot import RobotConfig
+from qbotd.core.errors import ConfigError
 from qbotd.core.logsetup import get_logger
 from qbotd.core.robot import RgbdFrame
 from qbotd.daemon.machine import PREVIOUS, ModeMachine
@@ -53,6 +54,8 @@ class Recalibration:
         """Frames are ignored for this long after entry (the robot is still braking)."""
         self._recalibrator: Any = None
         self._since_s = 0.0
+        self.save_error = ""
+        """Why the last recalibration could not be saved ("" = it was, or none ran)."""
         self.log = get_logger("daemon", robot_id=config().robot.id)
 
     @property
@@ -94,7 +97,13 @@ class Recalibration:
         path = self.path()
         try:
             await vision.call(save_calibration, cal, path)
-        except OSError as exc:
+        except (ConfigError, OSError) as exc:
+            # A full disk must not crash the daemon (recalibration recurs by itself): the new
+            # thresholds are in use, only the file is stale; status says so.
+            self.counters.calibration_save_errors += 1
+            self.save_error = str(exc)
             self.log.warning("calibration not saved", path=str(path), error=str(exc))
+        else:
+            self.save_error = ""
         self.log.info("recalibrated", frames=recal.frames, path=str(path))
         machine.request(PREVIOUS, f"event: recalibrated from {recal.frames} frames")

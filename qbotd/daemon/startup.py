@@ -52,9 +52,15 @@ async def startup_checks(
     except (ConfigError, OSError, ValueError) as exc:
         return f"calibration/vision setup failed: {exc}"
     deadline = loop.time() + modes.startup_frame_timeout_s
-    while capture.received == 0:
+    while capture.received == 0 or vision.processed == 0:
         if loop.time() >= deadline:
-            return f"camera delivered no frame within {modes.startup_frame_timeout_s:g} s"
+            if capture.received == 0:
+                repeated = f" ({capture.repeated} repeated frames dropped)" if capture.repeated else ""
+                return f"camera delivered no frame within {modes.startup_frame_timeout_s:g} s{repeated}"
+            return (
+                f"camera delivered no valid frame within {modes.startup_frame_timeout_s:g} s "
+                f"({vision.frame_errors} rejected; last: {vision.last_frame_error})"
+            )
         await asyncio.sleep(0.01)
     first, t0 = capture.received, loop.time()
     await asyncio.sleep(rate_window_s)

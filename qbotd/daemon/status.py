@@ -9,12 +9,14 @@ from __future__ import annotations
 import asyncio
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Protocol
 
 from qbotd import __version__
 from qbotd.behaviors.modes import TargetMemory
 from qbotd.config.robot import RobotConfig
 from qbotd.core.commands import VelocityCommand
+from qbotd.core.logsetup import log_stats
 from qbotd.core.observation import ObstacleReport, TargetObservation
 from qbotd.core.robot import BatteryState, Odometry, SafetyState
 from qbotd.daemon.capture import CameraCapture
@@ -31,6 +33,7 @@ class DaemonCounters:
     safety_events: int = 0
     recalibrations: int = 0
     nonfinite_commands: int = 0
+    calibration_save_errors: int = 0
 
 
 class StatusSource(Protocol):
@@ -80,6 +83,11 @@ class StatusSource(Protocol):
     def counters(self) -> DaemonCounters: ...
     @property
     def status_sections(self) -> Mapping[str, Callable[[], Any]]: ...
+    @property
+    def sink(self) -> object: ...
+    @property
+    def calibration_save_error(self) -> str: ...
+    def calibration_path(self) -> Path: ...
 
 
 def target_dict(t: TargetObservation) -> dict[str, Any]:
@@ -116,6 +124,8 @@ def _camera(d: StatusSource) -> dict[str, Any]:
         "frames": capture.received if capture else 0,
         "dropped_frames": capture.frames.dropped if capture else 0,
         "frame_errors": vision.frame_errors if vision else 0,
+        "repeated_frames": capture.repeated if capture else 0,
+        "invalid_streak": vision.invalid_streak if vision else 0,
         "camera_errors": capture.errors if capture else 0,
         "stalls": capture.stalls if capture else 0,
         "stalled": d.camera_stalled,
@@ -126,6 +136,22 @@ def _camera(d: StatusSource) -> dict[str, Any]:
         "vision_latency_ms_p99": percentile(vision.latency_s, 99) * 1000.0 if vision else None,
         "perceptions_dropped": vision.perceptions.dropped if vision else 0,
     }
+
+
+def telemetry_status(sink: object) -> list[dict[str, Any]]:
+    """One row per recording/streaming sink that keeps counters (a tee's members each)."""
+    members = getattr(sink, "sinks", None)
+    if members is not None:
+        return [row for member in members for row in telemetry_status(member)]
+    stats = getattr(sink, "stats", None)
+    if not callable(stats):
+        return []
+    s = stats()
+    return [{
+        "sink": type(sink).__name__, "written": s.written, "errors": s.errors, "last_error": s.last_error,
+        "dropped": s.dropped_queue + s.dropped_images + s.dropped_full, "disk_full": s.disk_full,
+        "summary_missing": s.summary_missing, "files": s.files[-1:],
+    }]
 
 
 def build_status(d: StatusSource) -> dict[str, Any]:
@@ -169,6 +195,13 @@ def build_status(d: StatusSource) -> dict[str, Any]:
         "base": d.driver.base.info(),
         "dropped_frames": camera["dropped_frames"],
         "recalibrations": d.counters.recalibrations,
+        "log": log_stats(),
+        "telemetry": telemetry_status(d.sink),
+        "calibration": {
+            "path": str(d.calibration_path()),
+            "save_errors": d.counters.calibration_save_errors,
+            "last_save_error": d.calibration_save_error,
+        },
     }
     for key, provider in d.status_sections.items():
         result[key] = provider()

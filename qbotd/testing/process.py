@@ -67,6 +67,14 @@ class DaemonProcess:
             time.sleep(0.05)
         raise AssertionError(f"condition not reached; last status {last}\n{self.log()[-3000:]}")
 
+    def drive(self, linear: float, angular: float, seconds: float) -> None:
+        """Send ``drive`` at 10 Hz for ``seconds`` (the daemon must be in manual), each one accepted."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            reply = self.request("drive", linear_mps=linear, angular_radps=angular)
+            assert reply["ok"], reply
+            time.sleep(0.1)
+
     def log(self) -> str:
         self._log.flush()
         return self.log_path.read_text()

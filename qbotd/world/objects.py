@@ -14,7 +14,18 @@ import numpy as np
 
 from qbotd.core.camera import CameraIntrinsics
 from qbotd.world.projection import project_sphere
-from qbotd.world.raycast import F32, F64, LABEL_BOX, LABEL_CYLINDER, LABEL_SPHERE, U8, U16, CameraFrame, Rays, palette
+from qbotd.world.raycast import (
+    F32,
+    F64,
+    LABEL_BOX,
+    LABEL_CYLINDER,
+    LABEL_SPHERE,
+    U8,
+    U16,
+    CameraFrame,
+    Rays,
+    palette,
+)
 from qbotd.world.scene import Box, Cylinder, Lighting, Rgb, Scene, Sphere
 
 

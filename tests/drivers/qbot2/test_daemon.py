@@ -65,14 +65,6 @@ def wait_still(sim: SimulatedKobuki, timeout_s: float) -> None:
         time.sleep(0.02)
 
 
-def drive(d: DaemonProcess, linear: float, angular: float, seconds: float) -> None:
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        reply = d.request("drive", linear_mps=linear, angular_radps=angular)
-        assert reply["ok"], reply
-        time.sleep(0.1)
-
-
 @pytest.mark.slow
 def test_bring_up_without_camera_then_manual_driving(daemon: DaemonProcess, shared_sim: SimulatedKobuki) -> None:
     sim = shared_sim
@@ -114,7 +106,7 @@ def test_bring_up_without_camera_then_manual_driving(daemon: DaemonProcess, shar
 def test_bumper_stops_the_daemon_driving(daemon: DaemonProcess, shared_sim: SimulatedKobuki) -> None:
     sim = shared_sim
     assert daemon.request("mode", mode="manual")["ok"]
-    drive(daemon, 0.3, 0.0, 1.0)
+    daemon.drive(0.3, 0.0, 1.0)
     assert sim.last_base_control() is not None and sim.last_base_control() != p.BaseControl(0, 0)
     sim.set_bumper(0x04)
     time.sleep(0.1)
@@ -131,7 +123,7 @@ def test_bumper_stops_the_daemon_driving(daemon: DaemonProcess, shared_sim: Simu
 def test_link_loss_stops_and_the_daemon_recovers(daemon: DaemonProcess, shared_sim: SimulatedKobuki) -> None:
     sim = shared_sim
     assert daemon.request("mode", mode="manual")["ok"]
-    drive(daemon, 0.3, 0.0, 0.6)
+    daemon.drive(0.3, 0.0, 0.6)
     sim.set_silent(True)
     t0 = time.monotonic()
     # keep asking to drive during the outage: the base must only ever get stops
@@ -151,7 +143,7 @@ def test_link_loss_stops_and_the_daemon_recovers(daemon: DaemonProcess, shared_s
         time.sleep(0.05)
     assert "serial_link_lost" in daemon.log()
     before = sim.pose
-    drive(daemon, 0.2, 0.0, 0.7)
+    daemon.drive(0.2, 0.0, 0.7)
     assert sim.pose.x_m > before.x_m + 0.03  # driving works again after reconnecting
 
 
@@ -160,7 +152,7 @@ def test_sigterm_stops_the_wheels_and_exits_zero(tmp_path: Path, sim: SimulatedK
     try:
         d.wait(lambda s: s["ready"], 15.0)
         assert d.request("mode", mode="manual")["ok"]
-        drive(d, 0.3, 0.0, 0.5)
+        d.drive(0.3, 0.0, 0.5)
     finally:
         code = d.stop()
     assert code == 0
