@@ -252,3 +252,24 @@ async def test_camera_none_means_no_camera() -> None:
     assert driver.camera is None
     await driver.start()
     await driver.close()
+
+
+async def test_the_fake_driver_passes_the_conformance_check() -> None:
+    """The shipped check third-party authors run, on the fake driver with its synthetic Kinect."""
+    from qbotd.testing.conformance import check_driver
+
+    config = load_robot_config(REPO / "config" / "robot.toml", [("fake.scenario", "single")])
+    report = await check_driver(FakeDriver(config))
+    assert report.driver == "qbot1" and report.camera
+    assert "camera.read_frame(): registered RGB-D of the advertised size, a new frame each time" in report.checks
+
+
+async def test_the_conformance_check_catches_a_camera_that_repeats_frames() -> None:
+    from qbotd.testing.conformance import ConformanceError, check_driver
+
+    config = load_robot_config(REPO / "config" / "robot.toml", [("fake.scenario", "single")])
+    driver = FakeDriver(config)
+    assert driver.camera is not None
+    driver.camera.inject_fault("repeat")  # type: ignore[attr-defined]
+    with pytest.raises(ConformanceError, match="a frame already returned"):
+        await check_driver(driver)

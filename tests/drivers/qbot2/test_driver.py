@@ -109,3 +109,12 @@ def test_whole_driver_with_kinect_on_fakenect(sim: SimulatedKobuki, tmp_path: Pa
     assert result["rgb"] == [90, 90, 90]
     assert result["x_m"] > 0.03
     assert result["firmware"] == "1.2.0"
+
+
+async def test_the_qbot2_driver_passes_the_conformance_check(sim: SimulatedKobuki) -> None:
+    """The shipped conformance check on the QBot2 driver, against the pty Kobuki (no camera)."""
+    from qbotd.testing.conformance import check_driver
+
+    report = await check_driver(create_driver(config(sim.device)))
+    assert report.driver == "qbot2" and not report.camera
+    assert "base.read_battery(): finite voltage, percent in [0, 100]" in report.checks
