@@ -3,10 +3,8 @@ for its control socket."""
 
 from __future__ import annotations
 
-import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -14,6 +12,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from qbotd.daemon.control_socket import DaemonNotRunning, request
 from qbotd.testing.checkout import REPO
 
 
@@ -34,18 +33,12 @@ class DaemonProcess:
         )
 
     def request(self, cmd: str, **fields: Any) -> dict[str, Any]:
-        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
-            s.settimeout(5.0)
-            s.connect(str(self.socket_path))
-            s.sendall((json.dumps({"cmd": cmd, **fields}) + "\n").encode())
-            data = b""
-            while not data.endswith(b"\n"):
-                chunk = s.recv(65536)
-                if not chunk:
-                    break
-                data += chunk
-        reply: dict[str, Any] = json.loads(data)
-        return reply
+        """One control-socket request, the reply object (raises ``DaemonNotRunning``, an ``OSError``
+        of sorts for callers that poll, when the daemon is not up yet)."""
+        try:
+            return request(self.socket_path, {"cmd": cmd, **fields}, timeout_s=5.0)
+        except DaemonNotRunning as exc:
+            raise ConnectionError(str(exc)) from None
 
     def status(self) -> dict[str, Any]:
         reply = self.request("status")

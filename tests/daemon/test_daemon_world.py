@@ -14,7 +14,7 @@ from qbotd.core.geometry import Pose2D
 from qbotd.daemon.app import DaemonCrashed
 from qbotd.daemon.control_socket import RequestError
 from qbotd.testing.checkout import REPO
-from qbotd.testing.daemon import WALL_AHEAD, robot_config, start_daemon, write_scenario
+from qbotd.testing.daemon import HIDDEN_BALL, WALL_AHEAD, robot_config, start_daemon, write_scenario
 
 SINGLE = REPO / "config" / "scenarios" / "single.toml"
 
@@ -26,20 +26,6 @@ ROOM = """
     max_y_m = 3.0
 """
 
-HIDDEN = """
-    name = "hidden"
-    description = "the ball lies behind a wall of boxes: nothing to find"
-    {ROOM}    [[robots]]
-    name = "qbot1"
-    [[boxes]]
-    x_m = 1.8
-    y_m = 0.0
-    size_x_m = 0.3
-    size_y_m = 1.6
-    height_m = 0.6
-    [target]
-    motion = { kind = "static", x_m = 2.4, y_m = 0.0 }
-""".replace("    {ROOM}", ROOM)
 
 @pytest.mark.looptime
 async def test_target_behind_is_found_and_followed_to_standoff() -> None:
@@ -95,7 +81,7 @@ async def test_nothing_found_for_detection_timeout_goes_to_recalibration_and_bac
     from qbotd.daemon.app import DaemonOptions
 
     h = await start_daemon(
-        robot_config(write_scenario(tmp_path, HIDDEN)),
+        robot_config(write_scenario(tmp_path, HIDDEN_BALL)),
         options=DaemonOptions(vision_inline=True, serve_socket=False, calibration_out=cal_out),
     )
     await h.wait_mode("detection", 10)

@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import textwrap
@@ -21,6 +20,7 @@ from typing import Any
 
 import pytest
 
+from qbotd.daemon.control_socket import DaemonNotRunning, request
 from qbotd.testing.checkout import REPO
 
 PACKAGE = REPO / "tests" / "data" / "qbotd-toy-driver"
@@ -91,18 +91,7 @@ def test_the_installed_driver_passes_the_conformance_check(site: Path, tmp_path:
 
 
 def _request(path: Path, cmd: str, **fields: Any) -> dict[str, Any]:
-    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
-        s.settimeout(5.0)
-        s.connect(str(path))
-        s.sendall((json.dumps({"cmd": cmd, **fields}) + "\n").encode())
-        data = b""
-        while not data.endswith(b"\n"):
-            chunk = s.recv(65536)
-            if not chunk:
-                break
-            data += chunk
-    reply: dict[str, Any] = json.loads(data)
-    return reply
+    return request(path, {"cmd": cmd, **fields}, timeout_s=5.0)
 
 
 @pytest.fixture
@@ -129,7 +118,7 @@ def _wait(sock: Path, proc: subprocess.Popen[str], what: Any, timeout_s: float =
             last = _request(sock, "status")["result"]
             if what(last):
                 return last
-        except (OSError, ValueError, KeyError):
+        except (DaemonNotRunning, OSError, ValueError, KeyError):
             pass
         time.sleep(0.05)
     raise AssertionError(f"not reached: {last}")
