@@ -27,7 +27,7 @@ import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 from qbotd.behaviors.modes import ManualCommand, ModeContext, TargetMemory
 from qbotd.config.robot import RobotConfig
@@ -45,6 +45,7 @@ from qbotd.daemon.control_socket import ControlServer, Handler, RequestError
 from qbotd.daemon.extension import Component, DaemonSnapshot
 from qbotd.daemon.live_params import LiveParameters
 from qbotd.daemon.machine import FAULT, STARTUP, ModeEnv, ModeMachine, ModeSpec, default_modes
+from qbotd.daemon.parts import DaemonPart
 from qbotd.daemon.recalibration import Recalibration, calibration_path
 from qbotd.daemon.safety import SAFE_MODES, SafetyMonitor, SensingWatch
 from qbotd.daemon.signals import RobotSignals
@@ -54,19 +55,6 @@ from qbotd.daemon.vision_task import PerceptionPipeline, Processed, VisionWorker
 from qbotd.drivers.contracts import Driver
 from qbotd.telemetry import sink as tm
 from qbotd.telemetry.sink import NullSink, TelemetrySink
-
-
-class DaemonPart(Protocol):
-    """A built-in part of the daemon (live parameters, signals, the battery policy): supervised like a
-    :class:`~qbotd.daemon.extension.Component`, but it is the daemon's own and gets the daemon."""
-
-    name: str
-
-    async def start(self, daemon: Daemon) -> None: ...
-
-    async def run(self) -> None: ...
-
-    async def stop(self) -> None: ...
 
 
 class DaemonCrashed(QbotdError):

@@ -20,7 +20,7 @@ from qbotd.core.logsetup import get_logger
 from qbotd.daemon.machine import ModeSpec
 
 if TYPE_CHECKING:
-    from qbotd.daemon.app import Daemon
+    from qbotd.daemon.parts import DaemonInternals
 
 Level = Literal["ok", "low", "critical"]
 LOW_BATTERY = "low_battery"
@@ -52,12 +52,12 @@ class BatteryGuard:
     name = "battery"
 
     def __init__(self) -> None:
-        self._daemon: Daemon | None = None
+        self._daemon: DaemonInternals | None = None
         self.level: Level = "ok"
         self.reason = ""
         self._log = get_logger("battery")
 
-    async def start(self, daemon: Daemon) -> None:
+    async def start(self, daemon: DaemonInternals) -> None:
         self._daemon = daemon
         self._log = get_logger("battery", robot_id=daemon.robot_id)
         daemon.mode_guards.append(self.refusal)
@@ -102,7 +102,7 @@ class BatteryGuard:
             daemon.machine.request(LOW_BATTERY, f"{self.reason}: finishing safely (stopped, left the formation)")
 
     def refusal(self, mode: str) -> str | None:
-        """Why ``mode`` may not be entered at this battery level (a ``Daemon.mode_guards`` entry)."""
+        """Why ``mode`` may not be entered at this battery level (a ``DaemonInternals.mode_guards`` entry)."""
         allowed = CRITICAL_MODES if self.level == "critical" else LOW_MODES if self.level == "low" else None
         if allowed is None or mode in allowed:
             return None

@@ -27,7 +27,7 @@ from qbotd.daemon.params import Change, describe, persist, validate, values
 from qbotd.telemetry import sink as tm
 
 if TYPE_CHECKING:
-    from qbotd.daemon.app import Daemon
+    from qbotd.daemon.parts import DaemonInternals
 
 PARAMS = "params"
 """Telemetry topic suffix: one record per applied change (key, old, new, source)."""
@@ -63,7 +63,7 @@ class LiveParameters:
         self.config_path = config_path
         self.applied = 0
         self.refused = 0
-        self._daemon: Daemon | None = None
+        self._daemon: DaemonInternals | None = None
         self._target: RobotConfig | None = None
         self._queue: asyncio.Queue[tuple[RobotConfig, list[Change], str]] = asyncio.Queue()
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -73,7 +73,7 @@ class LiveParameters:
 
     # -- component ------------------------------------------------------------------------------
 
-    async def start(self, daemon: Daemon) -> None:
+    async def start(self, daemon: DaemonInternals) -> None:
         self._daemon = daemon
         self._target = daemon.config
         self._snapshot = values(daemon.config)
@@ -199,7 +199,7 @@ class LiveParameters:
             pass  # logged and counted by submit
 
 
-def _rebuilt(daemon: Daemon, config: RobotConfig, old: Any, new_thresholds: bool) -> Any:
+def _rebuilt(daemon: DaemonInternals, config: RobotConfig, old: Any, new_thresholds: bool) -> Any:
     """A pipeline for ``config`` (vision thread): the colour model from the new thresholds when
     they changed, else the one in use (loaded, recalibrated or self-trained) carried over."""
     settings = config.vision

@@ -20,7 +20,7 @@ from qbotd.drivers.contracts import Signals
 from qbotd.telemetry import sink as tm
 
 if TYPE_CHECKING:
-    from qbotd.daemon.app import Daemon
+    from qbotd.daemon.parts import DaemonInternals
 
 SIGNALS = "signals"
 """Telemetry topic suffix: led1, led2, sound, mode on every change."""
@@ -32,7 +32,7 @@ class RobotSignals:
     name = "signals"
 
     def __init__(self) -> None:
-        self._daemon: Daemon | None = None
+        self._daemon: DaemonInternals | None = None
         self._out: Signals | None = None
         self._wake = asyncio.Event()
         self._sounds: list[str] = []
@@ -43,7 +43,7 @@ class RobotSignals:
         self._phase_on = True
         self._log = get_logger("signals")
 
-    async def start(self, daemon: Daemon) -> None:
+    async def start(self, daemon: DaemonInternals) -> None:
         self._daemon = daemon
         base = daemon.driver.base
         self._out = base if isinstance(base, Signals) else None
