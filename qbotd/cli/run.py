@@ -36,7 +36,7 @@ def register(sub: Any) -> None:
     p.add_argument("--robot-id", help="override robot.id (also names the socket and the fake robot)")
     p.add_argument("--driver", help="override robot.driver: fake or qbot2")
     p.add_argument("--serial", metavar="PATH", help="override qbot2.device (qbot2 driver), e.g. /dev/kobuki")
-    p.add_argument("--camera", choices=["fake", "kinect", "none"], help="override camera.kind")
+    p.add_argument("--camera", metavar="KIND", help="override camera.kind: none, or a camera the driver serves (fake: fake; qbot2: kinect)")
     p.add_argument("--socket", metavar="PATH", help="control socket path (default: RobotConfig.socket_path())")
     p.add_argument("--scenario", metavar="FILE", help="override fake.scenario (in-process world)")
     p.add_argument("--world", metavar="ENDPOINT", help="override fake.world_endpoint, e.g. tcp://127.0.0.1:5600")
