@@ -57,6 +57,8 @@ def _camera(d: Daemon) -> dict[str, Any]:
         "vision_ms_p99": percentile(vision.vision_ms, 99) if vision else None,
         "vision_latency_ms_p99": percentile(vision.latency_s, 99) * 1000.0 if vision else None,
         "perceptions_dropped": vision.perceptions.dropped if vision else 0,
+        # A camera that reports device facts (the Kinect: status, capture process, restarts).
+        "device": device_info() if callable(device_info := getattr(d.driver.camera, "info", None)) else None,
     }
 
 

@@ -2,8 +2,9 @@
 
 Each test runs a subprocess with ``LD_PRELOAD`` = Debian's fakenect and ``FAKENECT_PATH`` = a
 recording written by :func:`qbotd.world.fakenect.write_recording` from frames of the synthetic
-Kinect renderer, so the production code path (import, sync API in a thread, depth conversion,
-latest-value slot, fault detection) runs unchanged.  Skipped with the reason when libfreenect or
+Kinect renderer, so the production code path (the capture process importing the binding, the
+sync API, depth conversion, the shared-memory ring, the latest-value slot, fault detection, the
+restart of a hung capture process) runs unchanged.  Skipped with the reason when libfreenect or
 the binding is missing (CI installs libfreenect-dev + libusb-1.0-0-dev and ``qbotd[kinect]``).
 """
 
@@ -105,7 +106,7 @@ SCRIPT = textwrap.dedent(
 )
 
 
-def run_camera(recording: Path | None, *args: str, preload: bool = True, prelude: str = "") -> dict[str, Any]:
+def run_camera(recording: Path | None, *args: str, preload: bool = True, prelude: str = "", script: str = SCRIPT) -> dict[str, Any]:
     env = dict(os.environ)
     if preload:
         env["LD_PRELOAD"] = str(FAKENECT_LIB)
@@ -113,7 +114,7 @@ def run_camera(recording: Path | None, *args: str, preload: bool = True, prelude
     else:
         env.pop("LD_PRELOAD", None)
     proc = subprocess.run(
-        [sys.executable, "-c", prelude + SCRIPT, *args], env=env, capture_output=True, text=True, timeout=60
+        [sys.executable, "-c", prelude + script, *args], env=env, capture_output=True, text=True, timeout=90
     )
     lines = [line for line in proc.stdout.splitlines() if line.startswith("RESULT ")]
     assert proc.returncode == 0 and lines, f"rc={proc.returncode}\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}"
@@ -166,11 +167,13 @@ def test_depth_comes_back_in_millimetres(tmp_path: Path, freenect_ok: None) -> N
     assert result["rgb_pixel"] == [200, 0, 0]  # RGB order kept
 
 
-def test_missing_binding_says_what_to_install() -> None:
+def test_missing_binding_says_what_to_install(tmp_path: Path) -> None:
+    """The capture process cannot import the binding: ``start()`` raises KinectUnavailable with
+    the child's message (a ``freenect`` on PYTHONPATH that fails as a missing one would)."""
+    (tmp_path / "freenect.py").write_text('raise ImportError("No module named \'freenect\'")\n')
     code = textwrap.dedent(
         """
-        import asyncio, sys
-        sys.modules["freenect"] = None  # as if the module were not installed
+        import asyncio
         from qbotd.drivers.qbot2.kinect import KinectCamera, KinectUnavailable
         try:
             asyncio.run(KinectCamera().start())
@@ -178,10 +181,12 @@ def test_missing_binding_says_what_to_install() -> None:
             print("MESSAGE", exc)
         """
     )
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    env = {**os.environ, "PYTHONPATH": str(tmp_path)}
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=env)
     assert "MESSAGE" in proc.stdout, proc.stderr
     assert "libfreenect-dev" in proc.stdout and "libusb-1.0-0-dev" in proc.stdout
     assert "qbotd[kinect]" in proc.stdout and "--camera none" in proc.stdout
+    assert "No module named 'freenect'" in proc.stdout
 
 
 @pytest.mark.skipif(not Path("/usr/lib/x86_64-linux-gnu/libfreenect.so.0.5").exists(), reason="libfreenect0.5 not installed")
@@ -203,15 +208,14 @@ async def test_the_first_frame_may_take_longer_than_the_steady_frame_timeout() -
     """A Kinect takes a second or more to start streaming after it is opened: until its first
     frame the camera waits ``first_frame_timeout_s`` (the daemon's startup allowance), not the
     steady ``frame_timeout_s`` — which used to fault every slow boot.  (No libfreenect needed: the
-    capture thread's hand-over is driven directly.)"""
+    reader thread's hand-over is driven directly.)"""
     import asyncio
-    import threading
 
     from qbotd.drivers.contracts import RgbdFrame
     from qbotd.drivers.qbot2.kinect import CameraFault, KinectCamera
 
     cam = KinectCamera(frame_timeout_s=0.05, first_frame_timeout_s=2.0)
-    cam._thread = threading.Thread(target=lambda: None)  # "started"; frames come from _publish below
+    cam._started = True  # frames come from _publish below (what the reader thread calls)
     frame = RgbdFrame(np.zeros((480, 640, 3), np.uint8), np.zeros((480, 640), np.uint16), 1.0, 0, CameraIntrinsics())
     loop = asyncio.get_running_loop()
     loop.call_later(0.3, cam._publish, frame)  # six steady timeouts after the read began
@@ -222,3 +226,124 @@ async def test_the_first_frame_may_take_longer_than_the_steady_frame_timeout() -
     with pytest.raises(CameraFault, match="for 0.05 s"):  # from then on the steady timeout holds
         await cam.read_frame()
     assert loop.time() - t1 < 1.0
+
+
+HANG_SCRIPT = textwrap.dedent(
+    """
+    import asyncio, json, os, signal, sys, time
+    from qbotd.drivers.qbot2.kinect import CameraFault, KinectCamera
+
+    def dead(pid):
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                return f.read().rsplit(")", 1)[1].split()[0] == "Z"
+        except FileNotFoundError:
+            return True
+
+    async def main():
+        how = sys.argv[1]
+        cam = KinectCamera(frame_timeout_s=0.5, retry_s=0.3)
+        await cam.start()
+        seqs = [(await cam.read_frame()).seq for _ in range(3)]
+        first_pid = cam.capture_pid
+        result = {"first_pid": first_pid}
+        if how == "orphan":  # the daemon dies without closing the camera
+            print("RESULT " + json.dumps(result), flush=True)
+            os._exit(0)
+        t0 = time.monotonic()
+        if how == "sigstop":
+            os.kill(first_pid, signal.SIGSTOP)
+        elif how == "sigkill":
+            os.kill(first_pid, signal.SIGKILL)
+        try:
+            while True:  # "gap": the recording stops, libfreenect blocks in sync_get_depth
+                seqs.append((await cam.read_frame()).seq)
+                t0 = time.monotonic()
+        except CameraFault as exc:
+            result["fault"] = str(exc)
+            result["fault_after_s"] = time.monotonic() - t0
+        result["status_at_fault"] = cam.info()["status"]
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                seqs.append((await cam.read_frame()).seq)
+                break
+            except CameraFault as exc:
+                result["later_fault"] = str(exc)
+                assert time.monotonic() < deadline, "frames never resumed"
+        result["resumed_after_s"] = time.monotonic() - t0
+        seqs += [(await cam.read_frame()).seq for _ in range(3)]
+        result.update(seqs=seqs, info=cam.info(), first_dead=dead(first_pid))
+        second_pid = cam.capture_pid
+        await cam.close()
+        result["second_dead_after_close"] = dead(second_pid)
+        print("RESULT " + json.dumps(result), flush=True)
+        os._exit(0)
+
+    asyncio.run(main())
+    """
+)
+
+
+def _check_recovery(result: dict[str, Any]) -> None:
+    assert "no frame from the Kinect" in result["fault"], result
+    assert 0.3 <= result["fault_after_s"] < 3.0  # the wheels stop on this fault (the daemon's path)
+    info = result["info"]
+    assert info["capture_restarts"] >= 1 and info["status"] == "streaming" and info["fault"] == ""
+    assert info["capture_pid"] != result["first_pid"] and result["first_dead"]
+    assert result["second_dead_after_close"]
+    seqs = result["seqs"]
+    assert seqs == sorted(set(seqs)) and seqs[0] == 0  # seq keeps counting across the restart
+    assert result["resumed_after_s"] < 20.0
+
+
+@needs_fakenect
+@pytest.mark.slow
+def test_a_stopped_capture_process_is_killed_and_restarted(tmp_path: Path, freenect_ok: None) -> None:
+    """SIGSTOP: the child neither delivers nor beats — as when it hangs inside libfreenect."""
+    write_recording(tmp_path / "rec", ball_frames(40), rate_hz=5.0)
+    result = run_camera(tmp_path / "rec", "sigstop", script=HANG_SCRIPT)
+    _check_recovery(result)
+    assert result["info"]["capture_hangs"] == 1 and result["info"]["capture_restarts"] == 1
+
+
+@needs_fakenect
+@pytest.mark.slow
+def test_libfreenect_blocking_in_the_sync_api_is_recovered_by_a_restart(tmp_path: Path, freenect_ok: None) -> None:
+    """The recording stops for 60 s after its 5th frame: fakenect blocks inside ``sync_get_depth``
+    (the real binding, the real library), the child's heartbeat stops, and only a new capture
+    process (which replays the recording from its start) brings frames back within the test."""
+    times = [i / 5 for i in range(5)] + [61.0 + i / 5 for i in range(5)]
+    write_recording(tmp_path / "rec", ball_frames(len(times)), times_s=times)
+    result = run_camera(tmp_path / "rec", "gap", script=HANG_SCRIPT)
+    _check_recovery(result)
+    assert result["info"]["capture_hangs"] == 1 and result["info"]["capture_restarts"] == 1
+
+
+@needs_fakenect
+@pytest.mark.slow
+def test_a_crashed_capture_process_is_restarted(tmp_path: Path, freenect_ok: None) -> None:
+    write_recording(tmp_path / "rec", ball_frames(40), rate_hz=5.0)
+    result = run_camera(tmp_path / "rec", "sigkill", script=HANG_SCRIPT)
+    _check_recovery(result)
+    assert result["info"]["capture_hangs"] == 0 and result["info"]["capture_restarts"] == 1
+    assert "exited (signal SIGKILL)" in result["fault"] + result.get("later_fault", "")
+
+
+@needs_fakenect
+def test_the_capture_process_dies_with_the_daemon(tmp_path: Path, freenect_ok: None) -> None:
+    """A daemon that dies without closing the camera leaves no capture process holding the Kinect."""
+    import time
+
+    write_recording(tmp_path / "rec", ball_frames(40), rate_hz=5.0)
+    pid = run_camera(tmp_path / "rec", "orphan", script=HANG_SCRIPT)["first_pid"]
+    deadline = time.monotonic() + 5.0
+    while True:
+        try:
+            state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except FileNotFoundError:
+            break
+        if state == "Z":
+            break
+        assert time.monotonic() < deadline, f"capture process {pid} outlived its daemon (state {state})"
+        time.sleep(0.05)
