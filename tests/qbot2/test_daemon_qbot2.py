@@ -305,45 +305,21 @@ def test_kinect_through_the_daemon_detects_frames_stopping_stop_the_wheels_and_i
 
 @pytest.mark.slow
 @pytest.mark.skipif(not FAKENECT_LIB.exists(), reason="fakenect missing: apt-get install libfreenect-dev libusb-1.0-0-dev")
-def test_a_hung_kinect_capture_stops_the_wheels_and_is_restarted_without_restarting_the_daemon(
-    tmp_path: Path, sim: SimulatedKobuki
-) -> None:
-    """Issue #18 item 15: the capture process is SIGSTOPped while the robot follows the ball (as a
-    libfreenect call that never returns leaves it): the wheels stop on the camera fault, the daemon
-    kills and restarts the capture process, frames resume and the robot looks for the ball again —
-    the same daemon process throughout."""
+def test_a_hung_kinect_capture_stops_the_wheels_and_is_restarted_without_restarting_the_daemon(tmp_path: Path) -> None:
+    """Issue #18 item 15, as ``qbotd bench faults`` runs it (``kinect_hang``): the capture process
+    of a real ``qbotd run`` is SIGSTOPped while the robot drives towards the ball on the pty Kobuki
+    (as a libfreenect call that never returns leaves it): the base reads a zero command, the
+    daemon kills and restarts the capture process, frames resume and the robot is in detection or
+    follow again — the same daemon process throughout."""
     pytest.importorskip("freenect", reason="python binding 'freenect' not installed: pip install 'qbotd[kinect]'")
-    from qbotd.camera_model import CameraIntrinsics
-    from qbotd.geometry import Pose2D
-    from qbotd.world.fakenect import write_recording
-    from qbotd.world.render import KinectNoise, Renderer
-    from qbotd.world.scene import CameraPose, RectRoom, Scene, Sphere
+    from qbotd.bench.kinect_hang import ZERO_ALLOWANCE_S, kinect_hang_attack
 
-    scene = Scene(spheres=(Sphere(2.0, 0.2, 0.12, 0.12, (235, 205, 30), is_target=True),), room=RectRoom(-3, -3, 5, 3))
-    frame = Renderer(CameraIntrinsics(), KinectNoise.ideal()).render(scene, CameraPose(Pose2D()))
-    rec = tmp_path / "rec"
-    write_recording(rec, [frame] * 100, rate_hz=10.0)  # 10 s, replayed from its start by each capture process
-    d = DaemonProcess(tmp_path, sim.device, "kinect", env={"LD_PRELOAD": str(FAKENECT_LIB), "FAKENECT_PATH": str(rec)})
-    try:
-        status = d.wait(lambda s: s["ready"] and s["command"]["linear_mps"] > 0.05, 20.0)
-        device = status["camera"]["device"]
-        hung_pid = device["capture_pid"]
-        assert device["model"] == "Kinect v1" and hung_pid not in (None, d.proc.pid)
-        assert sim.last_base_control() != p.BaseControl(0, 0)  # following the ball
-        os.kill(hung_pid, signal.SIGSTOP)
-        stopped_at = time.monotonic()
-        status = d.wait(lambda s: s["camera"]["stalled"] and s["mode"] == "fault", 10.0)
-        assert "camera" in status["fault"]
-        wait_still(sim, 3.0)  # the zero command is acceleration-limited (≤ 0.5 m/s at 0.5 m/s²)
-        assert time.monotonic() - stopped_at < 4.0
-        status = d.wait(lambda s: not s["camera"]["stalled"] and s["mode"] in ("detection", "follow"), 15.0)
-        device = status["camera"]["device"]
-        assert device["capture_hangs"] == 1 and device["capture_restarts"] == 1
-        assert device["capture_pid"] not in (None, hung_pid) and device["status"] == "streaming"
-        assert status["camera"]["stalls"] == 1 and d.proc.poll() is None
-        d.wait(lambda s: s["target"] is not None and s["target"]["detected"], 10.0)
-    finally:
-        d.stop()
+    result = kinect_hang_attack(tmp_path)
+    log = (tmp_path / "daemon.log").read_text()
+    assert result["ok"], f"{result}\n{log[-3000:]}"
+    assert result["wheels_zero_s"] is not None and 0.0 < result["wheels_zero_s"] <= ZERO_ALLOWANCE_S
+    assert result["capture_hangs"] == 1 and result["capture_restarts"] == 1 and result["same_daemon"]
+    assert '"event": "kinect_capture_restarted"' in log and '"event": "camera frames resumed"' in log
 
 
 @pytest.mark.slow

@@ -285,49 +285,39 @@ HANG_SCRIPT = textwrap.dedent(
 )
 
 
-def _check_recovery(result: dict[str, Any]) -> None:
+@needs_fakenect
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("how", "hangs"),
+    [
+        # SIGSTOP: the child neither delivers nor beats — as when it hangs inside libfreenect.
+        ("sigstop", 1),
+        # The recording stops for 60 s after its 5th frame: fakenect blocks inside sync_get_depth
+        # (the real binding, the real library), the child's heartbeat stops, and only a new capture
+        # process (which replays the recording from its start) brings frames back within the test.
+        ("gap", 1),
+        # A crash inside libfreenect: the child is gone, started again (not a hang).
+        ("sigkill", 0),
+    ],
+)
+def test_a_hung_or_dead_capture_process_is_replaced_and_frames_resume(
+    tmp_path: Path, freenect_ok: None, how: str, hangs: int
+) -> None:
+    times = [i / 5 for i in range(5)] + [61.0 + i / 5 for i in range(5)] if how == "gap" else [i / 5 for i in range(40)]
+    write_recording(tmp_path / "rec", ball_frames(len(times)), times_s=times)
+    result = run_camera(tmp_path / "rec", how, script=HANG_SCRIPT)
     assert "no frame from the Kinect" in result["fault"], result
     assert 0.3 <= result["fault_after_s"] < 3.0  # the wheels stop on this fault (the daemon's path)
     info = result["info"]
-    assert info["capture_restarts"] >= 1 and info["status"] == "streaming" and info["fault"] == ""
+    assert info["capture_hangs"] == hangs and info["capture_restarts"] == 1
+    assert info["status"] == "streaming" and info["fault"] == ""
     assert info["capture_pid"] != result["first_pid"] and result["first_dead"]
     assert result["second_dead_after_close"]
     seqs = result["seqs"]
     assert seqs == sorted(set(seqs)) and seqs[0] == 0  # seq keeps counting across the restart
     assert result["resumed_after_s"] < 20.0
-
-
-@needs_fakenect
-@pytest.mark.slow
-def test_a_stopped_capture_process_is_killed_and_restarted(tmp_path: Path, freenect_ok: None) -> None:
-    """SIGSTOP: the child neither delivers nor beats — as when it hangs inside libfreenect."""
-    write_recording(tmp_path / "rec", ball_frames(40), rate_hz=5.0)
-    result = run_camera(tmp_path / "rec", "sigstop", script=HANG_SCRIPT)
-    _check_recovery(result)
-    assert result["info"]["capture_hangs"] == 1 and result["info"]["capture_restarts"] == 1
-
-
-@needs_fakenect
-@pytest.mark.slow
-def test_libfreenect_blocking_in_the_sync_api_is_recovered_by_a_restart(tmp_path: Path, freenect_ok: None) -> None:
-    """The recording stops for 60 s after its 5th frame: fakenect blocks inside ``sync_get_depth``
-    (the real binding, the real library), the child's heartbeat stops, and only a new capture
-    process (which replays the recording from its start) brings frames back within the test."""
-    times = [i / 5 for i in range(5)] + [61.0 + i / 5 for i in range(5)]
-    write_recording(tmp_path / "rec", ball_frames(len(times)), times_s=times)
-    result = run_camera(tmp_path / "rec", "gap", script=HANG_SCRIPT)
-    _check_recovery(result)
-    assert result["info"]["capture_hangs"] == 1 and result["info"]["capture_restarts"] == 1
-
-
-@needs_fakenect
-@pytest.mark.slow
-def test_a_crashed_capture_process_is_restarted(tmp_path: Path, freenect_ok: None) -> None:
-    write_recording(tmp_path / "rec", ball_frames(40), rate_hz=5.0)
-    result = run_camera(tmp_path / "rec", "sigkill", script=HANG_SCRIPT)
-    _check_recovery(result)
-    assert result["info"]["capture_hangs"] == 0 and result["info"]["capture_restarts"] == 1
-    assert "exited (signal SIGKILL)" in result["fault"] + result.get("later_fault", "")
+    if how == "sigkill":
+        assert "exited (signal SIGKILL)" in result["fault"] + result.get("later_fault", "")
 
 
 @needs_fakenect
