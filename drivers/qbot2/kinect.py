@@ -270,6 +270,9 @@ class KinectCamera:
     async def _teardown(self) -> None:
         self._stop.set()
         await self._end_child()
+        for child in self._dead:  # killed earlier, reaped now if they have gone at last
+            child.poll()
+        self._dead.clear()
         if self._reader is not None:
             await asyncio.to_thread(self._reader.join, 1.0)
             self._reader = None
