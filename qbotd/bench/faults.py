@@ -625,6 +625,20 @@ def socket_idle_clients(ctx: BenchContext) -> AttackResult:
         return AttackResult(result.name, result.wheels_zero_s, result.ok and proc.returncode == 0, result.detail)
 
 
+# ------------------------------------------------------------------------ item 15: Kinect hang
+
+
+@attack("kinect_hang", "15")
+def kinect_hang(ctx: BenchContext) -> AttackResult:
+    """The Kinect capture process SIGSTOPped while driving (qbotd/bench/kinect_hang.py): the zero
+    command comes after ``camera.frame_timeout_s`` (0.5 s: a silent camera is known silent only
+    then), above the 0.3 s target by that setting, and the daemon must recover by itself."""
+    from qbotd.bench.kinect_hang import kinect_hang_attack
+
+    r = kinect_hang_attack(ctx.fresh_dir("kinect_hang"))
+    return AttackResult(r["name"], r["wheels_zero_s"], r["ok"], r["detail"])
+
+
 # -------------------------------------------------------------------------------------- command
 
 

@@ -151,7 +151,8 @@ def kinect_hang_attack(workdir: Path | None = None) -> dict[str, Any]:
 
 
 def main() -> int:
-    """``python -m qbotd.bench.kinect_hang``: the attack alone, as JSON (until ``qbotd bench faults`` lists it)."""
+    """``python -m qbotd.bench.kinect_hang``: the attack alone, as JSON (``qbotd bench faults --only kinect_hang``
+    runs it among the others)."""
     print(json.dumps(kinect_hang_attack(), sort_keys=True))
     return 0
 

@@ -312,7 +312,10 @@ def test_a_hung_kinect_capture_stops_the_wheels_and_is_restarted_without_restart
     daemon kills and restarts the capture process, frames resume and the robot is in detection or
     follow again — the same daemon process throughout."""
     pytest.importorskip("freenect", reason="python binding 'freenect' not installed: pip install 'qbotd[kinect]'")
+    from qbotd.bench.faults import ATTACKS
     from qbotd.bench.kinect_hang import ZERO_ALLOWANCE_S, kinect_hang_attack
+
+    assert ATTACKS["kinect_hang"].item == "15"  # one of `qbotd bench faults`' attacks
 
     result = kinect_hang_attack(tmp_path)
     log = (tmp_path / "daemon.log").read_text()
