@@ -19,7 +19,6 @@ pytestmark = pytest.mark.slow
 
 
 def test_three_processes_see_each_other_lose_and_rejoin(tmp_path: Path) -> None:
-    MeshProcess = MeshProcess
     fleet = write_fleet(tmp_path, ["qbot1", "qbot2", "qbot3"])
     procs = {rid: MeshProcess(fleet, rid) for rid in ("qbot1", "qbot2", "qbot3")}
     try:

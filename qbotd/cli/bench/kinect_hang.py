@@ -54,10 +54,10 @@ def _write_ball_recording(path: Path) -> None:
     """10 s at 10 Hz of a ball 2 m ahead (each capture process replays it from its start)."""
     from qbotd.core.camera import CameraIntrinsics
     from qbotd.core.geometry import Pose2D
-    from qbotd.worldio.fakenect import write_recording
     from qbotd.world.kinect_sensor import KinectNoise
     from qbotd.world.render import Renderer
     from qbotd.world.scene import CameraPose, RectRoom, Scene, Sphere
+    from qbotd.worldio.fakenect import write_recording
 
     scene = Scene(spheres=(Sphere(2.0, 0.2, 0.12, 0.12, (235, 205, 30), is_target=True),), room=RectRoom(-3, -3, 5, 3))
     frame = Renderer(CameraIntrinsics(), KinectNoise.ideal()).render(scene, CameraPose(Pose2D()))
@@ -79,8 +79,8 @@ def kinect_hang_attack(workdir: Path | None = None) -> dict[str, Any]:
     missing = _unavailable()
     if missing:
         return _result(False, None, f"not run: {missing}")
-    from qbotd.daemon.control_socket import DaemonNotRunning, request
     from qbotd.codecs import kobuki as p
+    from qbotd.daemon.control_socket import DaemonNotRunning, request
     from qbotd.worldio.kobuki_pty import SimulatedKobuki
 
     own = workdir is None
