@@ -95,7 +95,16 @@ def overrides_from_args(args: argparse.Namespace) -> list[tuple[str, Any]]:
     return [(key, value) for key, value in pairs if value is not None]
 
 
+def _stopped_while_starting(signum: int, frame: object) -> None:
+    """SIGTERM before the daemon installed its own handler: nothing has been commanded yet, so
+    stopping is simply exiting (0), not the default kill (a supervisor would log a crash)."""
+    raise SystemExit(0)
+
+
 def run_command(args: argparse.Namespace) -> int:
+    import signal
+
+    signal.signal(signal.SIGTERM, _stopped_while_starting)
     from qbotd.config.fleet import load_fleet_config
 
     config = robot_config_from_args(args, overrides_from_args(args))
