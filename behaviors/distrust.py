@@ -32,9 +32,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from qbotd.behaviors.barrier import Obstacle
-from qbotd.estimation.views import PeerView
-from qbotd.geometry import Pose2D
-from qbotd.perception.observation import ObstacleReport
+from qbotd.core.views import PeerView
+from qbotd.core.geometry import Pose2D
+from qbotd.core.observation import ObstacleReport
 
 Vec2 = tuple[float, float]
 

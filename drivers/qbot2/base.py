@@ -13,7 +13,7 @@ write, not up to 20 ms).  On top of that:
 - safety: on the feedback packet where a bumper, cliff or wheel-drop bit *rises*, the base zeroes its
   command and sends a stop before anything else, then calls the safety listeners; later commands are
   obeyed again (so the daemon can back away in manual mode);
-- link loss (no *valid* packet for ``serial.link_timeout_s``: bytes with bad checksums, truncated
+- link loss (no *valid* packet for ``qbot2.link_timeout_s``: bytes with bad checksums, truncated
   packets or noise keep nothing alive): command zeroed, a stop is attempted, the link reconnects
   with backoff; the state is in :meth:`KobukiBase.info`.  While the link is down the bumpers are
   unknown, so nothing but stops is sent.
@@ -27,21 +27,16 @@ from __future__ import annotations
 import asyncio
 import math
 
-from qbotd.drivers.contracts import (
-    BatteryState,
-    DockIr,
-    DriverLimits,
-    Odometry,
-    SafetyListener,
-    SafetyState,
-)
-from qbotd.drivers.qbot2 import protocol as p
+from qbotd.codecs import kobuki as p
+from qbotd.core.errors import QbotdError
+from qbotd.core.geometry import Pose2D
+from qbotd.core.kinematics import base_wheel_speeds, wheels_to_body
+from qbotd.core.logsetup import get_logger
+from qbotd.core.robot import BatteryState, DockIr, DriverLimits, Odometry, SafetyState
+from qbotd.drivers.contracts import SafetyListener
 from qbotd.drivers.qbot2.guard import GuardLink
 from qbotd.drivers.qbot2.odometry import KobukiOdometry, OdometryParams
 from qbotd.drivers.qbot2.transport import DEFAULT_DEVICE, LinkStatus, SerialLink, resolve_device
-from qbotd.geometry import Pose2D
-from qbotd.logsetup import get_logger
-from qbotd.behaviors.diffdrive import base_wheel_speeds, wheels_to_body
 
 _CHARGER_NAMES: dict[int, str] = {
     p.Charger.DISCHARGING: "discharging",
@@ -54,7 +49,7 @@ _EXTRA_ALL = p.RequestExtra.HARDWARE_VERSION | p.RequestExtra.FIRMWARE_VERSION |
 _EXTRA_RETRY_S = 1.0
 
 
-class KobukiUnavailable(ConnectionError):
+class KobukiUnavailable(QbotdError, ConnectionError):
     """The base did not answer at start-up (no device, wrong port, powered off).
 
     An ``OSError`` (``ConnectionError``), so callers that report device errors report this one.
@@ -167,7 +162,7 @@ class KobukiBase:
                 detail = info.last_error or "no feedback bytes"
             raise KobukiUnavailable(
                 f"no Kobuki answered on {info.device or 'the serial port'} within "
-                f"{self._startup_timeout_s:g} s ({detail}); check the cable, the power switch and serial.device"
+                f"{self._startup_timeout_s:g} s ({detail}); check the cable, the power switch and qbot2.device"
             )
 
     async def set_velocity(self, linear_mps: float, angular_radps: float) -> None:

@@ -35,9 +35,9 @@ def register(sub: Any) -> None:
 
 
 def generate_command(args: argparse.Namespace) -> int:
-    from qbotd.config import defaults
     from qbotd.config.fleet import default_fleet_config_path, load_fleet_config
-    from qbotd.config.robot import ROBOT_ID_PATTERN
+    from qbotd.core import defaults
+    from qbotd.core.robot import ROBOT_ID_PATTERN
     from qbotd.mesh import keys
 
     fleet_path = args.fleet or default_fleet_config_path()
@@ -77,7 +77,7 @@ def generate_command(args: argparse.Namespace) -> int:
 
 
 def _operator(args: argparse.Namespace, keys_dir: Path, robot_ids: list[str]) -> int:
-    from qbotd.config.loader import ConfigError
+    from qbotd.core.errors import ConfigError
     from qbotd.mesh import keys
 
     if args.robot:

@@ -18,7 +18,7 @@ from qbotd.cli.common import CliError, add_config_options, robot_config_from_arg
 if TYPE_CHECKING:
     from qbotd.config.fleet import FleetConfig
     from qbotd.config.robot import RobotConfig
-    from qbotd.daemon.app import Component
+    from qbotd.daemon.extension import Component
     from qbotd.daemon.machine import ModeSpec
     from qbotd.telemetry.sink import TelemetrySink
 
@@ -35,8 +35,8 @@ def register(sub: Any) -> None:
     add_config_options(p)
     p.add_argument("--robot-id", help="override robot.id (also names the socket and the fake robot)")
     p.add_argument("--driver", help="override robot.driver: fake or qbot2")
-    p.add_argument("--serial", metavar="PATH", help="override serial.device (qbot2 driver), e.g. /dev/kobuki")
-    p.add_argument("--camera", choices=["fake", "kinect", "none"], help="override camera.kind")
+    p.add_argument("--serial", metavar="PATH", help="override qbot2.device (qbot2 driver), e.g. /dev/kobuki")
+    p.add_argument("--camera", metavar="KIND", help="override camera.kind: none, or a camera the driver serves (fake: fake; qbot2: kinect)")
     p.add_argument("--socket", metavar="PATH", help="control socket path (default: RobotConfig.socket_path())")
     p.add_argument("--scenario", metavar="FILE", help="override fake.scenario (in-process world)")
     p.add_argument("--world", metavar="ENDPOINT", help="override fake.world_endpoint, e.g. tcp://127.0.0.1:5600")
@@ -48,14 +48,14 @@ def register(sub: Any) -> None:
 
 def add_sink_options(parser: argparse.ArgumentParser) -> None:
     """Telemetry flags: ``--record``, ``--foxglove`` (see ``qbotd.telemetry.build``)."""
-    from qbotd.telemetry.build import add_telemetry_arguments
+    from qbotd.cli.telemetry_args import add_telemetry_arguments
 
     add_telemetry_arguments(parser)
 
 
 def build_sink(args: argparse.Namespace, config: RobotConfig) -> TelemetrySink:
     """The telemetry sink for this run (NullSink without ``--record``/``--foxglove``)."""
-    from qbotd.telemetry.build import sink_from_args
+    from qbotd.cli.telemetry_args import sink_from_args
 
     return sink_from_args(args, robot_id=config.robot.id, metadata={"driver": config.robot.driver})
 
@@ -73,7 +73,7 @@ def build_extensions(args: argparse.Namespace, fleet: FleetConfig | None) -> tup
         if args.fleet_mode:
             raise CliError("--fleet-mode needs --fleet FILE", exit_code=2)
         return [], []
-    from qbotd.mesh.component import fleet_extension
+    from qbotd.fleet.component import fleet_extension
     from qbotd.mesh.keys import resolve_keys_dir
 
     component, specs = fleet_extension(fleet, resolve_keys_dir(args.fleet, fleet), auto_mode=args.fleet_mode,
@@ -86,7 +86,7 @@ def overrides_from_args(args: argparse.Namespace) -> list[tuple[str, Any]]:
     pairs = [
         ("robot.id", args.robot_id),
         ("robot.driver", args.driver),
-        ("serial.device", args.serial),
+        ("qbot2.device", args.serial),
         ("camera.kind", args.camera),
         ("fake.scenario", args.scenario),
         ("fake.world_endpoint", args.world),
@@ -96,7 +96,16 @@ def overrides_from_args(args: argparse.Namespace) -> list[tuple[str, Any]]:
     return [(key, value) for key, value in pairs if value is not None]
 
 
+def _stopped_while_starting(signum: int, frame: object) -> None:
+    """SIGTERM before the daemon installed its own handler: nothing has been commanded yet, so
+    stopping is simply exiting (0), not the default kill (a supervisor would log a crash)."""
+    raise SystemExit(0)
+
+
 def run_command(args: argparse.Namespace) -> int:
+    import signal
+
+    signal.signal(signal.SIGTERM, _stopped_while_starting)
     from qbotd.config.fleet import load_fleet_config
 
     config = robot_config_from_args(args, overrides_from_args(args))
@@ -105,7 +114,7 @@ def run_command(args: argparse.Namespace) -> int:
         config = fleet.with_start_pose(config, str(args.fleet))
     from qbotd import __version__
     from qbotd.config.robot import default_robot_config_path
-    from qbotd.logsetup import configure, get_logger
+    from qbotd.core.logsetup import configure, get_logger
 
     configure(config.robot.id, config.robot.log_level)
     # The first line of every run: which build, which config (a journal read later needs both).
@@ -140,19 +149,15 @@ async def _main(
     import asyncio
     import signal
 
-    from qbotd.config.loader import ConfigError
+    from qbotd.core.errors import QbotdError
+    from qbotd.core.logsetup import get_logger
     from qbotd.daemon.app import Daemon, DaemonCrashed, DaemonOptions
-    from qbotd.daemon.control_socket import SocketInUseError, SocketPathError
     from qbotd.daemon.notify import Notifier
-    from qbotd.drivers.registry import DriverRegistryError, create_driver
-    from qbotd.logsetup import get_logger
+    from qbotd.drivers.registry import create_driver
 
     log = get_logger("run")
     notifier = Notifier.from_env()
-    try:
-        driver = create_driver(config)
-    except DriverRegistryError as exc:
-        raise CliError(str(exc), exit_code=2) from None
+    driver = create_driver(config)  # DriverRegistryError: one line, exit 2
     options = DaemonOptions(config_path=config_path)
     daemon = Daemon(config, driver, sink=sink, components=components, modes=modes, options=options)
     daemon.on_ready.append(lambda mode: notifier.ready(f"{config.robot.id}: {mode}"))
@@ -167,8 +172,8 @@ async def _main(
     try:
         try:
             await daemon.start()
-        except (ConfigError, SocketInUseError, SocketPathError) as exc:
-            raise CliError(str(exc), exit_code=2) from None
+        except QbotdError:
+            raise  # bad config, socket in use or unusable, …: one line and its exit code
         except OSError as exc:
             raise CliError(f"cannot start: {exc}") from None
         except Exception as exc:

@@ -13,9 +13,9 @@ import pytest
 from qbotd.behaviors.barrier import Obstacle, SafetyParams, barrier_rows
 from qbotd.behaviors.distrust import DepthPoints, DistrustSettings, DistrustState, depth_points
 from qbotd.behaviors.fleet_modes import FleetController, FleetInputs, FleetSettings
-from qbotd.estimation.views import EstimateView, PeerView
-from qbotd.geometry import Pose2D
-from qbotd.perception.observation import ObstacleReport
+from qbotd.core.views import EstimateView, PeerView
+from qbotd.core.geometry import Pose2D
+from qbotd.core.observation import ObstacleReport
 
 NOW = 20.0
 EST = EstimateView(NOW, 0.0, 0.0, last_update_s=NOW, started_s=0.0)  # mature, still target at the origin

@@ -14,9 +14,9 @@ from pathlib import Path
 
 import pytest
 
-from qbotd.config.loader import ConfigError
+from qbotd.core.errors import ConfigError
 from qbotd.perception.calibration import ColorCalibration, load_calibration, save_calibration
-from daemon_harness import robot_config, start_daemon, write_scenario
+from qbotd.testing.daemon import robot_config, start_daemon, write_scenario
 
 VISIBLE = """
     name = "visible"

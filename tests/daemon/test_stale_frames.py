@@ -12,7 +12,7 @@ from typing import Any
 
 import pytest
 
-from daemon_harness import robot_config, start_daemon, write_scenario
+from qbotd.testing.daemon import robot_config, start_daemon, write_scenario
 
 AHEAD = """
     name = "ahead"

@@ -13,7 +13,8 @@ import pytest
 from qbotd.mesh.impairment import Impairment, Partition
 from qbotd.sim.fleet import Fault, FleetSim, SimOptions
 from qbotd.sim.sweep import sweep
-from tests.conftest import configured_fleet_settings, run_qbotd
+from qbotd.testing.cli import run_qbotd
+from qbotd.testing.fleet import configured_fleet_settings
 
 FIVE = dict(robots=5, duration_s=36.0, settle_s=20.0, seed=2)
 

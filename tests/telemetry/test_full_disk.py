@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from tests.conftest import REPO
+from qbotd.testing.checkout import REPO
 
 
 @pytest.fixture(params=["1m"])
