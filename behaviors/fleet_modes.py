@@ -276,7 +276,7 @@ class FleetController:
         u = self._turned(pose, (0.0, 0.0), w)
         safe = safe_unicycle_command((pose.x_m, pose.y_m, pose.theta_rad), u, trusted_points, obstacles, safety, hard)
         if not safe.hard_feasible:
-            return self._hold(pose, discs, u, trusted_points, obstacles, full, hard[len(discs):])
+            return self._hold(pose, discs, u, trusted_points, obstacles, full, hard[len(discs):], reason)
         return FleetOutput(VelocityCommand(safe.linear_mps, safe.angular_radps), u, safe.u, safe.modified,
                            safe.feasible, hold=reason)
 
@@ -289,6 +289,7 @@ class FleetController:
         obstacles: list[Obstacle],
         safety: SafetyParams,
         seen: Sequence[Obstacle] = (),
+        reason: str = "",
     ) -> FleetOutput:
         """The hard constraints cannot all be met: give up the law and hold.  Holding still must
         not leave the robot in the target's way (the target is there for sure; a disc is where a
@@ -299,8 +300,8 @@ class FleetController:
         depth can resolve it — toward the target instead when that could be near within
         ``TARGET_WATCH_S`` (a robot blind to the ball cannot keep away from it)."""
         near = min(discs, key=lambda c: math.hypot(c.x_m - pose.x_m, c.y_m - pose.y_m) - c.radius_m, default=None)
-        why = ("safety constraints infeasible (depth obstacles)" if near is None else
-               f"safety constraints infeasible: {near.robot_id} not heard, within {near.radius_m:.2f} m")
+        why = reason or ("safety constraints infeasible (depth obstacles)" if near is None else
+                         f"safety constraints infeasible: {near.robot_id} not heard, within {near.radius_m:.2f} m")
         xyt = (pose.x_m, pose.y_m, pose.theta_rad)
         base = self.settings.safety.safety_distance_m
         # Keep the target in view while holding: the shared estimate needs someone's sightings,
