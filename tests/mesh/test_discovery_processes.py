@@ -40,6 +40,7 @@ def write_solo_fleets(tmp: Path, ids: list[str], address: str, security: str = "
     port, name = _free_udp_port(), f"t{random.getrandbits(40):x}"
     if security == "curve":
         keys.generate(tmp / "keys", ids, force=True)
+        keys.generate_operator(tmp / "keys", "operator", force=True)  # robots take commands from operators only
     paths: dict[str, Path] = {}
     for rid in ids:
         (tmp / rid).mkdir()
@@ -139,7 +140,7 @@ def test_nodes_without_peer_endpoints_find_each_other_and_refuse_bad_beacons(tmp
         result = json.loads(out.stdout)
         assert {r["id"] for r in result["peers"] if r["alive"]} == set(IDS)
         assert result["discovered"] == IDS
-        mode = subprocess.run([*cli, "mode", "qbot2", "stopped", "--fleet", str(paths["qbot1"]), "--as", "qbot1"],
+        mode = subprocess.run([*cli, "mode", "qbot2", "stopped", "--fleet", str(paths["qbot1"]), "--as", "operator"],
                               capture_output=True, text=True, timeout=60)
         # the standalone node has no command handler: an answer at all proves the ROUTER was found
         assert mode.returncode == 1 and "qbot2: refused (no command handler)" in mode.stdout, mode.stderr
