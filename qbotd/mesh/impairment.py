@@ -39,9 +39,13 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from qbotd.core.errors import QbotdError
 
-class ImpairmentError(ValueError):
-    """An impairment spec that cannot be parsed or is out of range."""
+
+class ImpairmentError(QbotdError, ValueError):
+    """An impairment spec that cannot be parsed or is out of range (exit 2: bad input)."""
+
+    exit_code = 2
 
 
 @dataclass(frozen=True, slots=True)
