@@ -308,7 +308,7 @@ class KobukiBase:
             self._odometry.reset()
             self._extra_requested_s = -math.inf
             self._leds_sent = False
-            self._log.info("kobuki_link_up", device=self._link.info.device)
+            self._link.log_limited("info", "kobuki_link_up", device=self._link.info.device)
         elif status is LinkStatus.LOST:
             self._halt()
             self._parser.reset()  # the next connection starts on a packet boundary

@@ -12,8 +12,9 @@ packet whose checksum verified.  The Kobuki streams feedback every 20 ms, so no 
 ``link_timeout_s`` (0.1 s) means the link is lost: the owner is told first (so it can still try to
 send a stop), then the port is closed and reopened with exponential backoff
 (``backoff_initial_s`` doubling to ``backoff_max_s``; reset once a connection delivers a valid
-packet).  Loss reports are rate-limited (the first, then one summary per
-:data:`LOSS_LOG_PERIOD_S`) so a flapping cable cannot flood the journal.
+packet).  Open, loss and link-up reports are rate-limited (:meth:`SerialLink.log_limited`: the
+first, then one per :data:`LOSS_LOG_PERIOD_S` with the count folded into it) so a flapping cable
+cannot flood the journal.
 """
 
 from __future__ import annotations
@@ -122,8 +123,7 @@ class SerialLink:
         self._loop: asyncio.AbstractEventLoop | None = None
         self.info = LinkInfo(device=device)
         self.supervisor_errors = 0
-        self._loss_logged_s = -math.inf
-        self._losses_unlogged = 0
+        self._limited: dict[str, tuple[float, int]] = {}
         """Unexpected failures the supervisor survived (logged with their traceback)."""
         self._log = get_logger("qbot2.serial")
 
@@ -210,7 +210,7 @@ class SerialLink:
         assert isinstance(protocol, _Protocol)
         self._transport, self._protocol = transport, protocol
         self.info.connects += 1
-        self._log.info("serial_open", device=device, baud=self._baud)
+        self.log_limited("info", "serial_open", device=device, baud=self._baud)
 
     async def _close_transport(self) -> None:
         transport, protocol = self._transport, self._protocol
@@ -288,17 +288,19 @@ class SerialLink:
         return min(2.0 * backoff, self._backoff_max_s)
 
     def _log_loss(self, reason: str, retry_s: float) -> None:
-        """Warn about the first loss and then at most once per :data:`LOSS_LOG_PERIOD_S`."""
-        assert self._loop is not None
-        now = self._loop.time()
-        self._losses_unlogged += 1
-        if now - self._loss_logged_s < LOSS_LOG_PERIOD_S:
+        self.log_limited("warning", "serial_link_lost", device=self.info.device, reason=reason, retry_s=retry_s)
+
+    def log_limited(self, level: str, event: str, **fields: Any) -> None:
+        """Log ``event`` the first time and then at most once per :data:`LOSS_LOG_PERIOD_S`
+        (the line says how many were folded into it): a flapping cable writes a few lines, not
+        one per reconnect."""
+        now = self._loop.time() if self._loop is not None else 0.0
+        last, folded = self._limited.get(event, (-math.inf, 0))
+        if now - last < LOSS_LOG_PERIOD_S:
+            self._limited[event] = (last, folded + 1)
             return
-        self._log.warning(
-            "serial_link_lost", device=self.info.device, reason=reason, retry_s=retry_s,
-            since_last_report=self._losses_unlogged,
-        )
-        self._loss_logged_s, self._losses_unlogged = now, 0
+        self._limited[event] = (now, 0)
+        getattr(self._log, level)(event, **fields, **({"since_last_report": folded + 1} if folded else {}))
 
     def extra(self) -> dict[str, Any]:
         """Link facts for ``Base.info()``."""

@@ -268,6 +268,7 @@ class FleetComponent:
             },
             "published": node.stats.published if node else 0,
             "redials": node.stats.redials if node else 0,
+            "zap": node.zap_counts() if node else {},
             "security": self.fleet.mesh.security,
         }
 

@@ -11,7 +11,7 @@ Sockets (one ``zmq.asyncio.Context`` per node unless one is passed in; used only
   made on demand by :meth:`MeshNode.send_command`.
 
 Security (``mesh.security = "curve"``): PUB and ROUTER are CURVE servers with this robot's secret
-key; a ZAP handler (``AsyncioAuthenticator``) admits only the fleet's public keys, so a process
+key; a ZAP handler (a ``ThreadAuthenticator``, off the control loop) admits only the fleet's public keys, so a process
 without a fleet key can neither listen nor command.  SUB and DEALER are CURVE clients that know
 each peer's public key, so they only accept a publisher holding that peer's secret key.  A
 command's claimed sender must match the key it was authenticated with (ZAP ``User-Id`` on the
@@ -136,13 +136,31 @@ class _FleetKeys:
 
 
 def _make_authenticator(context: zmq.asyncio.Context, by_key: dict[bytes, str]) -> Any:
-    from zmq.auth.asyncio import AsyncioAuthenticator
+    """The ZAP handler: in its own thread, off the control loop.
 
-    class FleetAuthenticator(AsyncioAuthenticator):
+    Every CURVE handshake with PUB or ROUTER asks it; on the event loop, a flood of handshakes
+    from strangers (1000/s) tripled the daemon's CPU and delayed the control ticks.  In a thread
+    it only competes for the GIL, and a key outside the fleet is refused on a short path (no
+    parsing beyond the key, no logging), counted in ``denied``."""
+    from zmq.auth.thread import ThreadAuthenticator
+    from zmq.utils import z85
+
+    fleet_keys = {z85.decode(k): rid for k, rid in by_key.items()}
+
+    class FleetAuthenticator(ThreadAuthenticator):
+        requests = 0
+        denied = 0
+
         def curve_user_id(self, client_public_key: bytes) -> str:
-            from zmq.utils import z85
+            return fleet_keys.get(client_public_key, "")
 
-            return by_key.get(z85.encode(client_public_key), "")
+        async def handle_zap_message(self, msg: list[bytes]) -> None:
+            self.requests += 1
+            if len(msg) == 7 and msg[5] == b"CURVE" and msg[6] not in fleet_keys:
+                self.denied += 1
+                self._send_zap_reply(msg[1], b"400", b"Unknown key")
+                return
+            await super().handle_zap_message(msg)
 
     auth = FleetAuthenticator(context)
     auth.start()
@@ -218,6 +236,11 @@ class MeshNode:
         self._public: dict[str, bytes] = {}
         self._log = get_logger("mesh")
         self._dealer_lock = asyncio.Lock()
+
+    def zap_counts(self) -> dict[str, int]:
+        """CURVE handshakes the ZAP handler answered, and those refused for a key outside the fleet."""
+        auth = self._auth
+        return {"requests": auth.requests, "denied": auth.denied} if auth is not None else {}
 
     # -- clocks -------------------------------------------------------------------------------
     def now(self) -> float:

@@ -246,3 +246,45 @@ async def test_an_unexpected_failure_does_not_end_the_serial_supervisor(sim: Sim
         assert link.extra()["supervisor_errors"] == 1 and link.status is LinkStatus.UP
     finally:
         await link.close()
+
+
+FLAPPING = """
+import asyncio, sys
+from qbotd.logsetup import configure
+from qbotd.drivers.contracts import DriverLimits
+from qbotd.drivers.qbot2.base import KobukiBase
+from qbotd.world.kobuki_sim import SimulatedKobuki
+
+configure("flap", "info", json=True)
+
+async def main():
+    sim = SimulatedKobuki()
+    sim.start()
+    base = KobukiBase(sim.device, DriverLimits(wheel_base_m=0.23))
+    await base.start()
+    for k in range(16):  # ~8 flaps in ~4 s
+        sim.set_silent(k % 2 == 0)
+        await asyncio.sleep(0.35 if k % 2 == 0 else 0.2)
+    sim.set_silent(False)
+    await asyncio.sleep(0.5)
+    print("LOSSES", base.info()["link_losses"], file=sys.stderr)
+    await base.close()
+    sim.stop()
+
+asyncio.run(main())
+"""
+
+
+def test_a_flapping_link_writes_a_few_lines_not_one_per_reconnect() -> None:
+    """Link flapping once wrote ~50 lines in 8 s (open, lost, up for every reconnect)."""
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-c", FLAPPING], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    losses = int(proc.stderr.split("LOSSES", 1)[1].split()[0])
+    assert losses >= 5
+    events = ("serial_open", "serial_link_lost", "kobuki_link_up")
+    flapping = [line for line in proc.stdout.splitlines() if any(e in line for e in events)]
+    assert len(flapping) <= 6, "\n".join(flapping)
+    assert "Traceback" not in proc.stderr and "never retrieved" not in proc.stdout + proc.stderr

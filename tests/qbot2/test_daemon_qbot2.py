@@ -221,10 +221,7 @@ def test_link_loss_stops_and_the_daemon_recovers(daemon: DaemonProcess, shared_s
     assert lost and all(c.command == p.BaseControl(0, 0) for c in lost if isinstance(c.command, p.BaseControl))
     assert daemon.proc.poll() is None
     sim.set_silent(False)
-    deadline = time.monotonic() + 5.0
-    while daemon.log().count("kobuki_link_up") < 2:
-        assert time.monotonic() < deadline, daemon.log()[-3000:]
-        time.sleep(0.05)
+    daemon.wait(lambda s: s["base"]["link"] == "up" and s["base"]["connects"] >= 2, 5.0)  # reconnected
     assert "serial_link_lost" in daemon.log()
     before = sim.pose
     drive(daemon, 0.2, 0.0, 0.7)
