@@ -30,6 +30,7 @@ bench: $(STAMP)
 	$(BIN)/qbotd bench render
 	$(BIN)/qbotd bench vision
 	$(BIN)/qbotd bench loop
+	$(BIN)/qbotd bench faults
 
 clean:
 	rm -rf $(VENV) $(DEMO_OUT) build *.egg-info

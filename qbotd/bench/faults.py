@@ -110,20 +110,11 @@ class KobukiDaemon:
 
     def request(self, cmd: str, timeout_s: float = 2.0, **fields: Any) -> dict[str, Any] | None:
         """One request; ``None`` when the daemon does not answer (frozen, dead, refused)."""
+        from qbotd.daemon.control_socket import DaemonNotRunning, request
+
         try:
-            with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
-                s.settimeout(timeout_s)
-                s.connect(str(self.socket_path))
-                s.sendall((json.dumps({"cmd": cmd, **fields}) + "\n").encode())
-                data = b""
-                while not data.endswith(b"\n"):
-                    chunk = s.recv(65536)
-                    if not chunk:
-                        return None
-                    data += chunk
-            reply: dict[str, Any] = json.loads(data)
-            return reply
-        except (OSError, ValueError):
+            return request(self.socket_path, {"cmd": cmd, **fields}, timeout_s)
+        except DaemonNotRunning:
             return None
 
     def wait(self, what: Callable[[dict[str, Any]], bool], timeout_s: float = 20.0) -> dict[str, Any]:
@@ -186,12 +177,7 @@ class KobukiDaemon:
         if self.proc.poll() is None:
             with contextlib.suppress(ProcessLookupError):
                 os.kill(self.proc.pid, signal.SIGCONT)
-            self.proc.terminate()
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+        _terminate(self.proc)
         self.sim.stop()
 
 
@@ -202,6 +188,17 @@ def kobuki_daemon(ctx: BenchContext, name: str, *extra: str, stdout: int | IO[by
         yield d
     finally:
         d.close()
+
+
+def _terminate(proc: subprocess.Popen[Any]) -> None:
+    """SIGTERM, then SIGKILL after 10 s."""
+    if proc.poll() is None:
+        proc.terminate()
+    try:
+        proc.wait(10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
 
 
 def _verdict(name: str, zero_s: float | None, detail: str, limit_s: float = TARGET_S) -> AttackResult:
@@ -329,34 +326,16 @@ def stdout_blocked(ctx: BenchContext) -> AttackResult:
 # ---------------------------------------------------------------------- items 4, 5: the camera
 
 
-AHEAD_SCENARIO = """\
-name = "bench-faults"
-[room]
-min_x_m = -3.0
-min_y_m = -3.0
-max_x_m = 8.0
-max_y_m = 3.0
-[[robots]]
-name = "qbot1"
-x_m = 0.0
-y_m = 0.0
-theta_deg = 0.0
-[target]
-color = [235, 205, 30]
-motion = { kind = "static", x_m = 3.5, y_m = 0.0 }
-"""
 
 
 def _camera_fault(ctx: BenchContext, name: str, fault: str, limit_s: float, why: str) -> AttackResult:
-    """The in-process daemon (fake world, real time, vision in its thread) following a ball 3.5 m
-    ahead at speed; the camera then misbehaves.  Stamped: the base's first stop/zero command."""
+    """The in-process daemon (fake world, real time, vision in its thread) following the
+    ``ball-ahead`` scenario's ball at speed; the camera then misbehaves.  Stamped: the base's first stop/zero command."""
     from qbotd.config.robot import load_robot_config
     from qbotd.daemon.app import Daemon, DaemonOptions
     from qbotd.drivers.fake.driver import FakeDriver
 
-    scenario = ctx.fresh_dir(name) / "scenario.toml"
-    scenario.write_text(AHEAD_SCENARIO)
-    config = load_robot_config(None, [("fake.scenario", str(scenario))])
+    config = load_robot_config(None, [("fake.scenario", "ball-ahead")])
 
     async def main() -> AttackResult:
         driver = FakeDriver(config)
@@ -479,12 +458,7 @@ class _MeshProcess:
         return None
 
     def close(self) -> None:
-        self.proc.terminate()
-        try:
-            self.proc.wait(10)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
+        _terminate(self.proc)
 
 
 class _FlippingRelay:

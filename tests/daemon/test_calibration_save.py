@@ -16,24 +16,8 @@ import pytest
 
 from qbotd.config.loader import ConfigError
 from qbotd.perception.calibration import ColorCalibration, load_calibration, save_calibration
-from daemon_harness import robot_config, start_daemon, write_scenario
+from daemon_harness import robot_config, start_daemon
 
-VISIBLE = """
-    name = "visible"
-    [room]
-    min_x_m = -3.0
-    min_y_m = -3.0
-    max_x_m = 3.0
-    max_y_m = 3.0
-    [[robots]]
-    name = "qbot1"
-    x_m = 0.0
-    y_m = 0.0
-    theta_deg = 0.0
-    [target]
-    color = [235, 205, 30]
-    motion = { kind = "static", x_m = 1.5, y_m = 0.0 }
-"""
 
 
 def _calibration() -> ColorCalibration:
@@ -94,7 +78,7 @@ async def test_a_calibration_that_cannot_be_saved_does_not_crash_the_daemon(tmp_
 
     blocker = tmp_path / "not-a-dir"
     blocker.write_text("")
-    config = robot_config(write_scenario(tmp_path, VISIBLE), ("modes.initial_mode", "stopped"))
+    config = robot_config("ball-ahead", ("modes.initial_mode", "stopped"))
     h = await start_daemon(
         config, options=DaemonOptions(vision_inline=True, serve_socket=False, calibration_out=blocker / "cal.toml")
     )

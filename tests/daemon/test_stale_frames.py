@@ -7,37 +7,20 @@ start-up check.
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import pytest
 
-from daemon_harness import robot_config, start_daemon, write_scenario
+from daemon_harness import robot_config, start_daemon
 
-AHEAD = """
-    name = "ahead"
-    [room]
-    min_x_m = -3.0
-    min_y_m = -3.0
-    max_x_m = 6.0
-    max_y_m = 3.0
-    [[robots]]
-    name = "qbot1"
-    x_m = 0.0
-    y_m = 0.0
-    theta_deg = 0.0
-    [target]
-    color = [235, 205, 30]
-    motion = { kind = "static", x_m = 4.0, y_m = 0.0 }
-"""
 
 
 def camera(h: Any) -> Any:
     return h.driver.camera
 
 
-async def _following(tmp_path: Path) -> Any:
-    h = await start_daemon(robot_config(write_scenario(tmp_path, AHEAD)))
+async def _following() -> Any:
+    h = await start_daemon(robot_config("ball-ahead"))
     await h.wait_mode("follow", 15)
     await h.wait_for(lambda: h.daemon.last_command.linear_mps > 0.2, 10)
     return h
@@ -45,8 +28,8 @@ async def _following(tmp_path: Path) -> Any:
 
 @pytest.mark.looptime
 @pytest.mark.parametrize(("fault", "cause"), [("repeat", "repeated frames"), ("invalid", "invalid frames in a row")])
-async def test_a_camera_that_repeats_or_only_sends_invalid_frames_is_a_fault(tmp_path: Path, fault: str, cause: str) -> None:
-    h = await _following(tmp_path)
+async def test_a_camera_that_repeats_or_only_sends_invalid_frames_is_a_fault(fault: str, cause: str) -> None:
+    h = await _following()
     camera(h).inject_fault(fault)
     await h.wait_mode("fault", 3)
     assert h.daemon.machine is not None and cause in h.daemon.machine.fault_reason
@@ -64,8 +47,8 @@ async def test_a_camera_that_repeats_or_only_sends_invalid_frames_is_a_fault(tmp
 
 @pytest.mark.looptime
 @pytest.mark.parametrize(("fault", "reason"), [("invalid", "no valid frame"), ("repeat", "frame rate")])
-async def test_startup_fails_with_a_camera_that_delivers_nothing_usable(tmp_path: Path, fault: str, reason: str) -> None:
-    h = await start_daemon(robot_config(write_scenario(tmp_path, AHEAD)))
+async def test_startup_fails_with_a_camera_that_delivers_nothing_usable(fault: str, reason: str) -> None:
+    h = await start_daemon(robot_config("ball-ahead"))
     camera(h).inject_fault(fault)
     await h.wait_mode("fault", 15)
     assert h.daemon.machine is not None and h.daemon.machine.fault_reason.startswith("startup: camera")

@@ -25,14 +25,6 @@ ZERO = p.BaseControl(0, 0)
 
 
 @pytest.fixture
-def sim() -> Iterator[SimulatedKobuki]:
-    s = SimulatedKobuki()
-    s.start()
-    yield s
-    s.stop()
-
-
-@pytest.fixture
 def daemon(tmp_path: Path, sim: SimulatedKobuki) -> Iterator[DaemonProcess]:
     d = DaemonProcess(tmp_path, sim.device, "none", robot_id="qbot8")
     try:

@@ -98,14 +98,6 @@ class DaemonProcess:
         return self.proc.returncode
 
 
-@pytest.fixture
-def sim() -> Iterator[SimulatedKobuki]:
-    s = SimulatedKobuki()
-    s.start()
-    yield s
-    s.stop()
-
-
 @pytest.fixture(scope="module")
 def shared() -> Iterator[tuple[DaemonProcess, SimulatedKobuki]]:
     """One daemon on one pty Kobuki for the bring-up, safety and link tests (in file order: each

@@ -9,7 +9,6 @@ import os
 import subprocess
 import sys
 import textwrap
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -23,14 +22,6 @@ from qbotd.drivers.registry import create_driver
 from qbotd.world.kobuki_sim import SimulatedKobuki
 
 FAKENECT_LIB = Path("/usr/lib/x86_64-linux-gnu/fakenect/libfreenect.so")
-
-
-@pytest.fixture
-def sim() -> Iterator[SimulatedKobuki]:
-    s = SimulatedKobuki()
-    s.start()
-    yield s
-    s.stop()
 
 
 def config(device: str, camera: str = "none", **extra: object):  # type: ignore[no-untyped-def]

@@ -11,7 +11,6 @@ import shlex
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -22,14 +21,6 @@ from qbotd.world.kobuki_sim import SimulatedKobuki
 
 REPO = Path(__file__).resolve().parents[2]
 DRIVE = p.velocity_packet(0.3, 0.0, p.FIRMWARE_WHEEL_BASE_M)
-
-
-@pytest.fixture
-def sim() -> Iterator[SimulatedKobuki]:
-    s = SimulatedKobuki()
-    s.start()
-    yield s
-    s.stop()
 
 
 def wait_for(what, timeout_s: float = 10.0) -> None:  # type: ignore[no-untyped-def]

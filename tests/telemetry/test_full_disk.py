@@ -6,10 +6,8 @@ Before: the writer thread died with a traceback and the file had no footer (the 
 
 from __future__ import annotations
 
-import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -20,6 +18,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from qbotd.daemon.control_socket import DaemonNotRunning, request
 from tests.conftest import REPO
 
 
@@ -77,20 +76,11 @@ def test_the_daemon_keeps_running_and_reports_a_full_recording_disk(small_disk: 
 
     def status() -> dict[str, Any] | None:
         try:
-            with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
-                s.settimeout(5.0)
-                s.connect(str(sock))
-                s.sendall(b'{"cmd": "status"}\n')
-                data = b""
-                while not data.endswith(b"\n"):
-                    chunk = s.recv(65536)
-                    if not chunk:
-                        return None
-                    data += chunk
-            result: dict[str, Any] = json.loads(data)["result"]
-            return result
-        except OSError:
+            reply = request(sock, {"cmd": "status"}, 5.0)
+        except DaemonNotRunning:
             return None
+        result: dict[str, Any] = reply["result"]
+        return result
 
     try:
         deadline = time.monotonic() + 60.0
