@@ -10,6 +10,10 @@ Each run starts ``qbotd run --driver fake`` (single-robot scenario, camera at 30
 * resident memory: ``VmRSS``/``VmHWM`` of the daemon process from ``/proc``;
 * SIGTERM → exit.
 
+``--status-flood N``: during the measurement N clients send ``status`` requests back to back on
+their own connections (issue #18: 15 clients at ~780 requests/s raised the frame → wheel p99 ten
+times); the reply counts (answered, rate-limited) are reported with the latency.
+
 The fake camera renders its frames in the same process (a worker thread), so the numbers include
 that load — on a robot the Kinect driver thread takes its place.
 """
@@ -41,8 +45,34 @@ def register(sub: Any) -> None:
         "--rt-priority", type=int, default=0, metavar="N",
         help="run the daemons SCHED_FIFO at priority N like the systemd unit (needs CAP_SYS_NICE; 0 = normal)",
     )
+    p.add_argument("--status-flood", type=int, default=0, metavar="N", help="N clients flood the socket with status requests meanwhile (default 0)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(handler=bench_loop)
+
+
+def _flood(path: Path, clients: int, stop: Any) -> dict[str, int]:
+    """``clients`` threads sending ``status`` back to back until ``stop`` is set; reply counts."""
+    import threading
+
+    counts = {"requests": 0, "answered": 0, "rate_limited": 0}
+    lock = threading.Lock()
+
+    def one() -> None:
+        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
+            s.settimeout(5.0)
+            s.connect(str(path))
+            reader = s.makefile("rb")
+            while not stop.is_set():
+                s.sendall(b'{"cmd": "status"}\n')
+                reply = json.loads(reader.readline())
+                with lock:
+                    counts["requests"] += 1
+                    counts["answered" if reply.get("ok") else "rate_limited"] += 1
+
+    threads = [threading.Thread(target=one, daemon=True) for _ in range(clients)]
+    for t in threads:
+        t.start()
+    return counts
 
 
 def _vm_kib(pid: int, key: str) -> float:
@@ -107,7 +137,7 @@ class _Run:
         self.notify.close()
 
 
-def measure(duration_s: float, starts: int, scenario: str, rt_priority: int = 0) -> dict[str, Any]:
+def measure(duration_s: float, starts: int, scenario: str, rt_priority: int = 0, status_flood: int = 0) -> dict[str, Any]:
     ready: list[float] = []
     stops: list[float] = []
     with tempfile.TemporaryDirectory(prefix="qbotd-bench-", dir="/tmp") as tmp:
@@ -122,7 +152,13 @@ def measure(duration_s: float, starts: int, scenario: str, rt_priority: int = 0)
         run = _Run(workdir, starts, scenario, rt_priority)
         try:
             ready.append(run.wait_ready())
+            import threading
+
+            stop_flood = threading.Event()
+            flood = _flood(run.sock_path, status_flood, stop_flood) if status_flood else {}
             time.sleep(duration_s)
+            stop_flood.set()
+            time.sleep(0.3)
             status = run.status()
             rss_kib = _vm_kib(run.proc.pid, "VmRSS")
             hwm_kib = _vm_kib(run.proc.pid, "VmHWM")
@@ -155,6 +191,7 @@ def measure(duration_s: float, starts: int, scenario: str, rt_priority: int = 0)
         "frame_to_perception_ms_p99": camera["vision_latency_ms_p99"],
         "targets": TARGETS,
         "machine": {"nproc": os.cpu_count(), "cpu": _cpu_model(), "loadavg_1m": os.getloadavg()[0]},
+        "status_flood": {"clients": status_flood, **flood, "per_s": flood.get("requests", 0) / duration_s} if status_flood else None,
     }
 
 
@@ -174,7 +211,7 @@ def bench_loop(args: argparse.Namespace) -> int:
     if args.duration <= 0 or args.starts < 1:
         raise CliError("bench loop: --duration must be > 0 and --starts >= 1", exit_code=2)
     try:
-        result = measure(args.duration, args.starts, args.scenario, args.rt_priority)
+        result = measure(args.duration, args.starts, args.scenario, args.rt_priority, args.status_flood)
     except subprocess.SubprocessError as exc:
         raise CliError(f"bench loop: cannot start the daemon (--rt-priority needs CAP_SYS_NICE): {exc}") from None
     except (RuntimeError, OSError) as exc:

@@ -18,7 +18,8 @@ connection that has been waiting longest for its next request is closed to make 
 why); only if every held client is in the middle of a request is the newcomer refused.  Commands
 may be rate-limited (``rate_limits``: the daemon caps ``status``, whose reply is the expensive one,
 so a status flood cannot load the loop); a request over its limit is answered at once with an
-error, without running the handler.  Handlers run on the event loop and must be quick (they read
+error, without running the handler, and that client's next request is read
+:data:`LIMITED_PAUSE_S` later.  Handlers run on the event loop and must be quick (they read
 state and queue requests; they never wait for the robot).
 """
 
@@ -42,6 +43,9 @@ MAX_REQUEST_BYTES = 4096
 IDLE_TIMEOUT_S = 10.0
 WRITE_TIMEOUT_S = 1.0
 MAX_CLIENTS = 16
+LIMITED_PAUSE_S = 0.1
+"""After a rate-limited reply, that client's next request is read this much later (a flooding
+client slows itself down, at no cost to the loop)."""
 
 Handler = Callable[[Mapping[str, Any]], Mapping[str, Any]]
 """A command: takes the request object, returns the result object or raises :class:`RequestError`."""
@@ -255,6 +259,7 @@ class ControlServer:
                 client.busy = True
                 self.requests += 1
                 reply = self._limited(line, loop.time())
+                limited = reply is not None
                 if reply is None:
                     try:
                         reply = dispatch(self.handlers, line)
@@ -266,6 +271,8 @@ class ControlServer:
                     self.errors += 1
                 await self._write(writer, reply)
                 client.busy, client.active_s = False, loop.time()
+                if limited:
+                    await asyncio.sleep(LIMITED_PAUSE_S)
         except (asyncio.TimeoutError, ConnectionError, BrokenPipeError):
             return
         finally:

@@ -127,6 +127,7 @@ async def test_a_rate_limited_command_is_refused_cheaply_and_others_still_pass(t
     try:
         reader, writer = await asyncio.open_unix_connection(str(srv.path))
         replies = []
+        t0 = asyncio.get_running_loop().time()
         for _ in range(40):
             writer.write(b'{"cmd": "status"}\n{"cmd": "echo", "value": 1}\n')
             await writer.drain()
@@ -135,7 +136,11 @@ async def test_a_rate_limited_command_is_refused_cheaply_and_others_still_pass(t
             assert echo["ok"] and echo["result"]["echo"] == 1  # other commands are never limited
         refused = [r for r in replies if not r["ok"]]
         assert refused and all("rate limit (5 per second)" in r["error"] for r in refused)
-        assert calls == len(replies) - len(refused) and calls <= 10  # the handler did not run for those
+        elapsed = asyncio.get_running_loop().time() - t0
+        # the handler did not run for the refused ones: at most the burst plus the refill
+        assert calls == len(replies) - len(refused) and calls <= 5 + 5.0 * elapsed + 1
+        # and a refused client is slowed down: its requests are read LIMITED_PAUSE_S apart
+        assert elapsed >= len(refused) * cs.LIMITED_PAUSE_S * 0.9
         writer.close()
     finally:
         task.cancel()
