@@ -215,7 +215,10 @@ class SerialLink:
     async def _close_transport(self) -> None:
         transport, protocol = self._transport, self._protocol
         self._transport = self._protocol = None
-        if transport is not None:
+        if transport is not None and not transport.is_closing():
+            # Never abort a transport that is already closing (a read error on a vanished
+            # device): serial_asyncio_fast would run its connection_lost twice, and the second
+            # run fails with "Task exception was never retrieved".
             transport.abort()
         if protocol is not None:
             # The port is closed in the executor; wait so a reopen does not race the lock.

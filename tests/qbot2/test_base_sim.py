@@ -262,6 +262,13 @@ async def main():
     sim.start()
     base = KobukiBase(sim.device, DriverLimits(wheel_base_m=0.23))
     await base.start()
+    if sys.argv[1] == "vanish":  # the device disappears under the open port (USB unplugged)
+        await base.set_velocity(0.2, 0.0)
+        await asyncio.sleep(0.3)
+        sim.stop()
+        await asyncio.sleep(1.5)
+        await base.close()
+        return
     for k in range(16):  # ~8 flaps in ~4 s
         sim.set_silent(k % 2 == 0)
         await asyncio.sleep(0.35 if k % 2 == 0 else 0.2)
@@ -280,7 +287,7 @@ def test_a_flapping_link_writes_a_few_lines_not_one_per_reconnect() -> None:
     import subprocess
     import sys
 
-    proc = subprocess.run([sys.executable, "-c", FLAPPING], capture_output=True, text=True, timeout=60)
+    proc = subprocess.run([sys.executable, "-c", FLAPPING, "flap"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     losses = int(proc.stderr.split("LOSSES", 1)[1].split()[0])
     assert losses >= 5
@@ -288,3 +295,15 @@ def test_a_flapping_link_writes_a_few_lines_not_one_per_reconnect() -> None:
     flapping = [line for line in proc.stdout.splitlines() if any(e in line for e in events)]
     assert len(flapping) <= 6, "\n".join(flapping)
     assert "Traceback" not in proc.stderr and "never retrieved" not in proc.stdout + proc.stderr
+
+
+def test_a_vanishing_device_leaves_no_unretrieved_task_exception() -> None:
+    """serial_asyncio_fast ran connection_lost twice when a transport that a read error had
+    already closed was aborted again: "Task exception was never retrieved" in the journal."""
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-c", FLAPPING, "vanish"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert "serial_link_lost" in proc.stdout
+    assert "never retrieved" not in proc.stdout + proc.stderr and "Traceback" not in proc.stderr
