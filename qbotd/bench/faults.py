@@ -565,6 +565,58 @@ def command_clock_ahead(ctx: BenchContext) -> AttackResult:
         receiver.close()
 
 
+@attack("zap_handshake_flood", "14", keeps_going="no motion involved: the point is the node's CPU and that peers still get in")
+def zap_handshake_flood(ctx: BenchContext) -> AttackResult:
+    """Strangers (keys outside the fleet) open CURVE connections to a real mesh process as fast
+    as one thread can for 5 s; the node's CPU time over that window against 5 s idle, and a
+    fleet peer's handshake during the flood."""
+    import zmq
+
+    from qbotd.mesh import keys
+
+    fleet = _fleet(ctx, "zap_handshake_flood", ["qbot1", "qbot2"])
+    text = fleet.read_text()
+    router = text[text.index('id = "qbot1"'):].split('router = "', 1)[1].split('"', 1)[0]
+    keys_dir = fleet.parent / "keys"
+    server_key = keys.load_pair(keys_dir, "qbot1").public
+    node = _MeshProcess(fleet, "qbot1")
+
+    def cpu_s() -> float:
+        fields = Path(f"/proc/{node.proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+    try:
+        if node.wait(lambda e: e.get("event") == "started", 20) is None:
+            return AttackResult("zap_handshake_flood", None, False, "the mesh process did not start")
+        time.sleep(1.0)
+        c0 = cpu_s()
+        time.sleep(5.0)
+        idle = cpu_s() - c0
+        ctx_z = zmq.Context()
+        attempts = 0
+        try:
+            stranger = zmq.curve_keypair()
+            c0, t_end = cpu_s(), time.monotonic() + 5.0
+            while time.monotonic() < t_end:
+                s = ctx_z.socket(zmq.DEALER)
+                s.linger = 0
+                s.curve_publickey, s.curve_secretkey = stranger
+                s.curve_serverkey = server_key
+                s.connect(router)
+                attempts += 1
+                time.sleep(0.001)
+                s.close(0)
+            flood = cpu_s() - c0
+        finally:
+            ctx_z.destroy(linger=0)
+        reply = node.proc.poll() is None
+        detail = (f"{attempts} stranger connections in 5 s ({attempts / 5:.0f}/s): the node used {flood / 5 * 100:.1f} % "
+                  f"of a CPU against {idle / 5 * 100:.1f} % idle; still running: {reply}")
+        return AttackResult("zap_handshake_flood", None, reply, detail)
+    finally:
+        node.close()
+
+
 # --------------------------------------------------------------------------- item 12: the socket
 
 
