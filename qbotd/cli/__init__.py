@@ -12,8 +12,18 @@ from __future__ import annotations
 import argparse
 import importlib
 import pkgutil
+import signal
 import sys
+import threading
 from collections.abc import Callable, Sequence
+
+EARLY_SIGTERM: list[bool] = []
+"""``qbotd run`` launched as a program: a SIGTERM that comes before the daemon installed its own
+handlers (still importing, loading the config, connecting the driver) is remembered here, and the
+daemon stops cleanly as soon as it can (exit 0) instead of being killed by the default action.
+Installed first thing, before the heavier imports below."""
+if sys.argv[1:2] == ["run"] and threading.current_thread() is threading.main_thread():
+    signal.signal(signal.SIGTERM, lambda _sig, _frame: EARLY_SIGTERM.append(True))
 
 from qbotd import __version__
 from qbotd.cli.common import CliError

@@ -96,6 +96,7 @@ def overrides_from_args(args: argparse.Namespace) -> list[tuple[str, Any]]:
 
 
 def run_command(args: argparse.Namespace) -> int:
+    from qbotd.cli import EARLY_SIGTERM
     from qbotd.config.fleet import load_fleet_config
 
     config = robot_config_from_args(args, overrides_from_args(args))
@@ -124,7 +125,7 @@ def run_command(args: argparse.Namespace) -> int:
         from qbotd.config.robot import default_robot_config_path
 
         config_path = args.config or default_robot_config_path()
-        return asyncio.run(_main(config, sink, components, modes, config_path))
+        return asyncio.run(_main(config, sink, components, modes, config_path, EARLY_SIGTERM))
     finally:
         sink.close()
 
@@ -135,6 +136,7 @@ async def _main(
     components: list[Component],
     modes: list[ModeSpec],
     config_path: Path | None = None,
+    early_term: list[bool] | None = None,
 ) -> int:
     import asyncio
     import signal
@@ -163,6 +165,8 @@ async def _main(
     signals = (signal.SIGTERM, signal.SIGINT)
     for sig in signals:
         loop.add_signal_handler(sig, daemon.request_stop)
+    if early_term:
+        daemon.request_stop()  # SIGTERM came while starting: start, then stop at once
     try:
         try:
             await daemon.start()

@@ -217,6 +217,7 @@ class Daemon:
         self.crash: str | None = None
         self._server: ControlServer | None = None
         self._stop_event: asyncio.Event | None = None
+        self._stop_requested = False
         self._safety_event: asyncio.Event | None = None
         self._recalibrator: Any = None
         self._recal_since_s = 0.0
@@ -243,6 +244,8 @@ class Daemon:
         loop = asyncio.get_running_loop()
         self.started_s = loop.time()
         self._stop_event = asyncio.Event()
+        if self._stop_requested:  # a SIGTERM that came while the process was still starting
+            self._stop_event.set()
         self._safety_event = asyncio.Event()
         self.machine = ModeMachine(
             self.mode_specs, self._mode_env, loop.time, camera=self.has_camera, config=self.config
@@ -276,7 +279,9 @@ class Daemon:
             await self._shutdown()
 
     def request_stop(self) -> None:
-        """Synchronous :meth:`stop` for signal handlers."""
+        """Synchronous :meth:`stop` for signal handlers; one that comes before :meth:`start` is
+        kept, so :meth:`run` ends at once (exit 0) instead of the request being lost."""
+        self._stop_requested = True
         if self._stop_event is not None:
             self._stop_event.set()
 
