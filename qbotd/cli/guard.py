@@ -21,19 +21,20 @@ def register(sub: Any) -> None:
     s = guard_sub.add_parser("stop", help="write a zero wheel command to the Kobuki now")
     add_config_options(s)
     s.add_argument("--robot-id", help="override robot.id")
-    s.add_argument("--serial", metavar="PATH", help="override serial.device (default: the config's, else /dev/kobuki)")
+    s.add_argument("--serial", metavar="PATH", help="override qbot2.device (default: the config's, else /dev/kobuki)")
     s.add_argument("--count", type=int, default=3, help="stops to write, 20 ms apart (default 3)")
     s.set_defaults(handler=stop_command)
 
 
 def stop_command(args: argparse.Namespace) -> int:
+    from qbotd.drivers.qbot2.driver import QBot2Settings
     from qbotd.drivers.qbot2.guard import stop_device
     from qbotd.drivers.qbot2.transport import DEFAULT_DEVICE, resolve_device
 
-    overrides = [(k, v) for k, v in (("robot.id", args.robot_id), ("serial.device", args.serial)) if v is not None]
+    overrides = [(k, v) for k, v in (("robot.id", args.robot_id), ("qbot2.device", args.serial)) if v is not None]
     config = robot_config_from_args(args, overrides)
     try:
-        device = resolve_device(config.serial.device)
+        device = resolve_device(config.driver_settings("qbot2", QBot2Settings).device)
     except FileNotFoundError:
         device = DEFAULT_DEVICE
     written = stop_device(device, count=max(1, args.count))

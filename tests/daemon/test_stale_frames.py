@@ -11,7 +11,7 @@ from typing import Any
 
 import pytest
 
-from daemon_harness import robot_config, start_daemon
+from qbotd.testing.daemon import robot_config, start_daemon
 
 
 

@@ -10,14 +10,14 @@ import math
 
 import numpy as np
 import pytest
-from qbotd.drivers.contracts import RgbdFrame
 
-from qbotd.camera_model import CameraIntrinsics, CameraMount
+from qbotd.core.camera import CameraIntrinsics, CameraMount
+from qbotd.core.robot import RgbdFrame
 from qbotd.perception.evaluation import Label, evaluate, read_labels, sample_calibration, split_calibration
 from qbotd.perception.frames import read_depth_mm, read_rgb
 from qbotd.perception.pipeline import Detection, VisionPipeline
 from qbotd.perception.settings import VisionSettings
-from tests.perception.helpers import KINECT, ROBOCUP, needs_data
+from qbotd.testing.checkout import KINECT, ROBOCUP, needs_data
 
 pytestmark = needs_data
 

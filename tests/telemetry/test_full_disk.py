@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from qbotd.daemon.control_socket import DaemonNotRunning, request
-from tests.conftest import REPO
+from qbotd.testing.checkout import REPO
 
 
 @pytest.fixture(params=["1m"])
