@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from daemon_harness import REPO
+from qbotd.testing.checkout import REPO
 
 
 def _catches_sigterm(pid: int) -> bool:

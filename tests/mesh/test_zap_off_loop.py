@@ -11,7 +11,6 @@ import asyncio
 import threading
 import time
 from pathlib import Path
-from typing import Any
 
 import zmq
 import zmq.utils.monitor
@@ -19,6 +18,7 @@ import zmq.utils.monitor
 from qbotd.config.fleet import load_fleet_config
 from qbotd.mesh import keys
 from qbotd.mesh.node import MeshNode
+from qbotd.testing.mesh import write_fleet
 
 
 def _handshake(endpoint: str, pair: keys.KeyPair, server_key: bytes, timeout_s: float) -> float | None:
@@ -41,8 +41,8 @@ def _handshake(endpoint: str, pair: keys.KeyPair, server_key: bytes, timeout_s: 
         ctx.destroy(linger=0)
 
 
-async def test_a_handshake_completes_while_the_event_loop_is_busy(tmp_path: Path, mesh_tools: Any) -> None:
-    fleet = load_fleet_config(mesh_tools.write_fleet(tmp_path, ["qbot1", "qbot2"]))
+async def test_a_handshake_completes_while_the_event_loop_is_busy(tmp_path: Path) -> None:
+    fleet = load_fleet_config(write_fleet(tmp_path, ["qbot1", "qbot2"]))
     kd = tmp_path / "keys"
     node = MeshNode("qbot1", fleet, keys_dir=kd)
     await node.start()
