@@ -242,10 +242,10 @@ async def test_an_unexpected_failure_does_not_end_the_serial_supervisor(sim: Sim
 
 FLAPPING = """
 import asyncio, sys
-from qbotd.logsetup import configure
-from qbotd.drivers.contracts import DriverLimits
+from qbotd.core.logsetup import configure
+from qbotd.core.robot import DriverLimits
 from qbotd.drivers.qbot2.base import KobukiBase
-from qbotd.world.kobuki_sim import SimulatedKobuki
+from qbotd.worldio.kobuki_pty import SimulatedKobuki
 
 configure("flap", "info", json=True)
 
