@@ -161,8 +161,13 @@ async def _main(
     signals = (signal.SIGTERM, signal.SIGINT)
     for sig in signals:
         loop.add_signal_handler(sig, daemon.request_stop)
-    if early_term:
-        daemon.request_stop()  # SIGTERM came while starting: start, then stop at once
+    if early_term:  # SIGTERM while still starting: nothing was commanded, so nothing is started
+        await daemon.stop()
+        for sig in signals:
+            loop.remove_signal_handler(sig)
+        notifier.stopping()
+        notifier.close()
+        return 0
     try:
         try:
             await daemon.start()
