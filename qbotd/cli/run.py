@@ -96,16 +96,8 @@ def overrides_from_args(args: argparse.Namespace) -> list[tuple[str, Any]]:
     return [(key, value) for key, value in pairs if value is not None]
 
 
-def _stopped_while_starting(signum: int, frame: object) -> None:
-    """SIGTERM before the daemon installed its own handler: nothing has been commanded yet, so
-    stopping is simply exiting (0), not the default kill (a supervisor would log a crash)."""
-    raise SystemExit(0)
-
-
 def run_command(args: argparse.Namespace) -> int:
-    import signal
-
-    signal.signal(signal.SIGTERM, _stopped_while_starting)
+    from qbotd.cli import EARLY_SIGTERM
     from qbotd.config.fleet import load_fleet_config
 
     config = robot_config_from_args(args, overrides_from_args(args))
@@ -134,7 +126,7 @@ def run_command(args: argparse.Namespace) -> int:
         from qbotd.config.robot import default_robot_config_path
 
         config_path = args.config or default_robot_config_path()
-        return asyncio.run(_main(config, sink, components, modes, config_path))
+        return asyncio.run(_main(config, sink, components, modes, config_path, EARLY_SIGTERM))
     finally:
         sink.close()
 
@@ -145,6 +137,7 @@ async def _main(
     components: list[Component],
     modes: list[ModeSpec],
     config_path: Path | None = None,
+    early_term: list[bool] | None = None,
 ) -> int:
     import asyncio
     import signal
@@ -169,6 +162,13 @@ async def _main(
     signals = (signal.SIGTERM, signal.SIGINT)
     for sig in signals:
         loop.add_signal_handler(sig, daemon.request_stop)
+    if early_term:  # SIGTERM while still starting: nothing was commanded, so nothing is started
+        await daemon.stop()
+        for sig in signals:
+            loop.remove_signal_handler(sig)
+        notifier.stopping()
+        notifier.close()
+        return 0
     try:
         try:
             await daemon.start()

@@ -183,6 +183,7 @@ class Daemon:
         self.crash: str | None = None
         self._server: ControlServer | None = None
         self._stop_event: asyncio.Event | None = None
+        self._stop_requested = False
         self._last_image_s = -math.inf
         self._started = False
         self._closed = False
@@ -210,6 +211,8 @@ class Daemon:
         loop = asyncio.get_running_loop()
         self.started_s = loop.time()
         self._stop_event = asyncio.Event()
+        if self._stop_requested:  # a SIGTERM that came while the process was still starting
+            self._stop_event.set()
         self.machine = ModeMachine(
             self.mode_specs, self._mode_env, loop.time, camera=self.has_camera, config=self.config
         )
@@ -245,7 +248,9 @@ class Daemon:
             await self._shutdown()
 
     def request_stop(self) -> None:
-        """Synchronous :meth:`stop` for signal handlers."""
+        """Synchronous :meth:`stop` for signal handlers; one that comes before :meth:`start` is
+        kept, so :meth:`run` ends at once (exit 0) instead of the request being lost."""
+        self._stop_requested = True
         if self._stop_event is not None:
             self._stop_event.set()
 
