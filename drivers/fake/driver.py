@@ -285,6 +285,9 @@ class FakeDriver:
     def remote(self) -> bool:
         return self._remote
 
+    clock_shared_by_fleet = True
+    """Every robot of one world shares its clock, so the fleet mesh stamps on it."""
+
     def clock(self) -> float:
         """The driver's time base: world seconds (every stamp it returns is on this clock)."""
         return self._clock()

@@ -101,8 +101,10 @@ class FleetComponent:
     # -- lifecycle ----------------------------------------------------------------------------
     async def start(self, daemon: Daemon) -> None:
         self.daemon = daemon
+        # Every driver has clock() (the contract); only one whose clock is common to the fleet
+        # (the fake world's) may stamp the mesh with it.  The QBot2's is its loop's monotonic clock.
         clock = getattr(daemon.driver, "clock", None)
-        if callable(clock):
+        if callable(clock) and getattr(daemon.driver, "clock_shared_by_fleet", False):
             self._clock = clock
             self._stamps_on_fleet_clock = True
         rid = daemon.robot_id
