@@ -176,6 +176,25 @@ class Signals(Protocol):
         """Play one of :data:`SOUNDS`."""
 
 
+@dataclass(frozen=True, slots=True)
+class InertialSample:
+    """The raw sensors calibration works on (no fusion, no bias removed)."""
+
+    stamp_s: float
+    gyro_heading_rad: float
+    """The base's own gyro heading, unwrapped (turns accumulate), rad."""
+    left_m: float
+    """Left wheel travel the encoder counted since the driver started, m."""
+    right_m: float
+
+
+@runtime_checkable
+class InertialSensors(Protocol):
+    """Optional base capability: raw gyro heading and encoder travel (``qbotd calibrate``)."""
+
+    async def read_inertial(self) -> InertialSample: ...
+
+
 @runtime_checkable
 class DockSensors(Protocol):
     """Optional base capability: the docking station's IR beacons."""

@@ -32,6 +32,7 @@ from qbotd.drivers.contracts import (
     BatteryState,
     DepthImage,
     DriverLimits,
+    InertialSample,
     Odometry,
     RgbdFrame,
     RgbImage,
@@ -132,6 +133,12 @@ class FakeBase:
 
     async def read_battery(self) -> BatteryState:
         return (await self._link.snapshot(self.name)).battery
+
+    async def read_inertial(self) -> InertialSample:
+        """Raw gyro heading and encoder travel (calibration); an in-process world only."""
+        if not isinstance(self._link, LocalLink):
+            raise ConfigError("raw gyro/encoder readings need the fake world in-process (fake.world_endpoint = \"\")")
+        return self._link.sync().inertial(self.name)
 
     def add_safety_listener(self, listener: SafetyListener) -> None:
         self._listeners.append(listener)
@@ -251,6 +258,7 @@ class FakeDriver:
                 known = ", ".join(self.world.robot_names) or "none"
                 raise ConfigError(f"{source}: robot {self.name!r} is not in the scenario (robots: {known}); set fake.name or robot.id")
             self.world.set_limits(self.name, self._limits)
+            self.world.set_gyro_correction(self.name, math.radians(config.calibration.gyro_bias_dps))
             self._clock: Callable[[], float] = clock or LoopClock(self.world.time_s)
             link = LocalLink(self.world, self._clock)
         else:

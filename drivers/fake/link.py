@@ -72,34 +72,36 @@ class LocalLink:
     def now(self) -> float:
         return self.clock()
 
-    def _sync(self) -> World:
+    def sync(self) -> World:
+        """The world, advanced to now."""
         self.world.advance_to(self.clock())
         return self.world
 
+
     async def command_wheels(self, robot: str, left_mps: float, right_mps: float) -> None:
-        self._sync().command_wheels(robot, left_mps, right_mps)
+        self.sync().command_wheels(robot, left_mps, right_mps)
 
     async def command_velocity(self, robot: str, linear_mps: float, angular_radps: float) -> None:
-        self._sync().command_velocity(robot, linear_mps, angular_radps)
+        self.sync().command_velocity(robot, linear_mps, angular_radps)
 
     async def stop(self, robot: str) -> None:
-        self._sync().stop(robot)
+        self.sync().stop(robot)
 
     async def snapshot(self, robot: str) -> RobotSnapshot:
-        return self._sync().snapshot(robot)
+        return self.sync().snapshot(robot)
 
     async def view(self, robot: str, mount: CameraMount) -> tuple[Scene, CameraPose]:
-        world = self._sync()
+        world = self.sync()
         return world.scene(robot), world.camera_pose(robot, mount)
 
     async def wait_until(self, t_s: float) -> None:
         delay = t_s - self.clock()
         if delay > 0:
             await asyncio.sleep(delay)
-        self._sync()
+        self.sync()
 
     async def close(self) -> None:
-        self._sync()
+        self.sync()
 
 
 class RemoteLink:

@@ -29,6 +29,7 @@ from qbotd.drivers.contracts import (
     BatteryState,
     DockIr,
     DriverLimits,
+    InertialSample,
     Odometry,
     SafetyListener,
     SafetyState,
@@ -99,12 +100,14 @@ class KobukiBase:
         start_pose: Pose2D = Pose2D(),
         link_timeout_s: float = 0.1,
         startup_timeout_s: float = 2.0,
+        gyro_bias_radps: float = 0.0,
     ) -> None:
         self._limits = limits
         self._startup_timeout_s = startup_timeout_s
         self._link = SerialLink(device, self._on_data, self._on_status, link_timeout_s=link_timeout_s)
         self._parser = p.PacketParser()
-        self._odometry = KobukiOdometry(OdometryParams(wheel_base_m=limits.wheel_base_m), start_pose)
+        params = OdometryParams(wheel_base_m=limits.wheel_base_m, gyro_bias_radps=gyro_bias_radps)
+        self._odometry = KobukiOdometry(params, start_pose)
         self._loop: asyncio.AbstractEventLoop | None = None
         self._target = (0.0, 0.0)
         self._command = (0.0, 0.0)
@@ -219,6 +222,11 @@ class KobukiBase:
         """One of the base's built-in sound sequences (``on``, ``error``, …)."""
         if self.send(p.sound_sequence_named(sequence)):
             self.sounds_played += 1
+
+    async def read_inertial(self) -> InertialSample:
+        """The gyro heading (unwrapped, bias not removed) and encoder travel since start."""
+        o = self._odometry
+        return InertialSample(o.current.stamp_s, o.raw_gyro_rad, *o.encoder_m)
 
     async def read_dock_ir(self) -> DockIr:
         fb = self.last_feedback

@@ -42,6 +42,7 @@ class QBot2Driver:
             config.limits.to_limits(),
             start_pose=Pose2D(start.x_m, start.y_m, math.radians(start.theta_deg)),
             link_timeout_s=config.serial.link_timeout_s,
+            gyro_bias_radps=math.radians(config.calibration.gyro_bias_dps),
         )
         cam = config.camera
         if cam.kind == "fake":

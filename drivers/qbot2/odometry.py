@@ -39,6 +39,8 @@ class OdometryParams:
     gyro_weight: float = 0.98
     gyro_jump_rad: float = 0.5
     drift_s_per_s: float = 1e-4
+    gyro_bias_radps: float = 0.0
+    """The gyro's rate while still (``calibration.gyro_bias_dps``), subtracted from every gyro step."""
     frame_id: str = "world"
     """The shared world frame, by assumption: the pose starts at the configured start pose in it and
     is dead-reckoned from there (no global localization corrects the drift)."""
@@ -65,6 +67,10 @@ class KobukiOdometry:
         self._angular_radps = 0.0
         self._stamp_s = 0.0
         self.samples = 0
+        self.raw_gyro_rad = 0.0
+        """The gyro's heading, unwrapped and uncorrected, since the counters started."""
+        self.encoder_m = (0.0, 0.0)
+        """Wheel travel (left, right) since the counters started, m."""
 
     @property
     def current(self) -> Odometry:
@@ -101,9 +107,12 @@ class KobukiOdometry:
         d_left = delta16(basic.left_encoder, last.left_encoder) * p.m_per_tick
         d_right = delta16(basic.right_encoder, last.right_encoder) * p.m_per_tick
         ds = 0.5 * (d_left + d_right)
+        self.encoder_m = (self.encoder_m[0] + d_left, self.encoder_m[1] + d_right)
         dtheta = (d_right - d_left) / p.wheel_base_m
         if gyro is not None and self._last_gyro is not None:
             dgyro = wrap_angle(gyro - self._last_gyro)
+            self.raw_gyro_rad += dgyro
+            dgyro -= p.gyro_bias_radps * dt_s
             if abs(dgyro - dtheta) <= p.gyro_jump_rad:
                 dtheta = p.gyro_weight * dgyro + (1.0 - p.gyro_weight) * dtheta
         self._last_gyro = gyro

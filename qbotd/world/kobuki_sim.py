@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 
 from qbotd.drivers.contracts import DriverLimits
 from qbotd.drivers.qbot2 import protocol as p
-from qbotd.geometry import Pose2D
+from qbotd.geometry import Pose2D, wrap_angle
 from qbotd.world.kinematics import ActuatorNoise, DiffDrive
 
 PERIOD_S = 0.02
@@ -60,6 +60,8 @@ class SimKobukiSettings:
     noise: ActuatorNoise = field(default_factory=ActuatorNoise)
     gyro_noise_cdeg: float = 0.0
     """Std of the reported heading's noise, 0.01° units."""
+    gyro_bias_dps: float = 0.0
+    """The gyro's constant bias: the reported heading drifts by this, °/s (``qbotd calibrate gyro``)."""
     seed: int = 0
     start_timestamp_ms: int = 65_000
     """Near the 16-bit wrap so every run crosses it within a second."""
@@ -297,7 +299,9 @@ class SimulatedKobuki:
     def _feedback_packet(self, pose: Pose2D) -> bytes:
         s = self.settings
         _, omega = self.body.velocity()
-        angle_cdeg = int(round(math.degrees(pose.theta_rad) * 100.0 + self._noise(s.gyro_noise_cdeg)))
+        elapsed_s = (self._timestamp_ms - s.start_timestamp_ms) / 1000.0
+        heading_deg = math.degrees(wrap_angle(pose.theta_rad + math.radians(s.gyro_bias_dps * elapsed_s)))
+        angle_cdeg = int(round(heading_deg * 100.0 + self._noise(s.gyro_noise_cdeg)))
         rate_cdeg = max(-32768, min(32767, int(round(math.degrees(omega) * 100.0))))
         gyro_digits = max(-32768, min(32767, int(round(math.degrees(omega) / p.GYRO_DEG_PER_DIGIT))))
         wheels = self.body.wheels

@@ -70,6 +70,20 @@ class BoxSpec(_Table, frozen=True):
     color: Color = (140, 90, 60)
 
 
+class RobotTruth(_Table, frozen=True):
+    """The robot's true physical constants, where they differ from what its config assumes — the
+    values ``qbotd calibrate`` must recover.  0 (or unset) = the config's value is the truth."""
+
+    wheel_base_m: Annotated[float, msgspec.Meta(ge=0.0, lt=0.5)] = 0.0
+    """The track the wheels really have (the driver's odometry keeps assuming ``limits.wheel_base_m``)."""
+    gyro_bias_dps: Annotated[float, msgspec.Meta(ge=-10.0, le=10.0)] | None = None
+    """The gyro's constant bias, °/s (None = drawn from ``[noise]``)."""
+    camera_height_m: Annotated[float, msgspec.Meta(ge=0.0, lt=2.0)] = 0.0
+    """Where the camera really is above the floor (the config's ``camera.height_m`` is assumed)."""
+    camera_tilt_deg: Annotated[float, msgspec.Meta(ge=-45.0, le=45.0)] | None = None
+    """How far the camera really pitches down (the config's ``camera.tilt_deg`` is assumed)."""
+
+
 class RobotSpec(_Table, frozen=True):
     """A QBot2 in the world; its body is a disc of the driver's ``robot_radius_m``."""
 
@@ -79,6 +93,7 @@ class RobotSpec(_Table, frozen=True):
     theta_deg: Angle = 0.0
     color: Color = (45, 45, 50)
     height_m: Positive = 0.45
+    truth: RobotTruth = msgspec.field(default_factory=RobotTruth)
 
 
 class StaticMotion(_Table, frozen=True, tag_field="kind", tag="static"):

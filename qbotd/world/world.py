@@ -21,6 +21,7 @@ centre or right bumper.  Scripted wheel-drop and cliff events come from the scen
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import Counter, deque
 from collections.abc import Mapping
@@ -32,7 +33,7 @@ import numpy as np
 import numpy.typing as npt
 
 from qbotd.camera_model import CameraMount
-from qbotd.drivers.contracts import BatteryState, DriverLimits, Odometry, SafetyState
+from qbotd.drivers.contracts import BatteryState, DriverLimits, InertialSample, Odometry, SafetyState
 from qbotd.drivers.qbot2.protocol import battery_percent
 from qbotd.geometry import Pose2D, wrap_angle
 from qbotd.world.collisions import Contact, bumper_side, disc_box, disc_chamber, disc_disc, disc_room
@@ -112,6 +113,15 @@ class _Robot:
     """The true heading the gyro last integrated from."""
     last_command_s: float = -math.inf
     watchdog_stopped: bool = True
+    gyro_correction_radps: float = 0.0
+    """The bias the driver subtracts (``calibration.gyro_bias_dps``), as the QBot2 odometry does."""
+    assumed_wheel_base_m: float = 0.0
+    """The wheel base the odometry computes with (the driver's config); 0 = the true one."""
+    raw_gyro_rad: float = 0.0
+    """The base's own gyro heading, unwrapped, errors included (Kobuki Inertial packet)."""
+    raw_gyro_true_rad: float = 0.0
+    encoder_m: tuple[float, float] = (0.0, 0.0)
+    """Wheel travel the encoders measured since start (left, right), m."""
     battery_v: float = 16.4
     charging: bool = False
     """On the docking station's contacts (the pack charges)."""
@@ -171,6 +181,8 @@ class World:
             bias_dps = scenario.noise.gyro_bias_std_dps * float(bias)
             if scenario.noise.gyro_bias_max_dps > 0.0:
                 bias_dps = max(-scenario.noise.gyro_bias_max_dps, min(scenario.noise.gyro_bias_max_dps, bias_dps))
+            if spec.truth.gyro_bias_dps is not None:
+                bias_dps = spec.truth.gyro_bias_dps
             self._robots[spec.name] = _Robot(
                 spec=spec,
                 drive=DiffDrive(robot_limits, pose, actuator, int(drive_seed)),
@@ -180,7 +192,10 @@ class World:
                 gyro_bias_radps=math.radians(bias_dps),
                 gyro_scale=1.0 + scenario.noise.gyro_scale_std * float(scale),
                 gyro_theta_rad=pose.theta_rad,
+                raw_gyro_true_rad=pose.theta_rad,
+                raw_gyro_rad=pose.theta_rad,
             )
+            self._apply_truth(self._robots[spec.name], robot_limits)
 
     @classmethod
     def from_file(cls, path: Path | str = "", seed: int = 0, limits: DriverLimits = DriverLimits()) -> World:
@@ -221,9 +236,26 @@ class World:
         return self._robot(name).drive.limits
 
     def set_limits(self, name: str, limits: DriverLimits) -> None:
-        """Give robot ``name`` its driver's limits (wheel base, speeds, watchdog timeout)."""
-        self._robot(name).drive.limits = limits
+        """Give robot ``name`` its driver's limits (wheel base, speeds, watchdog timeout).  A
+        scenario ``truth.wheel_base_m`` stays the wheels' real track; the odometry assumes the
+        driver's."""
+        self._apply_truth(self._robot(name), limits)
         self._version += 1
+
+    @staticmethod
+    def _apply_truth(robot: _Robot, limits: DriverLimits) -> None:
+        truth = robot.spec.truth.wheel_base_m
+        robot.assumed_wheel_base_m = limits.wheel_base_m
+        robot.drive.limits = dataclasses.replace(limits, wheel_base_m=truth) if truth > 0.0 else limits
+
+    def set_gyro_correction(self, name: str, bias_radps: float) -> None:
+        """The gyro bias the driver's odometry subtracts (``calibration.gyro_bias_dps``)."""
+        self._robot(name).gyro_correction_radps = bias_radps
+
+    def inertial(self, name: str) -> InertialSample:
+        """The raw sensors calibration works on: the gyro's heading and the encoders' travel."""
+        robot = self._robot(name)
+        return InertialSample(self.time_s, robot.raw_gyro_rad, *robot.encoder_m)
 
     def command_wheels(self, name: str, left_mps: float, right_mps: float) -> None:
         """Command wheel rim speeds from now on (saturated keeping curvature); feeds the watchdog."""
@@ -253,6 +285,7 @@ class World:
         self._version += 1
         robot.odom_pose = pose
         robot.gyro_theta_rad = pose.theta_rad
+        robot.raw_gyro_true_rad = pose.theta_rad
         robot.contacts.clear()
 
     def park(self, name: str) -> None:
@@ -395,7 +428,13 @@ class World:
         )
 
     def camera_pose(self, name: str, mount: CameraMount) -> CameraPose:
-        """The camera of robot ``name`` with ``mount``, at the robot's true pose."""
+        """The camera of robot ``name`` with ``mount`` (where its config thinks it is; a scenario
+        ``truth`` camera height/tilt wins: that is where it really is), at the robot's true pose."""
+        truth = self._robot(name).spec.truth
+        if truth.camera_height_m > 0.0:
+            mount = dataclasses.replace(mount, height_m=truth.camera_height_m)
+        if truth.camera_tilt_deg is not None:
+            mount = dataclasses.replace(mount, tilt_rad=math.radians(truth.camera_tilt_deg))
         return CameraPose.on(self.pose(name), mount)
 
     def summary(self) -> dict[str, object]:
@@ -454,11 +493,16 @@ class World:
                 # for k calls of size 2, and nothing else draws from this stream.
                 robot.odom_gains = (1.0 + robot.odom_rng.normal(0.0, noise.odom_noise_std, _ODOM_BLOCK)).tolist()[::-1]
             left, right = left * robot.odom_gains.pop(), right * robot.odom_gains.pop()
-        base = robot.drive.limits.wheel_base_m * (1.0 + noise.odom_wheel_base_error)
+        robot.encoder_m = (robot.encoder_m[0] + left * dt, robot.encoder_m[1] + right * dt)
+        true_theta = robot.drive.pose.theta_rad
+        robot.raw_gyro_rad += robot.gyro_scale * wrap_angle(true_theta - robot.raw_gyro_true_rad) + robot.gyro_bias_radps * dt
+        robot.raw_gyro_true_rad = true_theta
+        assumed = robot.assumed_wheel_base_m or robot.drive.limits.wheel_base_m
+        base = assumed * (1.0 + noise.odom_wheel_base_error)
         linear, angular = wheels_to_body(left, right, base)
         if noise.gyro_weight > 0.0:
-            true_theta = robot.drive.pose.theta_rad
             gyro_rate = robot.gyro_scale * wrap_angle(true_theta - robot.gyro_theta_rad) / dt + robot.gyro_bias_radps
+            gyro_rate -= robot.gyro_correction_radps
             robot.gyro_theta_rad = true_theta
             angular = noise.gyro_weight * gyro_rate + (1.0 - noise.gyro_weight) * angular
         robot.odom_linear_mps, robot.odom_angular_radps = linear, angular
