@@ -31,6 +31,7 @@ from qbotd.drivers.contracts import (
     SOUNDS,
     BatteryState,
     DepthImage,
+    DockIr,
     DriverLimits,
     InertialSample,
     Odometry,
@@ -133,6 +134,17 @@ class FakeBase:
 
     async def read_battery(self) -> BatteryState:
         return (await self._link.snapshot(self.name)).battery
+
+    @property
+    def dock_available(self) -> bool:
+        """Whether this robot's world has a docking station it can see (in-process worlds)."""
+        return isinstance(self._link, LocalLink) and self._link.world.dock is not None
+
+    async def read_dock_ir(self) -> DockIr:
+        """The dock IR receivers (nothing seen without a dock or with a remote world)."""
+        if not isinstance(self._link, LocalLink):
+            return DockIr(self._link.now())
+        return self._link.sync().dock_ir(self.name)
 
     async def read_inertial(self) -> InertialSample:
         """Raw gyro heading and encoder travel (calibration); an in-process world only."""

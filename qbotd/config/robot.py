@@ -168,6 +168,8 @@ class BatterySection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=Tr
     """The low state clears only above ``low_percent`` + this (or while charging)."""
     auto_dock: bool = False
     """At low battery, drive onto the docking station instead of holding still."""
+    dock_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=3600.0)] = 240.0
+    """Docking that has not reached the contacts by then gives up: stopped, with the reason."""
 
 
 class CalibrationSection(_Table, frozen=True, forbid_unknown_fields=True, kw_only=True):

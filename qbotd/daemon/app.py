@@ -38,6 +38,7 @@ from qbotd.daemon.battery import BatteryGuard, low_battery_mode
 from qbotd.daemon.capture import CameraCapture
 from qbotd.daemon.control_loop import ControlLoop
 from qbotd.daemon.control_socket import ControlServer, Handler, RequestError
+from qbotd.daemon.docking import DockFeed, docking_mode
 from qbotd.daemon.live_params import LiveParameters
 from qbotd.daemon.machine import FAULT, PREVIOUS, STARTUP, ModeEnv, ModeMachine, ModeSpec, default_modes
 from qbotd.daemon.signals import RobotSignals
@@ -131,12 +132,13 @@ class Daemon:
         self.params = LiveParameters(options.config_path)
         self.signals = RobotSignals()
         self.power = BatteryGuard()
-        self.components: list[Component] = [self.params, self.signals, self.power, *components]
+        self.dock = DockFeed()
+        self.components: list[Component] = [self.params, self.signals, self.power, self.dock, *components]
         self.robot_id = config.robot.id
         self.log = get_logger("daemon", robot_id=self.robot_id)
         self.has_camera = config.camera.kind != "none" and driver.camera is not None
         self.limits = driver.base.limits
-        self.mode_specs = [*default_modes(), low_battery_mode(), *modes]
+        self.mode_specs = [*default_modes(), low_battery_mode(), docking_mode(), *modes]
         self.machine: ModeMachine | None = None
         self.loop = ControlLoop(config.control.rate_hz, self._tick)
         self.capture: CameraCapture | None = None

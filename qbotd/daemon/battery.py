@@ -93,12 +93,12 @@ class BatteryGuard:
             if mode not in CRITICAL_MODES:
                 daemon.machine.request("stopped", f"{self.reason}: stopped")
             return
-        if mode in LOW_MODES:
+        if mode in ("manual", "docking", LOW_BATTERY):  # a person drives it, or it is on its way already
             return
         wants_dock = daemon.config.battery.auto_dock and "docking" in daemon.machine.specs
         if wants_dock and daemon.check_mode("docking") is None:
             daemon.machine.request("docking", f"{self.reason}: docking")
-        else:
+        elif mode != "stopped":
             daemon.machine.request(LOW_BATTERY, f"{self.reason}: finishing safely (stopped, left the formation)")
 
     def refusal(self, mode: str) -> str | None:

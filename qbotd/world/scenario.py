@@ -199,6 +199,19 @@ class NoiseSpec(_Table, frozen=True):
     seed: Seed = 0
 
 
+class DockSpec(_Table, frozen=True):
+    """A Kobuki docking station: ``x_m``, ``y_m`` its front (the contacts), ``theta_deg`` the way
+    it faces (its IR field extends that way)."""
+
+    x_m: float
+    y_m: float
+    theta_deg: Angle = 0.0
+    near_m: Annotated[float, msgspec.Meta(gt=0.0, le=2.0)] = 0.6
+    far_m: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 3.0
+    charge_v_per_h: NonNegative = 2.0
+    """How fast a docked robot's pack charges, V/h (up to 16.7 V)."""
+
+
 class BatterySpec(_Table, frozen=True):
     """A slowly draining pack: voltage falls with time and with wheel effort."""
 
@@ -248,6 +261,7 @@ class Scenario(_Table, frozen=True):
     lighting: tuple[LightStep, ...] = ()
     noise: NoiseSpec = msgspec.field(default_factory=NoiseSpec)
     battery: BatterySpec = msgspec.field(default_factory=BatterySpec)
+    dock: DockSpec | None = None
     events: tuple[SafetyEvent, ...] = ()
     cliffs: tuple[CliffSpec, ...] = ()
     floor_color: Color = (120, 110, 100)

@@ -33,10 +33,11 @@ import numpy as np
 import numpy.typing as npt
 
 from qbotd.camera_model import CameraMount
-from qbotd.drivers.contracts import BatteryState, DriverLimits, InertialSample, Odometry, SafetyState
+from qbotd.drivers.contracts import BatteryState, DockIr, DriverLimits, InertialSample, Odometry, SafetyState
 from qbotd.drivers.qbot2.protocol import battery_percent
 from qbotd.geometry import Pose2D, wrap_angle
 from qbotd.world.collisions import Contact, bumper_side, disc_box, disc_chamber, disc_disc, disc_room
+from qbotd.world.dock import DockStation
 from qbotd.world.kinematics import ActuatorNoise, DiffDrive, integrate_arc, wheels_to_body
 from qbotd.world.scenario import RobotSpec, Scenario, load_scenario
 from qbotd.world.scene import Box, CameraPose, CircularChamber, Cylinder, Lighting, RectRoom, Scene, Sphere
@@ -170,6 +171,8 @@ class World:
         self._distractors = tuple(
             Sphere(d.x_m, d.y_m, d.diameter_m / 2, d.diameter_m / 2, d.color) for d in scenario.distractors
         )
+        d = scenario.dock
+        self.dock = DockStation(d.x_m, d.y_m, math.radians(d.theta_deg), near_m=d.near_m, far_m=d.far_m) if d else None
         actuator = ActuatorNoise(scenario.noise.speed_noise_std, scenario.noise.slip_fraction)
         self._robots: dict[str, _Robot] = {}
         for index, spec in enumerate(scenario.robots):
@@ -367,6 +370,12 @@ class World:
             return BatteryState(voltage, battery_percent(voltage), True, "dock_charging")
         return BatteryState(voltage, battery_percent(voltage))
 
+    def dock_ir(self, name: str) -> DockIr:
+        """What robot ``name``'s three dock IR receivers see (nothing without a dock)."""
+        if self.dock is None:
+            return DockIr(self.time_s)
+        return self.dock.receivers(self._robot(name).drive.pose, self.time_s)
+
     def set_battery(self, name: str, voltage_v: float) -> None:
         """Put ``voltage_v`` in the robot's pack (a test or a scenario step swapping batteries)."""
         if not 12.0 <= voltage_v <= 17.0:
@@ -472,6 +481,8 @@ class World:
             battery = self.scenario.battery
             effort = 0.5 * (abs(drive.wheels.left_mps) + abs(drive.wheels.right_mps)) / drive.limits.max_wheel_speed_mps
             robot.battery_v -= (battery.idle_drain_v_per_h + battery.motion_drain_v_per_h * effort) * dt / 3600.0
+            if self.dock is not None:
+                self._dock_contact(robot, dt)
         self._detect(self._resolve())
         for event in self.scenario.events:
             if t_now <= event.t_s < t_next:
@@ -507,6 +518,19 @@ class World:
             angular = noise.gyro_weight * gyro_rate + (1.0 - noise.gyro_weight) * angular
         robot.odom_linear_mps, robot.odom_angular_radps = linear, angular
         robot.odom_pose = integrate_arc(robot.odom_pose, linear, angular, dt)
+
+    def _dock_contact(self, robot: _Robot, dt: float) -> None:
+        """On the dock's contacts: held there (the station stops the base) and charging."""
+        assert self.dock is not None and self.scenario.dock is not None
+        docked, inside = self.dock.contact(robot.drive.pose, robot.drive.limits.robot_radius_m)
+        robot.charging = docked
+        if not docked:
+            return
+        if inside > 0.0:
+            pose = robot.drive.pose
+            f = self.dock.facing_rad
+            robot.drive.pose = Pose2D(pose.x_m + inside * math.cos(f), pose.y_m + inside * math.sin(f), pose.theta_rad)
+        robot.battery_v = min(16.7, robot.battery_v + self.scenario.dock.charge_v_per_h * dt / 3600.0)
 
     def _static_contacts(self, robot: _Robot) -> list[tuple[str, str, Contact]]:
         """(key, kind, contact) against everything that does not move in response."""

@@ -258,7 +258,7 @@ async def test_no_camera_offers_only_manual_and_stopped() -> None:
     h = await start_daemon(robot_config(SINGLE, ("camera.kind", "none")))
     await h.wait_mode("stopped", 5)
     assert h.daemon.machine is not None
-    assert sorted(n for n, s in h.daemon.machine.specs.items() if s.operator) == ["manual", "stopped"]
+    assert sorted(n for n, s in h.daemon.machine.specs.items() if s.operator) == ["docking", "manual", "stopped"]
     with pytest.raises(RequestError, match="no camera"):
         h.daemon.request_mode("detect")
     assert h.daemon.request_mode("manual") == "manual"
