@@ -54,6 +54,21 @@ SAFE_MODES = frozenset({"stopped", "manual", "recalibration"})
 """Modes that may be entered while a safety sensor is active (they never drive forward on their own)."""
 
 
+def _finite_float(value: object) -> float | None:
+    """``value`` as a finite float, or ``None`` (booleans, strings, NaN, ±inf, ints beyond float)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    try:
+        number = float(value)
+    except OverflowError:
+        return None
+    return number if math.isfinite(number) else None
+
+
+LINK_DOWN = frozenset({"connecting", "lost", "closed"})
+"""``Base.info()["link"]`` values in which the base obeys nothing but stops."""
+
+
 class Component(Protocol):
     """An extension the daemon supervises (e.g. the fleet mesh).
 
@@ -97,6 +112,9 @@ class DaemonOptions:
     """Recalibration ignores frames for this long after entry (the robot is still braking)."""
     calibration_out: Path | None = None
     """Where recalibration saves; default ``vision.calibration_file`` or next to the socket."""
+    status_rate_limit_hz: float = 50.0
+    """``status`` requests answered per second, all clients together (a reply costs ~1 ms of the
+    loop; more requests than this get a cheap "rate limit" error instead)."""
     config_path: Path | None = None
     """The robot.toml this config came from: ``param set --persist`` writes the override file beside it."""
     vision_stall_s: float = 1.0
@@ -109,6 +127,7 @@ class _Counters:
     safety_events: int = 0
     recalibrations: int = 0
     nonfinite_commands: int = 0
+    calibration_save_errors: int = 0
 
 
 class Daemon:
@@ -152,6 +171,7 @@ class Daemon:
                 first_frame_timeout_s=config.modes.startup_frame_timeout_s,
                 on_stall=self._camera_stall,
                 on_resume=self._camera_resumed,
+                max_repeats=config.camera.max_invalid_frames,
             )
             self.vision = VisionWorker(
                 self.capture.frames,
@@ -159,12 +179,17 @@ class Daemon:
                 thread_name=f"vision-{self.robot_id}",
                 on_perception=self._perceived,
                 after_frame=self._recalibrate_step,
+                invalid_limit=config.camera.max_invalid_frames,
+                on_invalid=self._camera_invalid,
+                on_valid=self._camera_valid,
             )
             self.vision.pipeline = pipeline
         self.latest: Processed | None = None
         """The newest perception the control loop took (``.perception``, ``.local``, ``.arrival_s``)."""
         self.vision_stalled = False
         """The vision pipeline has held one frame longer than ``options.vision_stall_s``."""
+        self.calibration_save_error = ""
+        """Why the last recalibration could not be saved ("" = it was, or none ran)."""
         self.memory = TargetMemory()
         self.odometry: Odometry | None = None
         self.safety = SafetyState()
@@ -229,7 +254,9 @@ class Daemon:
             await self.driver.start()
             self.driver.base.add_safety_listener(self._on_safety)
             if self.options.serve_socket:
-                self._server = ControlServer(self.socket_path, self.socket_commands)
+                self._server = ControlServer(
+                    self.socket_path, self.socket_commands, rate_limits={"status": self.options.status_rate_limit_hz}
+                )
                 await self._server.start()
             for component in self.components:
                 await component.start(self)
@@ -443,9 +470,15 @@ class Daemon:
         except (ConfigError, OSError, ValueError) as exc:
             return f"calibration/vision setup failed: {exc}"
         deadline = loop.time() + modes.startup_frame_timeout_s
-        while capture.received == 0:
+        while capture.received == 0 or vision.processed == 0:
             if loop.time() >= deadline:
-                return f"camera delivered no frame within {modes.startup_frame_timeout_s:g} s"
+                if capture.received == 0:
+                    repeated = f" ({capture.repeated} repeated frames dropped)" if capture.repeated else ""
+                    return f"camera delivered no frame within {modes.startup_frame_timeout_s:g} s{repeated}"
+                return (
+                    f"camera delivered no valid frame within {modes.startup_frame_timeout_s:g} s "
+                    f"({vision.frame_errors} rejected; last: {vision.last_frame_error})"
+                )
             await asyncio.sleep(0.01)
         first, t0 = capture.received, loop.time()
         await asyncio.sleep(self.options.startup_rate_window_s)
@@ -499,7 +532,9 @@ class Daemon:
 
     @property
     def camera_stalled(self) -> bool:
-        return self.capture is not None and self.capture.stalled
+        """No usable frames: none at all for the stall timeout, or only invalid ones."""
+        stalled = self.capture is not None and self.capture.stalled
+        return stalled or (self.vision is not None and self.vision.invalid)
 
     @property
     def pipeline(self) -> PerceptionPipeline | None:
@@ -526,7 +561,15 @@ class Daemon:
         self._sensing_fault("camera", reason)
 
     def _camera_resumed(self) -> None:
-        self._sensing_resumed("camera", "camera frames resumed")
+        if not self.camera_stalled:
+            self._sensing_resumed("camera", "camera frames resumed")
+
+    def _camera_invalid(self, reason: str) -> None:
+        self._sensing_fault("camera", reason)
+
+    def _camera_valid(self) -> None:
+        if not self.camera_stalled:
+            self._sensing_resumed("camera", "camera frames valid again")
 
     def _watch_vision(self, now: float, fresh: bool) -> None:
         """Fault when the pipeline hangs on a frame; leave the fault when results return."""
@@ -591,8 +634,14 @@ class Daemon:
         path = self.calibration_path()
         try:
             await vision.call(save_calibration, cal, path)
-        except OSError as exc:
+        except (ConfigError, OSError) as exc:
+            # A full disk must not crash the daemon (recalibration recurs by itself): the new
+            # thresholds are in use, only the file is stale; status says so.
+            self.counters.calibration_save_errors += 1
+            self.calibration_save_error = str(exc)
             self.log.warning("calibration not saved", path=str(path), error=str(exc))
+        else:
+            self.calibration_save_error = ""
         self.log.info("recalibrated", frames=recal.frames, path=str(path))
         self.machine.request(PREVIOUS, f"event: recalibrated from {recal.frames} frames")
 
@@ -634,7 +683,9 @@ class Daemon:
         if not command.is_finite():
             self.counters.nonfinite_commands += 1
             command = STOP
-        hard_stop = mode in (STARTUP, FAULT) or (self.safety.triggered and mode != "manual")
+        # "stopped" stops at once as well: it is what the operator's `qbotd mode stop` asks for,
+        # and a stop ramped down at the acceleration limit still drives 0.6 s from 0.3 m/s.
+        hard_stop = mode in (STARTUP, FAULT, "stopped") or (self.safety.triggered and mode != "manual")
         limited = limit_command(STOP if hard_stop else command, self.limits)
         if hard_stop:
             await base.stop()  # at once, not ramped down at the acceleration limit
@@ -702,18 +753,23 @@ class Daemon:
         values = []
         for key in ("linear_mps", "angular_radps"):
             value = req.get(key, 0.0)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise RequestError(f"drive: {key} must be a finite number, got {value!r}")
-            values.append(float(value))
+            number = _finite_float(value)
+            if number is None:
+                shown = repr(value) if len(repr(value)) <= 40 else f"{repr(value)[:40]}…"
+                raise RequestError(f"drive: {key} must be a finite number, got {shown}")
+            values.append(number)
         if self.mode != "manual":
             raise RequestError(f"drive: not in manual mode (mode is {self.mode}; run `qbotd mode manual` first)")
+        link = self.driver.base.info().get("link")
+        if link in LINK_DOWN:
+            raise RequestError(f"drive: the base link is {link}: the wheels are held stopped until it is up")
         asked = VelocityCommand(values[0], values[1])
-        limited = limit_command(asked, self.limits).command
-        self.manual = ManualCommand(limited, asyncio.get_running_loop().time())
+        limited = limit_command(asked, self.limits)
+        self.manual = ManualCommand(limited.command, asyncio.get_running_loop().time())
         return {
-            "linear_mps": limited.linear_mps,
-            "angular_radps": limited.angular_radps,
-            "limited": limited != asked,
+            "linear_mps": limited.command.linear_mps,
+            "angular_radps": limited.command.angular_radps,
+            "limited": limited.saturated,
             "expires_s": self.config.modes.manual_command_expiry_s,
         }
 
