@@ -154,7 +154,7 @@ def test_bring_up_without_camera_then_manual_driving(daemon: DaemonProcess, shar
     sim = shared_sim
     status = daemon.status()
     assert status["driver"] == "qbot2" and status["mode"] == "stopped"
-    assert status["modes"] == ["manual", "stopped"]  # no camera: nothing that drives by itself
+    assert status["modes"] == ["docking", "manual", "stopped"]  # no camera: nothing that drives by itself but the IR-guided docking
     assert status["pose_frame"] == "world"
     assert status["battery"]["voltage_v"] == pytest.approx(16.2)
     assert not status["safety"]["triggered"]
