@@ -304,6 +304,28 @@ def test_kinect_through_the_daemon_detects_frames_stopping_stop_the_wheels_and_i
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(not FAKENECT_LIB.exists(), reason="fakenect missing: apt-get install libfreenect-dev libusb-1.0-0-dev")
+def test_a_hung_kinect_capture_stops_the_wheels_and_is_restarted_without_restarting_the_daemon(tmp_path: Path) -> None:
+    """Issue #18 item 15, as ``qbotd bench faults`` runs it (``kinect_hang``): the capture process
+    of a real ``qbotd run`` is SIGSTOPped while the robot drives towards the ball on the pty Kobuki
+    (as a libfreenect call that never returns leaves it): the base reads a zero command, the
+    daemon kills and restarts the capture process, frames resume and the robot is in detection or
+    follow again — the same daemon process throughout."""
+    pytest.importorskip("freenect", reason="python binding 'freenect' not installed: pip install 'qbotd[kinect]'")
+    from qbotd.bench.faults import ATTACKS
+    from qbotd.bench.kinect_hang import ZERO_ALLOWANCE_S, kinect_hang_attack
+
+    assert ATTACKS["kinect_hang"].item == "15"  # one of `qbotd bench faults`' attacks
+
+    result = kinect_hang_attack(tmp_path)
+    log = (tmp_path / "daemon.log").read_text()
+    assert result["ok"], f"{result}\n{log[-3000:]}"
+    assert result["wheels_zero_s"] is not None and 0.0 < result["wheels_zero_s"] <= ZERO_ALLOWANCE_S
+    assert result["capture_hangs"] == 1 and result["capture_restarts"] == 1 and result["same_daemon"]
+    assert '"event": "kinect_capture_restarted"' in log and '"event": "camera frames resumed"' in log
+
+
+@pytest.mark.slow
 def test_two_qbot2_daemons_in_a_fleet_share_world_frame_poses(tmp_path: Path) -> None:
     """Two real daemons on two pty Kobukis join one CURVE mesh on loopback: each publishes its
     dead-reckoned pose in the shared world frame from its fleet.toml start pose, so each sees the
