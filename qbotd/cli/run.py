@@ -95,7 +95,32 @@ def overrides_from_args(args: argparse.Namespace) -> list[tuple[str, Any]]:
     return [(key, value) for key, value in pairs if value is not None]
 
 
+class _StoppedEarly(Exception):
+    """SIGTERM/SIGINT before the event loop took the signals over: nothing was started yet."""
+
+
+def _stop_early(signum: int, frame: object) -> None:
+    raise _StoppedEarly(signum)
+
+
 def run_command(args: argparse.Namespace) -> int:
+    import signal
+
+    # Until _main hands the signals to the event loop (driver created, daemon about to start), a
+    # SIGTERM would kill the process with the default action (exit -15, no log line) although
+    # nothing has been commanded yet; a supervisor stopping a fleet that is still starting sees
+    # a clean exit 0 instead.
+    previous = {sig: signal.signal(sig, _stop_early) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        return _run(args)
+    except _StoppedEarly:
+        return 0
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _run(args: argparse.Namespace) -> int:
     from qbotd.config.fleet import load_fleet_config
 
     config = robot_config_from_args(args, overrides_from_args(args))
@@ -121,8 +146,6 @@ def run_command(args: argparse.Namespace) -> int:
     sys.setswitchinterval(SWITCH_INTERVAL_S)
 
     try:
-        from qbotd.config.robot import default_robot_config_path
-
         config_path = args.config or default_robot_config_path()
         return asyncio.run(_main(config, sink, components, modes, config_path))
     finally:
