@@ -47,6 +47,11 @@ NEAR = DOCK_NEAR_LEFT | DOCK_NEAR_CENTER | DOCK_NEAR_RIGHT
 FAR = DOCK_FAR_LEFT | DOCK_FAR_CENTER | DOCK_FAR_RIGHT
 LEFT = DOCK_FAR_LEFT | DOCK_NEAR_LEFT
 RIGHT = DOCK_FAR_RIGHT | DOCK_NEAR_RIGHT
+_ALIGNED_BANDS: tuple[tuple[int, int, int, int, float, float, DockState], ...] = (
+    (NEAR, DOCK_NEAR_CENTER, DOCK_NEAR_LEFT, DOCK_NEAR_RIGHT, 0.05, 0.1, "aligned_near"),
+    (FAR, DOCK_FAR_CENTER, DOCK_FAR_LEFT, DOCK_FAR_RIGHT, 0.1, 0.3, "aligned_far"),
+)
+"""(codes, centre code, left code, right code, speed m/s, turn rad/s, state) of the aligned approach."""
 DOCK_IR = "dock_ir"
 CHARGING = "charging"
 """``ctx.extras`` keys the daemon fills while docking."""
@@ -160,23 +165,16 @@ class DockingBehavior:
         if not mid:
             self.state = "scan"
             return 0.0, 0.66
-        near, far = mid & NEAR, mid & FAR
-        if near in (DOCK_NEAR_CENTER, NEAR):
-            self.state = "aligned_near"
-            return 0.05, 0.0
-        if mid & DOCK_NEAR_LEFT:
-            self.state = "aligned_near"
-            return 0.05, 0.1
-        if mid & DOCK_NEAR_RIGHT:
-            self.state = "aligned_near"
-            return 0.05, -0.1
-        if far in (DOCK_FAR_CENTER, FAR):
-            self.state = "aligned_far"
-            return 0.1, 0.0
-        if mid & DOCK_FAR_LEFT:
-            self.state = "aligned_far"
-            return 0.1, 0.3
-        if mid & DOCK_FAR_RIGHT:
-            self.state = "aligned_far"
-            return 0.1, -0.3
+        # Near codes first, then far (kobuki_core's order): centred → straight, a side → turn to the line.
+        for band, centre, left_code, right_code, v, w, name in _ALIGNED_BANDS:
+            seen = mid & band
+            if seen in (centre, band):
+                self.state = name
+                return v, 0.0
+            if mid & left_code:
+                self.state = name
+                return v, w
+            if mid & right_code:
+                self.state = name
+                return v, -w
         return self._scan_again()

@@ -9,11 +9,13 @@ import json
 import math
 import subprocess
 import sys
+from collections.abc import Awaitable, Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 
-from qbotd.cli.calibrate import measure_camera, measure_gyro_bias, measure_wheel_base
+from qbotd.cli.calibrate import Measured, measure_camera, measure_gyro_bias, measure_wheel_base
 from qbotd.config.robot import load_robot_config, override_path
 from qbotd.drivers.fake.driver import FakeDriver
 from qbotd.estimation.calibration import CalibrationRefused
@@ -42,15 +44,20 @@ def scenario(tmp: Path, b: float = 0.2281, bias: float = 0.73, h: float = 0.335,
     return write_scenario(tmp, TRUTH.format(b=b, bias=bias, h=h, tilt=tilt))
 
 
-@pytest.mark.looptime
-async def test_gyro_bias_is_recovered_and_then_used_by_odometry(tmp_path: Path) -> None:
-    config = robot_config(scenario(tmp_path), small=False)
+async def on_fake(tmp: Path, routine: Callable[..., Awaitable[Measured]], *args: Any, overrides: tuple[tuple[str, Any], ...] = ()) -> Measured:
+    """Run a calibration routine on a fake robot of the truth scenario."""
+    config = robot_config(scenario(tmp), *overrides, small=False)
     driver = FakeDriver(config)
     await driver.start()
     try:
-        m = await measure_gyro_bias(driver, config, 5.0)
+        return await routine(driver, config, *args)
     finally:
         await driver.close()
+
+
+@pytest.mark.looptime
+async def test_gyro_bias_is_recovered_and_then_used_by_odometry(tmp_path: Path) -> None:
+    m = await on_fake(tmp_path, measure_gyro_bias, 5.0)
     old, new = m.values["calibration.gyro_bias_dps"]
     assert old == 0.0 and new == pytest.approx(0.73, abs=0.01)
 
@@ -91,13 +98,7 @@ async def test_a_robot_that_moves_is_refused(tmp_path: Path) -> None:
 
 @pytest.mark.looptime
 async def test_wheel_base_is_recovered_by_spinning(tmp_path: Path) -> None:
-    config = robot_config(scenario(tmp_path), ("calibration.gyro_bias_dps", 0.73), small=False)
-    driver = FakeDriver(config)
-    await driver.start()
-    try:
-        m = await measure_wheel_base(driver, config, 3.0, 1.5)
-    finally:
-        await driver.close()
+    m = await on_fake(tmp_path, measure_wheel_base, 3.0, 1.5, overrides=(("calibration.gyro_bias_dps", 0.73),))
     old, new = m.values["limits.wheel_base_m"]
     assert old == 0.235 and new == pytest.approx(0.2281, abs=0.0005)
     assert m.detail["gyro_turn_deg"] == pytest.approx(1080.0, abs=15.0)
@@ -105,13 +106,7 @@ async def test_wheel_base_is_recovered_by_spinning(tmp_path: Path) -> None:
 
 @pytest.mark.looptime
 async def test_camera_height_and_tilt_are_recovered_from_the_floor(tmp_path: Path) -> None:
-    config = robot_config(scenario(tmp_path), small=False)
-    driver = FakeDriver(config)
-    await driver.start()
-    try:
-        m = await measure_camera(driver, config, 3)
-    finally:
-        await driver.close()
+    m = await on_fake(tmp_path, measure_camera, 3)
     assert m.values["camera.height_m"][0] == 0.30 and m.values["camera.height_m"][1] == pytest.approx(0.335, abs=0.005)
     assert m.values["camera.tilt_deg"][0] == 0.0 and m.values["camera.tilt_deg"][1] == pytest.approx(6.5, abs=0.3)
 
