@@ -29,9 +29,9 @@ import math
 from collections import deque
 from typing import Literal
 
-from qbotd.behaviors.commands import STOP, VelocityCommand
+from qbotd.core.commands import STOP, VelocityCommand
 from qbotd.behaviors.modes import ModeContext, ModeRequest, Step
-from qbotd.drivers.contracts import (
+from qbotd.core.robot import (
     DOCK_FAR_CENTER,
     DOCK_FAR_LEFT,
     DOCK_FAR_RIGHT,
@@ -40,7 +40,7 @@ from qbotd.drivers.contracts import (
     DOCK_NEAR_RIGHT,
     DockIr,
 )
-from qbotd.geometry import wrap_angle
+from qbotd.core.geometry import wrap_angle
 
 DockState = Literal["idle", "scan", "find_stream", "get_stream", "aligned", "aligned_far", "aligned_near", "bumped", "docked_in", "done"]
 NEAR = DOCK_NEAR_LEFT | DOCK_NEAR_CENTER | DOCK_NEAR_RIGHT

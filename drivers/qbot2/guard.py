@@ -32,7 +32,7 @@ import termios
 import time
 import tty
 
-from qbotd.drivers.qbot2 import protocol as p
+from qbotd.codecs import kobuki as p
 
 STOP_PACKET = p.velocity_packet(0.0, 0.0, p.FIRMWARE_WHEEL_BASE_M)
 """A complete Base Control packet with speed 0 and radius 0."""

@@ -31,7 +31,7 @@ from typing import Any
 import serial
 import serial_asyncio_fast
 
-from qbotd.logsetup import get_logger
+from qbotd.core.logsetup import get_logger
 
 DEFAULT_DEVICE = "/dev/kobuki"
 LOSS_LOG_PERIOD_S = 5.0

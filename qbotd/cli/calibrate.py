@@ -162,7 +162,7 @@ async def _run(args: argparse.Namespace, config: Any) -> Measured:
 
 
 def config_path(args: argparse.Namespace) -> Path:
-    from qbotd.config.defaults import packaged_dir
+    from qbotd.core.defaults import packaged_dir
     from qbotd.config.robot import default_robot_config_path
 
     path = Path(args.config) if args.config else default_robot_config_path()
@@ -177,7 +177,7 @@ def calibrate_command(args: argparse.Namespace) -> int:
     from qbotd.config.robot import override_path
     from qbotd.daemon.params import Change, persist
     from qbotd.estimation.calibration import CalibrationRefused
-    from qbotd.logsetup import configure
+    from qbotd.core.logsetup import configure
     from qbotd.perception.floor import FloorNotFound
 
     target = config_path(args) if args.write else None  # refuse before the robot moves

@@ -73,7 +73,8 @@ def register(sub: Any) -> None:
 
 
 def check_config(args: argparse.Namespace) -> tuple[Check, Any]:
-    from qbotd.config.loader import ConfigError, parse_override
+    from qbotd.core.errors import ConfigError
+    from qbotd.core.toml import parse_override
     from qbotd.config.robot import default_robot_config_path, load_robot_config
 
     path = args.config or default_robot_config_path()
@@ -89,7 +90,7 @@ def check_config(args: argparse.Namespace) -> tuple[Check, Any]:
 
 def check_fleet(args: argparse.Namespace) -> tuple[Check, Any]:
     from qbotd.config.fleet import load_fleet_config
-    from qbotd.config.loader import ConfigError
+    from qbotd.core.errors import ConfigError
 
     if args.fleet is None:
         return Check("fleet file", "skip", "no --fleet: a single robot", required=False), None
@@ -127,7 +128,9 @@ def may_access(st: os.stat_result, user: pwd.struct_passwd, want: int) -> bool:
 
 
 def serial_device(config: Any) -> str:
-    device: str = config.serial.device
+    from qbotd.drivers.qbot2.driver import QBot2Settings
+
+    device: str = config.driver_settings("qbot2", QBot2Settings).device
     if device:
         return device
     if Path("/dev/kobuki").exists():
@@ -148,7 +151,7 @@ def check_serial(config: Any, user: pwd.struct_passwd) -> Check:
     except PermissionError:
         return Check("serial device", "fail", f"{device}: cannot be inspected", hint_rule)
     if not stat.S_ISCHR(st.st_mode):
-        return Check("serial device", "fail", f"{device}: not a character device", "set serial.device to the Kobuki's tty")
+        return Check("serial device", "fail", f"{device}: not a character device", "set qbot2.device to the Kobuki's tty")
     owner = _name(pwd.getpwuid, st.st_uid)
     group = _name(grp.getgrgid, st.st_gid)
     where = f"{device} ({owner}:{group} {stat.filemode(st.st_mode)})"
@@ -197,7 +200,7 @@ def _daemon_base(socket_path: Path) -> dict[str, Any] | None:
 async def _ask_firmware(device: str, config: Any, timeout_s: float) -> Check:
     from qbotd.drivers.qbot2.base import KobukiBase
 
-    base = KobukiBase(device, config.limits.to_limits(), startup_timeout_s=timeout_s)
+    base = KobukiBase(device, config.limits, startup_timeout_s=timeout_s)
     try:
         await base.start()
     except Exception as exc:  # noqa: BLE001 - every failure here is the finding
@@ -394,7 +397,7 @@ def format_table(checks: list[Check]) -> str:
 def doctor_command(args: argparse.Namespace) -> int:
     import sys
 
-    from qbotd.logsetup import configure
+    from qbotd.core.logsetup import configure
 
     configure("doctor", "error", stream=sys.stderr)  # stdout is the table (or the JSON)
     checks = run_checks(args)

@@ -31,9 +31,9 @@ def register(sub: Any) -> None:
 
 
 def generate_command(args: argparse.Namespace) -> int:
-    from qbotd.config import defaults
     from qbotd.config.fleet import default_fleet_config_path, load_fleet_config
-    from qbotd.config.robot import ROBOT_ID_PATTERN
+    from qbotd.core import defaults
+    from qbotd.core.robot import ROBOT_ID_PATTERN
     from qbotd.mesh import keys
 
     fleet_path = args.fleet or default_fleet_config_path()

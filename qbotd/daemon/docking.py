@@ -15,10 +15,11 @@ from typing import TYPE_CHECKING, Any
 
 from qbotd.behaviors.docking import CHARGING, DOCK_IR, DockingBehavior
 from qbotd.daemon.machine import ModeSpec
-from qbotd.drivers.contracts import DockIr, DockSensors
+from qbotd.core.robot import DockIr
+from qbotd.drivers.contracts import DockSensors
 
 if TYPE_CHECKING:
-    from qbotd.daemon.app import Daemon
+    from qbotd.daemon.parts import DaemonInternals
 
 DOCKING = "docking"
 POLL_S = 0.02
@@ -51,11 +52,12 @@ class DockFeed:
     name = "dock"
 
     def __init__(self) -> None:
-        self._daemon: Daemon | None = None
+        self._daemon: DaemonInternals | None = None
+        self._charger = "unknown"
         self.ir = DockIr()
         self.charging = False
 
-    async def start(self, daemon: Daemon) -> None:
+    async def start(self, daemon: DaemonInternals) -> None:
         self._daemon = daemon
         daemon.context_sources[DOCK_IR] = lambda: self.ir
         daemon.context_sources[CHARGING] = lambda: self.charging
@@ -73,8 +75,7 @@ class DockFeed:
                 continue
             self.ir = await base.read_dock_ir()
             battery = await daemon.driver.base.read_battery()
-            self.charging = battery.charging
-            daemon.battery = battery
+            self.charging, self._charger = battery.charging, battery.charger
 
     async def stop(self) -> None:
         return None
@@ -83,10 +84,9 @@ class DockFeed:
         assert self._daemon is not None
         behavior = self._daemon.machine.behavior if self._daemon.machine is not None else None
         state = behavior.state if isinstance(behavior, DockingBehavior) else ""
-        battery = self._daemon.battery
         return {
             "state": state,
             "ir": {"right": self.ir.right, "central": self.ir.central, "left": self.ir.left},
-            "charging": bool(battery.charging) if battery is not None else False,
-            "charger": battery.charger if battery is not None else "unknown",
+            "charging": self.charging,
+            "charger": self._charger,
         }

@@ -10,7 +10,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from qbotd.drivers.contracts import InertialSample
+from qbotd.core.robot import InertialSample
 
 STILL_TRAVEL_M = 0.002
 """More wheel travel than this during a still measurement: the robot moved (was pushed, drove)."""

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from qbotd.camera_model import CameraIntrinsics, CameraMount
+from qbotd.core.camera import CameraIntrinsics, CameraMount
 
 
 class FloorNotFound(ValueError):

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from qbotd.drivers.contracts import (
+from qbotd.core.robot import (
     DOCK_FAR_CENTER,
     DOCK_FAR_LEFT,
     DOCK_FAR_RIGHT,
@@ -23,7 +23,7 @@ from qbotd.drivers.contracts import (
     DOCK_NEAR_RIGHT,
     DockIr,
 )
-from qbotd.geometry import Pose2D, wrap_angle
+from qbotd.core.geometry import Pose2D, wrap_angle
 
 
 @dataclass(frozen=True, slots=True)
