@@ -3,7 +3,7 @@ onto its docking station with kobuki_core's algorithm (:mod:`qbotd.behaviors.doc
 
 :class:`DockFeed`, a built-in component, reads the dock IR receivers and the charger at the
 feedback rate (50 Hz) while docking and hands them to the behavior (``ctx.extras``).  The mode
-needs a base with :class:`~qbotd.drivers.contracts.DockSensors`; it ends in ``stopped`` —
+needs a base with :class:`~qbotd.drivers.contracts.DockSensors` (the feed refuses it otherwise); it ends in ``stopped`` —
 ``docked: charging`` or, after ``battery.dock_timeout_s``, ``timeout: the dock was not reached``.
 The daemon's safety stop still wins: a bumper on the way is a ``stopped`` like in any mode.
 """
@@ -25,13 +25,6 @@ DOCKING = "docking"
 POLL_S = 0.02
 
 
-def _can_dock(daemon: Any) -> str | None:
-    base = daemon.driver.base
-    if not isinstance(base, DockSensors) or not getattr(base, "dock_available", True):
-        return "no docking station (the base has no dock IR sensors, or the world has no dock)"
-    return None
-
-
 def docking_mode() -> ModeSpec:
     return ModeSpec(
         DOCKING,
@@ -42,7 +35,6 @@ def docking_mode() -> ModeSpec:
         timeout_mode="stopped",
         timeout_cause="timeout: the dock was not reached",
         remember_previous=False,
-        entry_check=_can_dock,
     )
 
 
@@ -62,6 +54,15 @@ class DockFeed:
         daemon.context_sources[DOCK_IR] = lambda: self.ir
         daemon.context_sources[CHARGING] = lambda: self.charging
         daemon.status_sections["dock"] = self.status
+        daemon.mode_guards.append(self.refusal)
+
+    def refusal(self, mode: str) -> str | None:
+        """Why ``docking`` cannot be entered (a ``mode_guards`` entry), or ``None``."""
+        assert self._daemon is not None
+        base = self._daemon.driver.base
+        if mode == DOCKING and (not isinstance(base, DockSensors) or not getattr(base, "dock_available", True)):
+            return "no docking station (the base has no dock IR sensors, or the world has no dock)"
+        return None
 
     async def run(self) -> None:
         daemon = self._daemon

@@ -250,7 +250,7 @@ class World:
     def _apply_truth(robot: _Robot, limits: DriverLimits) -> None:
         truth = robot.spec.truth.wheel_base_m
         robot.assumed_wheel_base_m = limits.wheel_base_m
-        robot.drive.limits = dataclasses.replace(limits, wheel_base_m=truth) if truth > 0.0 else limits
+        robot.drive.limits = msgspec.structs.replace(limits, wheel_base_m=truth) if truth > 0.0 else limits
 
     def set_gyro_correction(self, name: str, bias_radps: float) -> None:
         """The gyro bias the driver's odometry subtracts (``calibration.gyro_bias_dps``)."""

@@ -87,8 +87,8 @@ async def test_qbotd_dock_reaches_the_contacts_and_charges(tmp_path: Path, x: fl
         assert abs(pose.y_m) < 0.06 and pose.x_m == pytest.approx(0.175, abs=0.01)
         battery = h.world.battery(h.name)
         assert battery.charging and battery.charger == "dock_charging"
-        status = h.daemon.status()
-        assert status["battery"]["charging"] is True and status["dock"]["charging"] is True
+        assert h.daemon.status()["dock"]["charging"] is True
+        await h.wait_for(lambda: h.daemon.status()["battery"]["charging"] is True, 2.0)  # the 1 s battery poll
     finally:
         await h.stop()
 
