@@ -15,7 +15,7 @@ from collections.abc import Callable
 from typing import Protocol, runtime_checkable
 
 from qbotd.core.camera import CameraIntrinsics
-from qbotd.core.robot import BatteryState, DockIr, DriverLimits, Odometry, RgbdFrame, SafetyState
+from qbotd.core.robot import BatteryState, DockIr, DriverLimits, InertialSample, Odometry, RgbdFrame, SafetyState
 
 SafetyListener = Callable[[SafetyState], None]
 """Called from the driver (on the event loop) the moment a safety sensor changes."""
@@ -59,6 +59,13 @@ class Signals(Protocol):
 
     async def play_sound(self, sequence: str) -> None:
         """Play one of :data:`~qbotd.core.robot.SOUNDS`."""
+
+
+@runtime_checkable
+class InertialSensors(Protocol):
+    """Optional base capability: raw gyro heading and encoder travel (``qbotd calibrate``)."""
+
+    async def read_inertial(self) -> InertialSample: ...
 
 
 @runtime_checkable

@@ -34,7 +34,9 @@ from qbotd.core.robot import (
     SOUNDS,
     BatteryState,
     DepthImage,
+    DockIr,
     DriverLimits,
+    InertialSample,
     Odometry,
     RgbdFrame,
     RgbImage,
@@ -134,6 +136,23 @@ class FakeBase:
 
     async def read_battery(self) -> BatteryState:
         return (await self._link.snapshot(self.name)).battery
+
+    @property
+    def dock_available(self) -> bool:
+        """Whether this robot's world has a docking station it can see (in-process worlds)."""
+        return isinstance(self._link, LocalLink) and self._link.world.dock is not None
+
+    async def read_dock_ir(self) -> DockIr:
+        """The dock IR receivers (nothing seen without a dock or with a remote world)."""
+        if not isinstance(self._link, LocalLink):
+            return DockIr(self._link.now())
+        return self._link.sync().dock_ir(self.name)
+
+    async def read_inertial(self) -> InertialSample:
+        """Raw gyro heading and encoder travel (calibration); an in-process world only."""
+        if not isinstance(self._link, LocalLink):
+            raise ConfigError("raw gyro/encoder readings need the fake world in-process (fake.world_endpoint = \"\")")
+        return self._link.sync().inertial(self.name)
 
     def add_safety_listener(self, listener: SafetyListener) -> None:
         self._listeners.append(listener)
@@ -291,6 +310,7 @@ class FakeDriver:
                 known = ", ".join(self.world.robot_names) or "none"
                 raise ConfigError(f"{source}: robot {self.name!r} is not in the scenario (robots: {known}); set fake.name or robot.id")
             self.world.set_limits(self.name, self._limits)
+            self.world.set_gyro_correction(self.name, math.radians(config.calibration.gyro_bias_dps))
             self._clock: Callable[[], float] = clock or LoopClock(self.world.time_s)
             link = LocalLink(self.world, self._clock)
         else:
@@ -336,6 +356,9 @@ class FakeDriver:
     @property
     def remote(self) -> bool:
         return self._remote
+
+    clock_shared_by_fleet = True
+    """Every robot of one world shares its clock, so the fleet mesh stamps on it."""
 
     def clock(self) -> float:
         """The driver's time base: world seconds (every stamp it returns is on this clock)."""

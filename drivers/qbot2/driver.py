@@ -77,6 +77,7 @@ class QBot2Driver:
             start_pose=Pose2D(start.x_m, start.y_m, math.radians(start.theta_deg)),
             link_timeout_s=settings.link_timeout_s,
             guard_timeout_s=settings.guard_timeout_s if settings.guard else None,
+            gyro_bias_radps=math.radians(config.calibration.gyro_bias_dps),
         )
         cam = config.camera
         self._camera: KinectCamera | None = None

@@ -123,8 +123,6 @@ def run_command(args: argparse.Namespace) -> int:
     sys.setswitchinterval(SWITCH_INTERVAL_S)
 
     try:
-        from qbotd.config.robot import default_robot_config_path
-
         config_path = args.config or default_robot_config_path()
         return asyncio.run(_main(config, sink, components, modes, config_path, EARLY_SIGTERM))
     finally:

@@ -135,3 +135,15 @@ class DockIr:
 DOCK_NEAR_LEFT, DOCK_NEAR_CENTER, DOCK_NEAR_RIGHT = 0x01, 0x02, 0x04
 DOCK_FAR_LEFT, DOCK_FAR_CENTER, DOCK_FAR_RIGHT = 0x10, 0x08, 0x20
 """Dock IR region bits (kobuki_core's ``DockDrive`` constants)."""
+
+
+@dataclass(frozen=True, slots=True)
+class InertialSample:
+    """The raw sensors calibration works on (no fusion, no bias removed)."""
+
+    stamp_s: float
+    gyro_heading_rad: float
+    """The base's own gyro heading, unwrapped (turns accumulate), rad."""
+    left_m: float
+    """Left wheel travel the encoder counted since the driver started, m."""
+    right_m: float

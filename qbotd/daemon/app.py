@@ -42,6 +42,7 @@ from qbotd.daemon.capture import CameraCapture
 from qbotd.daemon.commands import operator_commands
 from qbotd.daemon.control_loop import ControlLoop
 from qbotd.daemon.control_socket import ControlServer, Handler, RequestError
+from qbotd.daemon.docking import DockFeed, docking_mode
 from qbotd.daemon.extension import Component, DaemonSnapshot
 from qbotd.daemon.live_params import LiveParameters
 from qbotd.daemon.machine import FAULT, STARTUP, ModeEnv, ModeMachine, ModeSpec, default_modes
@@ -113,15 +114,16 @@ class Daemon:
         self.params = LiveParameters(options.config_path)
         self.signals = RobotSignals()
         self.power = BatteryGuard()
-        self.parts: list[DaemonPart] = [self.params, self.signals, self.power]
-        """Built-in parts (live parameters, signals, the battery policy): they run like components
+        self.dock = DockFeed()
+        self.parts: list[DaemonPart] = [self.params, self.signals, self.power, self.dock]
+        """Built-in parts (live parameters, signals, the battery policy, the dock feed): they run like components
         but are the daemon's own, so they get the daemon itself rather than a ComponentHost."""
         self.components = list(components)
         self.robot_id = config.robot.id
         self.log = get_logger("daemon", robot_id=self.robot_id)
         self.has_camera = config.camera.kind != "none" and driver.camera is not None
         self.limits = driver.base.limits
-        self.mode_specs = [*default_modes(), low_battery_mode(), *modes]
+        self.mode_specs = [*default_modes(), low_battery_mode(), docking_mode(), *modes]
         self.machine: ModeMachine | None = None
         self.loop = ControlLoop(config.control.rate_hz, self._tick)
         self.capture: CameraCapture | None = None
@@ -618,8 +620,12 @@ class _Host:
 
     @property
     def driver_clock(self) -> Callable[[], float] | None:
+        # Every driver has clock() (the contract); only one whose clock the whole fleet shares
+        # (the fake world's) may stamp the mesh with it.  The QBot2's is its loop's monotonic
+        # clock, which means nothing on another robot: the fleet then uses the wall clock.
         clock = getattr(self._daemon.driver, "clock", None)
-        return clock if callable(clock) else None
+        shared = getattr(self._daemon.driver, "clock_shared_by_fleet", False)
+        return clock if callable(clock) and shared else None
 
     def add_status_section(self, key: str, provider: Callable[[], Any]) -> None:
         self._daemon.status_sections[key] = provider

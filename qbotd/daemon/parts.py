@@ -31,6 +31,7 @@ class DaemonInternals(Protocol):
     socket_commands: dict[str, Handler]
     mode_guards: list[Callable[[str], str | None]]
     on_mode: list[Callable[[str, str, str], object]]
+    context_sources: dict[str, Callable[[], object]]
 
     @property
     def robot_id(self) -> str: ...

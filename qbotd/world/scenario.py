@@ -71,6 +71,20 @@ class BoxSpec(_Table, frozen=True):
     color: Color = (140, 90, 60)
 
 
+class RobotTruth(_Table, frozen=True):
+    """The robot's true physical constants, where they differ from what its config assumes — the
+    values ``qbotd calibrate`` must recover.  0 (or unset) = the config's value is the truth."""
+
+    wheel_base_m: Annotated[float, msgspec.Meta(ge=0.0, lt=0.5)] = 0.0
+    """The track the wheels really have (the driver's odometry keeps assuming ``limits.wheel_base_m``)."""
+    gyro_bias_dps: Annotated[float, msgspec.Meta(ge=-10.0, le=10.0)] | None = None
+    """The gyro's constant bias, °/s (None = drawn from ``[noise]``)."""
+    camera_height_m: Annotated[float, msgspec.Meta(ge=0.0, lt=2.0)] = 0.0
+    """Where the camera really is above the floor (the config's ``camera.height_m`` is assumed)."""
+    camera_tilt_deg: Annotated[float, msgspec.Meta(ge=-45.0, le=45.0)] | None = None
+    """How far the camera really pitches down (the config's ``camera.tilt_deg`` is assumed)."""
+
+
 class RobotSpec(_Table, frozen=True):
     """A QBot2 in the world; its body is a disc of the driver's ``robot_radius_m``."""
 
@@ -80,6 +94,7 @@ class RobotSpec(_Table, frozen=True):
     theta_deg: Angle = 0.0
     color: Color = (45, 45, 50)
     height_m: Positive = 0.45
+    truth: RobotTruth = msgspec.field(default_factory=RobotTruth)
 
 
 class StaticMotion(_Table, frozen=True, tag_field="kind", tag="static"):
@@ -185,6 +200,19 @@ class NoiseSpec(_Table, frozen=True):
     seed: Seed = 0
 
 
+class DockSpec(_Table, frozen=True):
+    """A Kobuki docking station: ``x_m``, ``y_m`` its front (the contacts), ``theta_deg`` the way
+    it faces (its IR field extends that way)."""
+
+    x_m: float
+    y_m: float
+    theta_deg: Angle = 0.0
+    near_m: Annotated[float, msgspec.Meta(gt=0.0, le=2.0)] = 0.6
+    far_m: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 3.0
+    charge_v_per_h: NonNegative = 2.0
+    """How fast a docked robot's pack charges, V/h (up to 16.7 V)."""
+
+
 class BatterySpec(_Table, frozen=True):
     """A slowly draining pack: voltage falls with time and with wheel effort."""
 
@@ -234,6 +262,7 @@ class Scenario(_Table, frozen=True):
     lighting: tuple[LightStep, ...] = ()
     noise: NoiseSpec = msgspec.field(default_factory=NoiseSpec)
     battery: BatterySpec = msgspec.field(default_factory=BatterySpec)
+    dock: DockSpec | None = None
     events: tuple[SafetyEvent, ...] = ()
     cliffs: tuple[CliffSpec, ...] = ()
     floor_color: Color = (120, 110, 100)

@@ -21,6 +21,7 @@ centre or right bumper.  Scripted wheel-drop and cliff events come from the scen
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import Counter, deque
 from collections.abc import Mapping
@@ -35,8 +36,9 @@ from qbotd.codecs.kobuki import battery_percent
 from qbotd.core.camera import CameraMount
 from qbotd.core.geometry import Pose2D, wrap_angle
 from qbotd.core.kinematics import integrate_arc, wheels_to_body
-from qbotd.core.robot import BatteryState, DriverLimits, Odometry, SafetyState
+from qbotd.core.robot import BatteryState, DockIr, DriverLimits, InertialSample, Odometry, SafetyState
 from qbotd.world.collisions import Contact, bumper_side, disc_box, disc_chamber, disc_disc, disc_room
+from qbotd.world.dock import DockStation
 from qbotd.world.kinematics import ActuatorNoise, DiffDrive
 from qbotd.world.scenario import RobotSpec, Scenario, load_scenario
 from qbotd.world.scene import Box, CameraPose, CircularChamber, Cylinder, Lighting, RectRoom, Scene, Sphere
@@ -113,6 +115,15 @@ class _Robot:
     """The true heading the gyro last integrated from."""
     last_command_s: float = -math.inf
     watchdog_stopped: bool = True
+    gyro_correction_radps: float = 0.0
+    """The bias the driver subtracts (``calibration.gyro_bias_dps``), as the QBot2 odometry does."""
+    assumed_wheel_base_m: float = 0.0
+    """The wheel base the odometry computes with (the driver's config); 0 = the true one."""
+    raw_gyro_rad: float = 0.0
+    """The base's own gyro heading, unwrapped, errors included (Kobuki Inertial packet)."""
+    raw_gyro_true_rad: float = 0.0
+    encoder_m: tuple[float, float] = (0.0, 0.0)
+    """Wheel travel the encoders measured since start (left, right), m."""
     battery_v: float = 16.4
     charging: bool = False
     """On the docking station's contacts (the pack charges)."""
@@ -161,6 +172,8 @@ class World:
         self._distractors = tuple(
             Sphere(d.x_m, d.y_m, d.diameter_m / 2, d.diameter_m / 2, d.color) for d in scenario.distractors
         )
+        d = scenario.dock
+        self.dock = DockStation(d.x_m, d.y_m, math.radians(d.theta_deg), near_m=d.near_m, far_m=d.far_m) if d else None
         actuator = ActuatorNoise(scenario.noise.speed_noise_std, scenario.noise.slip_fraction)
         self._robots: dict[str, _Robot] = {}
         for index, spec in enumerate(scenario.robots):
@@ -172,6 +185,8 @@ class World:
             bias_dps = scenario.noise.gyro_bias_std_dps * float(bias)
             if scenario.noise.gyro_bias_max_dps > 0.0:
                 bias_dps = max(-scenario.noise.gyro_bias_max_dps, min(scenario.noise.gyro_bias_max_dps, bias_dps))
+            if spec.truth.gyro_bias_dps is not None:
+                bias_dps = spec.truth.gyro_bias_dps
             self._robots[spec.name] = _Robot(
                 spec=spec,
                 drive=DiffDrive(robot_limits, pose, actuator, int(drive_seed)),
@@ -181,7 +196,10 @@ class World:
                 gyro_bias_radps=math.radians(bias_dps),
                 gyro_scale=1.0 + scenario.noise.gyro_scale_std * float(scale),
                 gyro_theta_rad=pose.theta_rad,
+                raw_gyro_true_rad=pose.theta_rad,
+                raw_gyro_rad=pose.theta_rad,
             )
+            self._apply_truth(self._robots[spec.name], robot_limits)
 
     @classmethod
     def from_file(cls, path: Path | str = "", seed: int = 0, limits: DriverLimits = DriverLimits()) -> World:
@@ -222,9 +240,26 @@ class World:
         return self._robot(name).drive.limits
 
     def set_limits(self, name: str, limits: DriverLimits) -> None:
-        """Give robot ``name`` its driver's limits (wheel base, speeds, watchdog timeout)."""
-        self._robot(name).drive.limits = limits
+        """Give robot ``name`` its driver's limits (wheel base, speeds, watchdog timeout).  A
+        scenario ``truth.wheel_base_m`` stays the wheels' real track; the odometry assumes the
+        driver's."""
+        self._apply_truth(self._robot(name), limits)
         self._version += 1
+
+    @staticmethod
+    def _apply_truth(robot: _Robot, limits: DriverLimits) -> None:
+        truth = robot.spec.truth.wheel_base_m
+        robot.assumed_wheel_base_m = limits.wheel_base_m
+        robot.drive.limits = msgspec.structs.replace(limits, wheel_base_m=truth) if truth > 0.0 else limits
+
+    def set_gyro_correction(self, name: str, bias_radps: float) -> None:
+        """The gyro bias the driver's odometry subtracts (``calibration.gyro_bias_dps``)."""
+        self._robot(name).gyro_correction_radps = bias_radps
+
+    def inertial(self, name: str) -> InertialSample:
+        """The raw sensors calibration works on: the gyro's heading and the encoders' travel."""
+        robot = self._robot(name)
+        return InertialSample(self.time_s, robot.raw_gyro_rad, *robot.encoder_m)
 
     def command_wheels(self, name: str, left_mps: float, right_mps: float) -> None:
         """Command wheel rim speeds from now on (saturated keeping curvature); feeds the watchdog."""
@@ -254,6 +289,7 @@ class World:
         self._version += 1
         robot.odom_pose = pose
         robot.gyro_theta_rad = pose.theta_rad
+        robot.raw_gyro_true_rad = pose.theta_rad
         robot.contacts.clear()
 
     def park(self, name: str) -> None:
@@ -335,6 +371,12 @@ class World:
             return BatteryState(voltage, battery_percent(voltage), True, "dock_charging")
         return BatteryState(voltage, battery_percent(voltage))
 
+    def dock_ir(self, name: str) -> DockIr:
+        """What robot ``name``'s three dock IR receivers see (nothing without a dock)."""
+        if self.dock is None:
+            return DockIr(self.time_s)
+        return self.dock.receivers(self._robot(name).drive.pose, self.time_s)
+
     def set_battery(self, name: str, voltage_v: float) -> None:
         """Put ``voltage_v`` in the robot's pack (a test or a scenario step swapping batteries)."""
         if not 12.0 <= voltage_v <= 17.0:
@@ -396,7 +438,13 @@ class World:
         )
 
     def camera_pose(self, name: str, mount: CameraMount) -> CameraPose:
-        """The camera of robot ``name`` with ``mount``, at the robot's true pose."""
+        """The camera of robot ``name`` with ``mount`` (where its config thinks it is; a scenario
+        ``truth`` camera height/tilt wins: that is where it really is), at the robot's true pose."""
+        truth = self._robot(name).spec.truth
+        if truth.camera_height_m > 0.0:
+            mount = dataclasses.replace(mount, height_m=truth.camera_height_m)
+        if truth.camera_tilt_deg is not None:
+            mount = dataclasses.replace(mount, tilt_rad=math.radians(truth.camera_tilt_deg))
         return CameraPose.on(self.pose(name), mount)
 
     def summary(self) -> dict[str, object]:
@@ -434,6 +482,8 @@ class World:
             battery = self.scenario.battery
             effort = 0.5 * (abs(drive.wheels.left_mps) + abs(drive.wheels.right_mps)) / drive.limits.max_wheel_speed_mps
             robot.battery_v -= (battery.idle_drain_v_per_h + battery.motion_drain_v_per_h * effort) * dt / 3600.0
+            if self.dock is not None:
+                self._dock_contact(robot, dt)
         self._detect(self._resolve())
         for event in self.scenario.events:
             if t_now <= event.t_s < t_next:
@@ -455,15 +505,33 @@ class World:
                 # for k calls of size 2, and nothing else draws from this stream.
                 robot.odom_gains = (1.0 + robot.odom_rng.normal(0.0, noise.odom_noise_std, _ODOM_BLOCK)).tolist()[::-1]
             left, right = left * robot.odom_gains.pop(), right * robot.odom_gains.pop()
-        base = robot.drive.limits.wheel_base_m * (1.0 + noise.odom_wheel_base_error)
+        robot.encoder_m = (robot.encoder_m[0] + left * dt, robot.encoder_m[1] + right * dt)
+        true_theta = robot.drive.pose.theta_rad
+        robot.raw_gyro_rad += robot.gyro_scale * wrap_angle(true_theta - robot.raw_gyro_true_rad) + robot.gyro_bias_radps * dt
+        robot.raw_gyro_true_rad = true_theta
+        assumed = robot.assumed_wheel_base_m or robot.drive.limits.wheel_base_m
+        base = assumed * (1.0 + noise.odom_wheel_base_error)
         linear, angular = wheels_to_body(left, right, base)
         if noise.gyro_weight > 0.0:
-            true_theta = robot.drive.pose.theta_rad
             gyro_rate = robot.gyro_scale * wrap_angle(true_theta - robot.gyro_theta_rad) / dt + robot.gyro_bias_radps
+            gyro_rate -= robot.gyro_correction_radps
             robot.gyro_theta_rad = true_theta
             angular = noise.gyro_weight * gyro_rate + (1.0 - noise.gyro_weight) * angular
         robot.odom_linear_mps, robot.odom_angular_radps = linear, angular
         robot.odom_pose = integrate_arc(robot.odom_pose, linear, angular, dt)
+
+    def _dock_contact(self, robot: _Robot, dt: float) -> None:
+        """On the dock's contacts: held there (the station stops the base) and charging."""
+        assert self.dock is not None and self.scenario.dock is not None
+        docked, inside = self.dock.contact(robot.drive.pose, robot.drive.limits.robot_radius_m)
+        robot.charging = docked
+        if not docked:
+            return
+        if inside > 0.0:
+            pose = robot.drive.pose
+            f = self.dock.facing_rad
+            robot.drive.pose = Pose2D(pose.x_m + inside * math.cos(f), pose.y_m + inside * math.sin(f), pose.theta_rad)
+        robot.battery_v = min(16.7, robot.battery_v + self.scenario.dock.charge_v_per_h * dt / 3600.0)
 
     def _static_contacts(self, robot: _Robot) -> list[tuple[str, str, Contact]]:
         """(key, kind, contact) against everything that does not move in response."""
