@@ -4,7 +4,8 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 # The Kinect binding builds against Debian's libfreenect-dev; without it the Kinect tests skip.
-EXTRAS := test$(shell pkg-config --exists libfreenect 2>/dev/null && echo ,kinect)
+# train: PyTorch (CPU) + onnx, for the tests that train the detector on a tiny subset.
+EXTRAS := test,train$(shell pkg-config --exists libfreenect 2>/dev/null && echo ,kinect)
 DEMO_OUT ?= demo-out
 
 .PHONY: demo test lint typecheck bench clean venv

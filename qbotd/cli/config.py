@@ -38,7 +38,14 @@ def _load(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _check(args: argparse.Namespace) -> int:
-    _load(args)
+    data = _load(args)
+    vision = data["robot"]["vision"]
+    if vision["method"] == "learned":
+        # The daemon's startup check loads the same file: a bad one is reported here first.
+        from qbotd.perception.modelfile import load_model
+        from qbotd.perception.verifier import Verifier
+
+        Verifier(load_model(Path(vision["model_file"]) if vision["model_file"] else None))
     print("config OK")
     return 0
 

@@ -54,9 +54,48 @@ def register(sub: Any) -> None:
     p.add_argument("--calibrate-sample", type=int, default=0, metavar="N", help="as --calibrate-first, but N random labelled frames with a target per subset (see --seed, --seeds)")
     p.add_argument("--seed", type=non_negative_int, default=0, metavar="K", help="random seed of --calibrate-sample (default 0)")
     p.add_argument("--seeds", type=_seed_range, default=None, metavar="A-B", help="with --calibrate-sample: one run per seed A..B (or a list A,B,C) and the spread of the metrics")
+    p.add_argument("--per-image", type=Path, default=None, metavar="FILE", help="write one row per image (outcome, detection, error): CSV for .csv, else JSON lines")
+    p.add_argument("--contact-sheet", type=Path, default=None, metavar="OUT.png", help="write the misses and false detections as tiles of one PNG")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     add_config_options(p)
     p.set_defaults(handler=_eval)
+
+    p = vsub.add_parser("train", help="rebuild the learned detector's model file from labelled data (needs the [train] extra)")
+    p.add_argument("--data", type=Path, nargs="+", default=list(DEFAULT_DATA), metavar="DIR", help="data sets with ball_boxes_pixels.csv (default: ../shared/data/robocup-venues ../shared/data/robocup-msl)")
+    p.add_argument("-o", "--output", type=Path, required=True, metavar="MODEL.qbm", help="where to write the model file")
+    p.add_argument("--seed", type=non_negative_int, default=0, metavar="K")
+    p.add_argument("--epochs", type=_positive_int, default=None, metavar="N", help="training passes (default: the shipped recipe's)")
+    p.add_argument("--synthetic", type=non_negative_int, default=None, metavar="N", help="synthetic renders added to the training data (default: the recipe's)")
+    p.add_argument("--threads", type=_positive_int, default=2, metavar="N", help="CPU threads for training (default 2)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_config_options(p)
+    p.set_defaults(handler=_train)
+
+    p = vsub.add_parser("crossval", help="grouped cross-validation of the learned detector (folds by date)")
+    p.add_argument("--data", type=Path, nargs="+", default=list(DEFAULT_DATA), metavar="DIR")
+    p.add_argument("--folds", type=_positive_int, default=4, metavar="K")
+    p.add_argument("--calibrate-first", type=non_negative_int, default=5, metavar="N", help="per test folder, calibrate from its first N images with a ball (default 5)")
+    p.add_argument("--seed", type=non_negative_int, default=0, metavar="K")
+    p.add_argument("--epochs", type=_positive_int, default=None, metavar="N")
+    p.add_argument("--synthetic", type=non_negative_int, default=None, metavar="N")
+    p.add_argument("--threads", type=_positive_int, default=2, metavar="N")
+    p.add_argument("-o", "--output", type=Path, default=None, metavar="RESULT.json", help="also write the JSON result here")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_config_options(p)
+    p.set_defaults(handler=_crossval)
+
+
+DEFAULT_DATA = (Path("../shared/data/robocup-venues"), Path("../shared/data/robocup-msl"))
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {value}")
+    return value
 
 
 def _settings(args: argparse.Namespace) -> Any:
@@ -214,7 +253,8 @@ def _seed_range(text: str) -> list[int]:
 
 def _eval(args: argparse.Namespace) -> int:
     from qbotd.perception.errors import FrameError
-    from qbotd.perception.evaluation import check_images_exist, evaluate, evaluate_seeds, read_labels
+    from qbotd.perception.evaluation import ImageResult, check_images_exist, evaluate, evaluate_seeds, read_labels
+    from qbotd.perception.reports import ContactSheet, PerImageWriter
 
     _cfg, settings = _settings(args)
     for flag, value in (("--calibrate-first", args.calibrate_first), ("--calibrate-sample", args.calibrate_sample)):
@@ -224,23 +264,40 @@ def _eval(args: argparse.Namespace) -> int:
         raise CliError("--calibrate-first and --calibrate-sample exclude each other")
     if args.seeds is not None and not args.calibrate_sample:
         raise CliError("--seeds needs --calibrate-sample N")
+    if args.seeds is not None and (args.per_image or args.contact_sheet):
+        raise CliError("--per-image and --contact-sheet score one run: not with --seeds")
     if not args.images.is_dir():
         raise CliError(f"{args.images}: not a directory")
     cal = _load_cal(args.calibration)
+    writer: PerImageWriter | None = None
+    sheet = ContactSheet() if args.contact_sheet else None
+
+    def on_image(r: ImageResult) -> None:
+        if writer is not None:
+            writer.add(r)
+        if sheet is not None:
+            sheet.add(r)
+
     try:
         labels = read_labels(args.labels)
         check_images_exist(args.images, labels)
         if args.seeds is not None:
             spread = evaluate_seeds(args.images, labels, settings, count=args.calibrate_sample, seeds=args.seeds, calibration=cal)
         else:
+            writer = PerImageWriter(args.per_image) if args.per_image else None
             result = evaluate(
                 args.images, labels, settings, calibration=cal, calibrate_first=args.calibrate_first,
-                calibrate_sample=args.calibrate_sample, seed=args.seed,
+                calibrate_sample=args.calibrate_sample, seed=args.seed, on_image=on_image,
             )
+            if sheet is not None:
+                sheet.save(args.contact_sheet)
     except FrameError as exc:
         raise CliError(str(exc)) from None
     except ValueError as exc:
         raise CliError(str(exc)) from None
+    finally:
+        if writer is not None:
+            writer.close()
     if args.seeds is not None:
         return _print_spread(spread, args.json)
     if args.json:
@@ -279,3 +336,135 @@ def _print_spread(spread: dict[str, Any], as_json: bool) -> int:
 
 def _f(value: Any, digits: int = 3) -> str:
     return "-" if value is None else f"{value:.{digits}f}"
+
+
+def _recipe(args: argparse.Namespace) -> Any:
+    import dataclasses
+
+    from qbotd.perception.learning.fit import Recipe
+
+    recipe = Recipe(seed=args.seed)
+    if args.epochs is not None:
+        recipe = dataclasses.replace(recipe, epochs=args.epochs)
+    if args.synthetic is not None:
+        recipe = dataclasses.replace(recipe, synthetic_frames=args.synthetic)
+    return recipe
+
+
+def _training_data(args: argparse.Namespace, recipe: Any) -> tuple[list[Any], list[Any]]:
+    """(folders of --data, synthetic renders) with a progress bar over the images read."""
+    from tqdm import tqdm
+
+    from qbotd.perception.errors import FrameError
+    from qbotd.perception.learning.fit import LABELS_FILE, load_folders
+
+    for root in args.data:
+        if not (root / LABELS_FILE).is_file():
+            raise CliError(f"{root}: no {LABELS_FILE} (expected a data set like ../shared/data/robocup-msl)")
+    with tqdm(desc="reading images", unit="img", disable=args.json) as bar:
+        try:
+            folders = load_folders(list(args.data), on_image=lambda: bar.update(1))
+        except (FrameError, ValueError) as exc:
+            raise CliError(str(exc)) from None
+    return folders, synthetic_images(recipe.synthetic_frames, recipe.seed)
+
+
+def synthetic_images(count: int, seed: int) -> list[Any]:
+    """The fake world's rendered Kinect frames as labelled images (the ball's visible disc)."""
+    import math
+
+    from qbotd.camera_model import CameraIntrinsics
+    from qbotd.perception.learning.samples import LabelledImage
+    from qbotd.world import synthetic
+
+    out = []
+    for i, f in enumerate(synthetic.frames(CameraIntrinsics(), count, seed=seed + 1000)):
+        boxes: tuple[tuple[float, float, float, float], ...] = ()
+        if f.visible_area_px > 0:
+            d = 2.0 * math.sqrt(f.visible_area_px / math.pi)
+            boxes = ((f.visible_u_px, f.visible_v_px, d, d),)
+        out.append(LabelledImage(f.rgb, boxes, "synthetic", f"synthetic/{i:04d}"))
+    return out
+
+
+def _train(args: argparse.Namespace) -> int:
+    import time
+
+    from tqdm import tqdm
+
+    from qbotd.perception.learning.fit import fit
+    from qbotd.perception.modelfile import load_model, save_model
+
+    recipe = _recipe(args)
+    started = time.monotonic()
+    folders, synth = _training_data(args, recipe)
+    images = [im for f in folders for im in f.images] + synth
+    data = " + ".join(str(p) for p in args.data) + f" + {len(synth)} synthetic renders"
+    with tqdm(total=recipe.epochs, desc="training", unit="epoch", disable=args.json) as bar:
+        def progress(stage: str, done: int, _total: int) -> None:
+            if stage == "epochs":
+                bar.n = done
+                bar.refresh()
+
+        try:
+            model = fit(images, recipe, threads=args.threads, progress=progress, data=data)
+        except RuntimeError as exc:
+            raise CliError(str(exc)) from None
+    sha = save_model(model, args.output)
+    checked = load_model(args.output)
+    summary = {
+        "output": str(args.output),
+        "sha256": sha,
+        "bytes": args.output.stat().st_size,
+        "images": len(images),
+        "samples": checked.training.get("samples"),
+        "positives": checked.training.get("positives"),
+        "seconds": round(time.monotonic() - started, 1),
+    }
+    if args.json:
+        print_json(summary)
+    else:
+        print(f"wrote {args.output} ({summary['bytes']} bytes, sha256 {sha[:16]}…) from {len(images)} images in {summary['seconds']} s")
+    return 0
+
+
+def _crossval(args: argparse.Namespace) -> int:
+    import json
+    import time
+
+    from qbotd.perception.learning.crossval import crossval
+
+    _cfg, settings = _settings(args)
+    recipe = _recipe(args)
+    started = time.monotonic()
+    folders, synth = _training_data(args, recipe)
+
+    def progress(message: str) -> None:
+        if not args.json:
+            print(f"[{time.monotonic() - started:6.0f} s] {message}", file=sys.stderr, flush=True)
+
+    try:
+        result = crossval(folders, args.folds, recipe, settings, synthetic=synth, calibrate=args.calibrate_first, threads=args.threads, progress=progress)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    except RuntimeError as exc:
+        raise CliError(str(exc)) from None
+    result["seconds"] = round(time.monotonic() - started, 1)
+    if args.output is not None:
+        from qbotd.jsonsafe import finite_json
+
+        args.output.write_text(json.dumps(finite_json(result), indent=1) + "\n", encoding="utf-8")
+    if args.json:
+        print_json(result)
+        return 0
+    print(f"{'':<36} {'images':>6} {'ball':>5} {'det':>4} {'rate':>6} {'false':>5} {'f.rate':>6} {'err px':>7}")
+    rows = [("pooled", result)] + [(name, r) for name, r in result["datasets"].items()] + list(result["folders"].items())
+    for name, r in rows:
+        for mode in ("calibrated", "uncalibrated"):
+            m = r[mode]
+            print(
+                f"{(name + ' ' + mode[:5]):<36} {m['images']:>6} {m['with_target']:>5} {m['detected']:>4} {_f(m['detection_rate']):>6} "
+                f"{m['false_detections']:>5} {_f(m['false_detection_rate']):>6} {_f(m['centroid_error_px_median'], 2):>7}"
+            )
+    print(f"{result['seconds']} s")
+    return 0

@@ -440,6 +440,8 @@ def learn_from_labels(
     Raises ``ValueError`` when no frame has a target box with pixels inside it.
     """
     images = list(samples)
+    if settings is not None and settings.method == "learned":
+        return _colour_only(images, base, source)
     counts = {bits: [_counts(rgb, box, bits) for rgb, box in images] for bits in sorted({g[0] for g in SELECTION_GRID})}
     totals = {bits: (np.sum([f.target for f in fs], axis=0), np.sum([f.background for f in fs], axis=0)) for bits, fs in counts.items()}
     frames = counts[LUT_BITS]
@@ -480,6 +482,26 @@ def learn_from_labels(
     hsv = [f.hsv for f in frames if f.hsv is not None]
     lower, upper = _hsv_box(np.vstack(hsv), scores, cal.lut_threshold, choice[0])
     return msgspec.structs.replace(cal, hsv_lower=lower, hsv_upper=upper)
+
+
+def _colour_only(
+    images: list[tuple[npt.NDArray[np.uint8], Box | None]], base: ColorCalibration | None, source: str
+) -> ColorCalibration:
+    """The learned detector's calibration: the frames' colour histograms (which it mixes into
+    its generic table) and the table they give at the default threshold; none of the scored
+    method's context rules (the verifier learned what they hand-coded)."""
+    frames = [_counts(rgb, box, LUT_BITS) for rgb, box in images]
+    target = np.sum([f.target for f in frames], axis=0)
+    background = np.sum([f.background for f in frames], axis=0)
+    if target.sum() == 0:
+        raise ValueError("no labelled target pixels to learn from (every box empty or missing)")
+    scores = score_table(target, background, LUT_BITS)
+    cal = _calibration(scores, (LUT_BITS, RATIO_THRESHOLD, 0.0), base, source, int(target.sum()), {})
+    hsv = [f.hsv for f in frames if f.hsv is not None]
+    lower, upper = _hsv_box(np.vstack(hsv), scores, cal.lut_threshold, LUT_BITS)
+    return msgspec.structs.replace(
+        cal, target_counts=encode_counts(target), background_counts=encode_counts(background), hsv_lower=lower, hsv_upper=upper
+    )
 
 
 EVIDENCE_MIN_OCTAVES = 1.0

@@ -4,13 +4,17 @@ Labels use the columns of ``robocup-msl/ball_boxes_pixels.csv``:
 ``image,img_w,img_h,ball_cx,ball_cy,ball_w,ball_h`` — image path relative to the images
 directory, box centre and size in pixels, empty box fields = no target in that image.
 
-Metrics (per run and per subset = directory of the image):
+Several rows may name one image (one per labelled ball); each *image* is scored once
+(:class:`ImageLabels` holds all of its boxes).  Metrics (per run and per subset = directory of
+the image):
 
-* ``detected``: frames with a target whose detection's centroid lies inside the labelled box;
-  ``detection_rate`` = detected / ``with_target``.
-* ``false_detections``: a detection in a frame without a target, or outside the box;
-  ``false_detection_rate`` = false_detections / ``images``.
-* ``centroid_error_px_median``: distance of the centroid from the box centre, over the detected.
+* ``detected``: images with a target whose detection's centroid lies inside any of its labelled
+  ball boxes; ``detection_rate`` = detected / ``with_target``.
+* ``false_detections``: a detection outside every ball box of its image (in an image without a
+  ball: any detection); ``false_detection_rate`` = false_detections / ``images``.  An image with
+  a ball and no detection is a miss, neither hit nor false.
+* ``centroid_error_px_median``: distance of the centroid from the centre of the box it lies in
+  (the nearest such centre), over the detected.
 * ``ms_per_frame_median``: the pipeline's own processing time per frame.
 
 Calibration protocol (``calibrate_first = N``): per subset, the first N images *with* a target in
@@ -30,15 +34,17 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
+import numpy.typing as npt
 
 from qbotd.camera_model import CameraIntrinsics, CameraMount
 from qbotd.drivers.contracts import RgbdFrame
 from qbotd.perception.calibration import Box, ColorCalibration, learn_from_labels
 from qbotd.perception.errors import FrameError
 from qbotd.perception.frames import read_rgb
+from qbotd.perception.observation import TargetObservation
 from qbotd.perception.pipeline import VisionPipeline
 from qbotd.perception.settings import VisionSettings
 
@@ -85,10 +91,40 @@ def read_labels(path: Path) -> list[Label]:
     return sorted(out, key=lambda lab: lab.image)
 
 
-def split_calibration(labels: Sequence[Label], first: int) -> tuple[dict[str, list[Label]], list[Label]]:
+@dataclass(frozen=True, slots=True)
+class ImageLabels:
+    """Every labelled ball box of one image (``boxes`` empty: no ball in it)."""
+
+    image: str
+    boxes: tuple[Box, ...]
+
+    @property
+    def subset(self) -> str:
+        return str(PurePosixPath(self.image).parent)
+
+    @property
+    def box(self) -> Box | None:
+        """The biggest ball box (what a one-box consumer, such as calibration, learns from)."""
+        return max(self.boxes, key=lambda b: b[2] * b[3]) if self.boxes else None
+
+
+def group_by_image(labels: Sequence[Label]) -> list[ImageLabels]:
+    """One :class:`ImageLabels` per image, in sorted image order (rows without a box add none)."""
+    boxes: dict[str, list[Box]] = {}
+    for lab in labels:
+        found = boxes.setdefault(lab.image, [])
+        if lab.box is not None:
+            found.append(lab.box)
+    return [ImageLabels(image, tuple(b)) for image, b in sorted(boxes.items())]
+
+
+L = TypeVar("L", Label, ImageLabels)
+
+
+def split_calibration(labels: Sequence[L], first: int) -> tuple[dict[str, list[L]], list[L]]:
     """(calibration frames per subset, evaluation frames) under the documented protocol."""
-    calib: dict[str, list[Label]] = {}
-    rest: list[Label] = []
+    calib: dict[str, list[L]] = {}
+    rest: list[L] = []
     for lab in labels:
         chosen = calib.setdefault(lab.subset, [])
         if lab.box is not None and len(chosen) < first:
@@ -98,15 +134,13 @@ def split_calibration(labels: Sequence[Label], first: int) -> tuple[dict[str, li
     return calib, rest
 
 
-def sample_calibration(
-    labels: Sequence[Label], count: int, seed: int
-) -> tuple[dict[str, list[Label]], list[Label]]:
+def sample_calibration(labels: Sequence[L], count: int, seed: int) -> tuple[dict[str, list[L]], list[L]]:
     """Like ``split_calibration`` but each subset's ``count`` calibration frames (with a target)
     are drawn at random with ``seed``; the subsets are drawn in sorted order from one generator."""
     rng = np.random.default_rng(seed)
     subsets = sorted({lab.subset for lab in labels})
     chosen: set[str] = set()
-    calib: dict[str, list[Label]] = {}
+    calib: dict[str, list[L]] = {}
     for subset in subsets:
         pool = [lab for lab in labels if lab.subset == subset and lab.box is not None]
         picks = sorted(rng.choice(len(pool), size=min(count, len(pool)), replace=False).tolist()) if pool else []
@@ -118,6 +152,17 @@ def sample_calibration(
 def in_box(u_px: float, v_px: float, box: Box) -> bool:
     """Whether a point lies inside a labelled box (edges included)."""
     return abs(u_px - box[0]) <= box[2] / 2 and abs(v_px - box[1]) <= box[3] / 2
+
+
+def judge(boxes: Sequence[Box], found: tuple[float, float] | None) -> tuple[str, float]:
+    """(outcome, centroid error px) of one image's detection: ``hit`` inside any ball box (error
+    to the nearest centre of a box it lies in), ``false`` outside every box, ``miss`` (a ball
+    and no detection), ``correct_reject`` (neither); the error is NaN unless a hit."""
+    if found is None:
+        return ("miss" if boxes else "correct_reject"), math.nan
+    u, v = found
+    errors = [math.hypot(u - b[0], v - b[1]) for b in boxes if in_box(u, v, b)]
+    return ("hit", min(errors)) if errors else ("false", math.nan)
 
 
 def image_intrinsics(width_px: int, height_px: int) -> CameraIntrinsics:
@@ -136,21 +181,19 @@ class Tally:
     errors_px: list[float] = field(default_factory=list)
     ms: list[float] = field(default_factory=list)
 
-    def add(self, box: Box | None, found: tuple[float, float] | None, ms: float) -> str:
-        """Count one frame; returns its outcome (hit, miss, false, correct_reject)."""
+    def add(self, boxes: Sequence[Box], found: tuple[float, float] | None, ms: float) -> str:
+        """Count one image (all its ball boxes); returns its outcome (:func:`judge`)."""
+        outcome, error = judge(boxes, found)
         self.images += 1
         self.ms.append(ms)
-        if box is not None:
+        if boxes:
             self.with_target += 1
-        if found is None:
-            return "miss" if box is not None else "correct_reject"
-        u, v = found
-        if box is not None and in_box(u, v, box):
+        if outcome == "hit":
             self.detected += 1
-            self.errors_px.append(math.hypot(u - box[0], v - box[1]))
-            return "hit"
-        self.false_detections += 1
-        return "false"
+            self.errors_px.append(error)
+        elif outcome == "false":
+            self.false_detections += 1
+        return outcome
 
     def summary(self) -> dict[str, float | int | None]:
         return {
@@ -165,6 +208,17 @@ class Tally:
         }
 
 
+@dataclass(frozen=True, slots=True)
+class ImageResult:
+    """One scored image, for ``evaluate``'s ``on_image`` (per-image files, contact sheets)."""
+
+    labels: ImageLabels
+    outcome: str
+    target: TargetObservation
+    error_px: float
+    rgb: npt.NDArray[np.uint8]
+
+
 def evaluate(
     images_dir: Path,
     labels: Sequence[Label],
@@ -174,19 +228,21 @@ def evaluate(
     calibrate_first: int = 0,
     calibrate_sample: int = 0,
     seed: int = 0,
-    on_frame: Callable[[Label, str], None] | None = None,
+    on_image: Callable[[ImageResult], None] | None = None,
 ) -> dict[str, object]:
-    """Run the pipeline over the labelled images; the metrics dict (see module doc), with a
-    ``subsets`` breakdown.  ``calibrate_first`` or ``calibrate_sample`` (with ``seed``) selects
-    the per-subset calibration frames (module doc).  ``FrameError`` for an unreadable image."""
+    """Run the pipeline over the labelled images, each image once; the metrics dict (see module
+    doc), with a ``subsets`` breakdown.  ``calibrate_first`` or ``calibrate_sample`` (with
+    ``seed``) selects the per-subset calibration frames (module doc).  ``FrameError`` for an
+    unreadable image."""
     if calibrate_first > 0 and calibrate_sample > 0:
         raise ValueError("calibrate from the first frames or from a random sample, not both")
+    images = group_by_image(labels)
     if calibrate_sample > 0:
-        calib, todo = sample_calibration(labels, calibrate_sample, seed)
+        calib, todo = sample_calibration(images, calibrate_sample, seed)
     elif calibrate_first > 0:
-        calib, todo = split_calibration(labels, calibrate_first)
+        calib, todo = split_calibration(images, calibrate_first)
     else:
-        calib, todo = {}, list(labels)
+        calib, todo = {}, list(images)
     cals: dict[str, ColorCalibration | None] = {}
     for subset, chosen in calib.items():
         if chosen:
@@ -209,10 +265,10 @@ def evaluate(
         empty = np.zeros((0, 0), np.uint16)
         target = pipe.process(RgbdFrame(rgb, empty, float(seq), seq, pipe.intrinsics)).target
         found = (target.u_px, target.v_px) if target.detected else None
-        outcome = total.add(lab.box, found, target.processing_ms)
-        per_subset.setdefault(lab.subset, Tally()).add(lab.box, found, target.processing_ms)
-        if on_frame is not None:
-            on_frame(lab, outcome)
+        outcome = total.add(lab.boxes, found, target.processing_ms)
+        per_subset.setdefault(lab.subset, Tally()).add(lab.boxes, found, target.processing_ms)
+        if on_image is not None:
+            on_image(ImageResult(lab, outcome, target, judge(lab.boxes, found)[1], rgb))
     result: dict[str, object] = dict(total.summary())
     result["method"] = settings.method
     if calibrate_sample > 0:

@@ -46,8 +46,10 @@ from qbotd.perception.calibration import (
     load_calibration,
 )
 from qbotd.perception.color import ColorModel
+from qbotd.perception.detector import LearnedDetector
 from qbotd.perception.errors import FrameError
 from qbotd.perception.frames import check_depth, check_rgb
+from qbotd.perception.modelfile import VerifierModel, load_model
 from qbotd.perception.observation import Perception, TargetObservation
 from qbotd.perception.obstacles import ObstacleDetector
 from qbotd.perception.selftrain import SelfTraining
@@ -85,7 +87,10 @@ class VisionPipeline:
         mount: CameraMount,
         *,
         robot_radius_m: float = 0.175,
+        model: VerifierModel | None = None,
     ) -> None:
+        """``model``: the learned method's verifier model (default: ``settings.model_file``, or
+        the shipped one); ``ModelFileError`` if that file is unusable."""
         self.settings = settings
         self.intrinsics = intrinsics
         self.mount = mount
@@ -98,6 +103,25 @@ class VisionPipeline:
         self._pending_fold: tuple[npt.NDArray[np.uint8], Candidate, float] | None = None
         self._obstacles: dict[CameraIntrinsics, ObstacleDetector] = {}
         self._proposer = _make_proposer(settings)
+        self._learned: LearnedDetector | None = None
+        if settings.method == "learned":
+            if model is None:
+                model = load_model(Path(settings.model_file) if settings.model_file else None)
+            self._learned = LearnedDetector(model, top=settings.proposals)
+            self._adapt_learned(cal)
+
+    def _adapt_learned(self, cal: ColorCalibration) -> None:
+        """The learned detector's colour table follows the calibration's colour histograms
+        (``qbotd vision calibrate`` and the recalibration mode store them); without them it is
+        the model's generic table."""
+        if self._learned is None:
+            return
+        if cal.color_space == "learned" and cal.target_counts and cal.background_counts:
+            from qbotd.perception.calibration import decode_counts
+
+            self._learned.adapt(decode_counts(cal.target_counts, cal.lut_bits), decode_counts(cal.background_counts, cal.lut_bits), cal.lut_bits)
+        else:
+            self._learned.adapt(None, None, cal.lut_bits)
 
     @property
     def calibration(self) -> ColorCalibration:
@@ -109,6 +133,7 @@ class VisionPipeline:
         self._model = ColorModel(cal)
         self._self_training = self._new_self_training(cal)
         self._pending_fold = None
+        self._adapt_learned(cal)
 
     def maintain(self) -> bool:
         """Do the work the last frame left for later: a self-training fold (rebuilding the
@@ -143,6 +168,8 @@ class VisionPipeline:
         intr = self._intrinsics_for(frame, rgb.shape)
         s = self.settings
         ds = s.downscale if min(rgb.shape[0], rgb.shape[1]) >= 64 * s.downscale else 1
+        if self._learned is not None:
+            return self._learned_detection(frame, rgb, depth, intr, ds, started)
         proposals, checked, best = self._search(rgb, depth, intr, ds)
         # mog2's background model is tied to one image size; Hough at full resolution on a
         # cluttered scene costs seconds.  Both stay at the coarse scale.
@@ -168,6 +195,73 @@ class VisionPipeline:
         target = self._observation(frame.stamp_s, best, checked, intr, elapsed_ms)
         extras = {"candidates": float(len(proposals)), "downscale": float(ds)}
         return Detection(Perception(target, obstacles, frame.seq, extras), best, tuple(checked))
+
+    def _learned_detection(
+        self,
+        frame: RgbdFrame,
+        rgb: npt.NDArray[np.uint8],
+        depth: npt.NDArray[np.uint16] | None,
+        intr: CameraIntrinsics,
+        ds: int,
+        started: float,
+    ) -> Detection:
+        """The learned method: the verifier's most probable proposal, if it reaches the model's
+        threshold and depth (where there is a reading) agrees with a ball of the configured
+        size; the next ones (at most ``REFINE_TOP``) if depth rejects it."""
+        assert self._learned is not None
+        threshold = self._learned.model.threshold
+        scored = self._learned.detect(rgb, ds)
+        checked: list[Candidate] = []
+        best: Candidate | None = None
+        for s in scored[:REFINE_TOP]:
+            c = _scored_candidate(s.u_px, s.v_px, s.radius_px, s.probability, rgb.shape)
+            if s.probability < threshold:
+                c = replace(c, reason=f"verifier {s.probability:.2f} < {threshold:.2f}")
+            else:
+                c = self._depth_check(c, depth, intr)
+            checked.append(c)
+            if not c.reason:
+                best = c
+                break
+        checked.extend(
+            replace(_scored_candidate(s.u_px, s.v_px, s.radius_px, s.probability, rgb.shape), reason=f"verifier {s.probability:.2f}")
+            for s in scored[len(checked):]
+        )
+        exclude = best.bbox if best is not None else None
+        obstacles = self._obstacle_detector(intr).detect(depth, frame.stamp_s, exclude)
+        elapsed_ms = (time.perf_counter() - started) * 1000.0
+        target = self._observation(frame.stamp_s, best, checked, intr, elapsed_ms)
+        extras = {"candidates": float(len(scored)), "downscale": float(ds)}
+        return Detection(Perception(target, obstacles, frame.seq, extras), best, tuple(checked))
+
+    def _depth_check(self, c: Candidate, depth: npt.NDArray[np.uint16] | None, intr: CameraIntrinsics) -> Candidate:
+        """Range from depth and the size check for a verified candidate: the median reading of
+        the central half of its circle's box; a ball of the configured diameter at that range
+        must look about as big (``blobs.depth_agreement``).  No depth image: the verifier's word
+        stands; no reading on it: as ``_corroborate`` judges a blob without one."""
+        if depth is None:
+            return c
+        s = self.settings
+        x, y, w, h = c.bbox
+        inner = depth[y + h // 4 : y + h - h // 4, x + w // 4 : x + w - w // 4]
+        readings = inner[inner > 0]
+        radius_m = 0.5 * s.target_diameter_m
+        if readings.size < 3:
+            far = _apparent_radius_px(intr, radius_m, s.depth_max_m + radius_m)
+            near = _apparent_radius_px(intr, radius_m, s.depth_min_m + radius_m)
+            if c.radius_px > far * (1.0 + s.size_tolerance) and c.radius_px < near * (1.0 - s.size_tolerance):
+                return replace(c, reason=f"no depth reading, yet a target beyond the {s.depth_max_m:g} m range would be smaller "
+                               f"and one nearer than {s.depth_min_m:g} m bigger (radius {c.radius_px:.1f} px)")
+            return replace(c, confidence=c.confidence * NO_READING_FACTOR)
+        z_centre = _median(readings) * 0.001 + SPHERE_MEDIAN_DEPTH * radius_m
+        xo, yo = _centre_offsets(intr, c.u_px, c.v_px, z_centre, radius_m)
+        range_m = math.sqrt(xo * xo + yo * yo + z_centre * z_centre)
+        expected = _apparent_radius_px(intr, radius_m, range_m)
+        agreement, size_reason = blobs.depth_agreement(c.radius_px, expected, s.size_tolerance)
+        return replace(
+            c, reason=size_reason, confidence=c.confidence * (0.5 + 0.5 * agreement),
+            depth_m=z_centre - SPHERE_MEDIAN_DEPTH * radius_m, range_m=range_m, expected_radius_px=expected,
+        )
 
     def fallback_candidates(self, frame: RgbdFrame, coarse: Detection) -> tuple[Candidate, ...]:
         """The candidates the full-resolution fallback search checks in ``frame`` (``coarse``:
@@ -478,6 +572,16 @@ class VisionPipeline:
 
 
 Blob = tuple[tuple[int, int, int, int], npt.NDArray[np.uint8], float, tuple[float, float]]
+
+
+def _scored_candidate(u: float, v: float, r: float, probability: float, shape: tuple[int, ...]) -> Candidate:
+    """A verified circle as a ``Candidate`` (box clipped to the image; no blob outline)."""
+    h_img, w_img = shape[0], shape[1]
+    x0, y0 = max(0, int(u - r)), max(0, int(v - r))
+    x1, y1 = min(w_img, int(math.ceil(u + r)) + 1), min(h_img, int(math.ceil(v + r)) + 1)
+    box = (x0, y0, max(1, x1 - x0), max(1, y1 - y0))
+    touches = x0 <= 0 or y0 <= 0 or x1 >= w_img or y1 >= h_img
+    return Candidate(u, v, math.pi * r * r, box, at_border=touches, confidence=probability, score=probability)
 
 
 def _largest_blob(

@@ -17,7 +17,14 @@ class VisionSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw
     A hue range with ``hsv_lower[0] > hsv_upper[0]`` wraps through red (e.g. 170 → 10).
     """
 
-    method: Literal["scored", "largest", "hough", "mog2"] = "scored"
+    method: Literal["learned", "scored", "largest", "hough", "mog2"] = "scored"
+    """``learned``: colour-likelihood proposals checked by the shipped CNN verifier
+    (``perception.detector``); ``scored``: the hand-tuned colour, shape and context rules;
+    ``largest``: the seed's biggest blob; ``hough``, ``mog2``: the alternatives."""
+    model_file: str = ""
+    """The learned detector's model file ("" = the one shipped in the package)."""
+    proposals: Annotated[int, msgspec.Meta(ge=1, le=64)] = 12
+    """Proposals per frame the learned detector's verifier scores."""
     color_space: Literal["hsv", "rgb"] = "hsv"
     hsv_lower: tuple[Hue, UInt8, UInt8] = (20, 100, 40)
     hsv_upper: tuple[Hue, UInt8, UInt8] = (35, 255, 255)

@@ -1,0 +1,74 @@
+"""The learned ball detector: colour table → proposals → verifier, composed.
+
+``LearnedDetector.detect(rgb)`` shrinks the frame by ``ds`` (area averaging), scores its colours
+with the current :class:`~qbotd.perception.colortable.ColourTable` (the model's generic one, or
+adapted to a venue by :meth:`LearnedDetector.adapt`), takes the ``top`` proposals
+(``proposals.propose``) and lets the verifier (``verifier.Verifier``) score and refine each; the
+result is every proposal as a :class:`Scored`, most probable first.  Whether the best is good
+enough (``model.threshold``), and what depth says about it, is the pipeline's decision.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from qbotd.perception.colortable import ColourTable
+from qbotd.perception.modelfile import VerifierModel
+from qbotd.perception.proposals import Proposal, propose
+from qbotd.perception.verifier import Verifier
+
+
+@dataclass(frozen=True, slots=True)
+class Scored:
+    """A verified proposal: the network's probability and its refined circle (full-res px)."""
+
+    probability: float
+    u_px: float
+    v_px: float
+    radius_px: float
+    proposal: Proposal
+
+
+def shrink(rgb: npt.NDArray[np.uint8], ds: int) -> npt.NDArray[np.uint8]:
+    """``rgb`` at 1/``ds`` resolution (area averaging keeps a small ball's colour)."""
+    if ds == 1:
+        return rgb
+    import cv2
+
+    h, w = rgb.shape[:2]
+    return np.asarray(cv2.resize(rgb, (w // ds, h // ds), interpolation=cv2.INTER_AREA), dtype=np.uint8)
+
+
+class LearnedDetector:
+    """One model file's detector; :meth:`adapt` switches its colour table (module doc)."""
+
+    def __init__(self, model: VerifierModel, *, top: int = 12) -> None:
+        self.model = model
+        self.top = top
+        self.verifier = Verifier(model)
+        self.generic = ColourTable(model.ball, model.background)
+        self.table = self.generic
+
+    def adapt(self, ball_counts: npt.NDArray[np.float64] | None, background_counts: npt.NDArray[np.float64] | None, bits: int) -> None:
+        """Mix a venue's colour counts (``bits`` per channel) into the generic table; None: back
+        to the generic table (no calibration)."""
+        if ball_counts is None or background_counts is None or ball_counts.sum() <= 0:
+            self.table = self.generic
+        else:
+            self.table = self.generic.adapted(ball_counts, background_counts, bits)
+
+    def proposals(self, rgb: npt.NDArray[np.uint8], ds: int, top: int | None = None) -> list[Proposal]:
+        """Stage 1 only: the proposals of a full-resolution RGB frame."""
+        return propose(self.table.scores(shrink(rgb, ds)), ds, self.top if top is None else top)
+
+    def detect(self, rgb: npt.NDArray[np.uint8], ds: int, top: int | None = None) -> list[Scored]:
+        """Every proposal of ``rgb``, verified, most probable first (module doc)."""
+        props = self.proposals(rgb, ds, top)
+        scored = [
+            Scored(q, u, v, r, p) for p, (q, u, v, r) in zip(props, self.verifier.score(rgb, props, self.table), strict=True)
+        ]
+        scored.sort(key=lambda s: -s.probability)
+        return scored
