@@ -26,7 +26,7 @@ def register(sub: Any) -> None:
     p.add_argument("--frames", type=int, default=30, help="distinct synthetic frames (default 30)")
     p.add_argument("--iterations", type=int, default=2000, help="timed pipeline calls (default 2000)")
     p.add_argument("--baseline-iterations", type=int, default=150, help="timed baseline calls (default 150)")
-    p.add_argument("--method", default="scored", choices=["scored", "largest", "hough", "mog2"])
+    p.add_argument("--method", default="learned", choices=["learned", "scored", "largest", "hough", "mog2"])
     p.add_argument(
         "--scene", default="mixed", choices=["mixed", "still"],
         help="mixed: a new random scene per frame (0.5–4 m, 3 light levels, distractors); still: a camera "

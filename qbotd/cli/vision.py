@@ -402,7 +402,7 @@ def _train(args: argparse.Namespace) -> int:
     data = " + ".join(str(p) for p in args.data) + f" + {len(synth)} synthetic renders"
     with tqdm(total=recipe.epochs, desc="training", unit="epoch", disable=args.json) as bar:
         def progress(stage: str, done: int, _total: int) -> None:
-            if stage == "epochs":
+            if stage.startswith("epochs"):
                 bar.n = done
                 bar.refresh()
 

@@ -21,6 +21,12 @@ from qbotd.perception.proposals import Proposal, propose
 from qbotd.perception.verifier import Verifier
 
 
+REFINE = 4
+REFINE_MIN = 0.05
+"""The second pass looks again at the ``REFINE`` most probable proposals with at least this
+probability (each costs one more network input)."""
+
+
 @dataclass(frozen=True, slots=True)
 class Scored:
     """A verified proposal: the network's probability and its refined circle (full-res px)."""
@@ -65,10 +71,20 @@ class LearnedDetector:
         return propose(self.table.scores(shrink(rgb, ds)), ds, self.top if top is None else top)
 
     def detect(self, rgb: npt.NDArray[np.uint8], ds: int, top: int | None = None) -> list[Scored]:
-        """Every proposal of ``rgb``, verified, most probable first (module doc)."""
+        """Every proposal of ``rgb``, verified, most probable first (module doc).  The
+        ``REFINE`` most probable are verified once more on the window of their refined circle
+        (a proposal off the ball's centre or size sees the ball better there)."""
         props = self.proposals(rgb, ds, top)
         scored = [
             Scored(q, u, v, r, p) for p, (q, u, v, r) in zip(props, self.verifier.score(rgb, props, self.table), strict=True)
         ]
         scored.sort(key=lambda s: -s.probability)
+        head = [s for s in scored[:REFINE] if s.probability >= REFINE_MIN]
+        if head:
+            again = self.verifier.score(rgb, [Proposal(s.u_px, s.v_px, s.radius_px, s.probability) for s in head], self.table)
+            refined = [
+                Scored(q, u, v, r, s.proposal) if q >= s.probability else s
+                for s, (q, u, v, r) in zip(head, again, strict=True)
+            ]
+            scored = sorted(refined + scored[len(head):], key=lambda s: -s.probability)
         return scored

@@ -17,7 +17,7 @@ class VisionSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw
     A hue range with ``hsv_lower[0] > hsv_upper[0]`` wraps through red (e.g. 170 → 10).
     """
 
-    method: Literal["learned", "scored", "largest", "hough", "mog2"] = "scored"
+    method: Literal["learned", "scored", "largest", "hough", "mog2"] = "learned"
     """``learned``: colour-likelihood proposals checked by the shipped CNN verifier
     (``perception.detector``); ``scored``: the hand-tuned colour, shape and context rules;
     ``largest``: the seed's biggest blob; ``hough``, ``mog2``: the alternatives."""

@@ -99,7 +99,8 @@ class Verifier:
         m = self.model
         patches = extract(rgb, [(p.u_px, p.v_px, p.radius_px) for p in proposals], m.patch_px, m.context)
         out = self._forward(network_input(patches, table))
-        prob = sigmoid(out[:, 0])
+        # Logits past ±30 are clipped: a probability that rounds to 1.0 in float32 still ranks.
+        prob = sigmoid(out[:, 0]).astype(np.float64) + np.clip(out[:, 0], -30, 30).astype(np.float64) * 1e-9
         result = []
         for p, q, (du, dv, dlr) in zip(proposals, prob.tolist(), out[:, 1:4].tolist(), strict=True):
             r = p.radius_px

@@ -22,6 +22,9 @@ needs_data = pytest.mark.skipif(not ROBOCUP.is_dir() or not KINECT.is_dir(), rea
 
 
 def make_pipeline(**settings: object) -> VisionPipeline:
+    """A pipeline on the Kinect's intrinsics; the hand-rule ``scored`` method unless ``method``
+    says otherwise (most tests here are of its rules; test_learned.py tests the learned one)."""
+    settings.setdefault("method", "scored")
     return VisionPipeline(VisionSettings(**settings), CameraIntrinsics(), CameraMount())  # type: ignore[arg-type]
 
 

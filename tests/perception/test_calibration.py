@@ -40,7 +40,7 @@ def test_recalibration_restores_detection_after_the_light_dims() -> None:
     lost = pipe.process(dim[0]).target  # type: ignore[arg-type]
     assert not lost.detected and lost.reason == "no blob of target colour"
 
-    rec = Recalibrator(VisionSettings(), CameraIntrinsics(), CameraMount())
+    rec = Recalibrator(VisionSettings(method="scored"), CameraIntrinsics(), CameraMount())
     for f in dim[:5]:
         rec.add(f)  # type: ignore[arg-type]
     cal = rec.result()
@@ -55,7 +55,7 @@ def test_recalibration_restores_detection_after_the_light_dims() -> None:
 
 
 def test_recalibrator_needs_consistent_finds() -> None:
-    rec = Recalibrator(VisionSettings(), CameraIntrinsics(), CameraMount())
+    rec = Recalibrator(VisionSettings(method="scored"), CameraIntrinsics(), CameraMount())
     empty = frame(np.full((480, 640, 3), 90, np.uint8), np.full((480, 640), 2000, np.uint16))
     for _ in range(4):
         rec.add(empty)

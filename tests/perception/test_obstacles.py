@@ -22,7 +22,7 @@ def render(scene: Scene, tilt_rad: float = 0.0) -> tuple[object, CameraPose]:
 
 
 def pipeline(tilt_rad: float = 0.0) -> VisionPipeline:
-    return VisionPipeline(VisionSettings(), CameraIntrinsics(), CameraMount(0.30, 0.10, tilt_rad))
+    return VisionPipeline(VisionSettings(method="scored"), CameraIntrinsics(), CameraMount(0.30, 0.10, tilt_rad))
 
 
 def test_box_ahead_in_corridor() -> None:
@@ -48,7 +48,7 @@ def test_floor_is_not_an_obstacle_with_a_tilted_camera() -> None:
     f, _ = render(Scene(room=RectRoom(-2.0, -8.0, 9.0, 8.0)), tilt)
     ob = pipeline(tilt).process(f).obstacles  # type: ignore[arg-type]
     assert ob.nearest_m == math.inf and all(ob.sectors_free)
-    untilted = VisionPipeline(VisionSettings(), CameraIntrinsics(), CameraMount(0.30, 0.10, 0.0))
+    untilted = VisionPipeline(VisionSettings(method="scored"), CameraIntrinsics(), CameraMount(0.30, 0.10, 0.0))
     wrong = untilted.process(f).obstacles  # type: ignore[arg-type]
     assert wrong.nearest_m < 3.0  # without the tilt the floor looks like a ramp of obstacles
 

@@ -25,7 +25,7 @@ pytestmark = needs_data
 @pytest.fixture(scope="module")
 def robocup_result() -> dict[str, object]:
     labels = read_labels(ROBOCUP / "ball_boxes_pixels.csv")
-    return evaluate(ROBOCUP, labels, VisionSettings(), calibrate_first=5)
+    return evaluate(ROBOCUP, labels, VisionSettings(method="scored"), calibrate_first=5)
 
 
 def test_calibration_protocol_is_first_five_with_a_ball() -> None:
@@ -77,7 +77,7 @@ def test_glare_rule_turns_false_detections_beside_the_lamps_into_hits() -> None:
     assert cal.glare_rule
     pipes = {}
     for rule in (False, True):
-        pipes[rule] = VisionPipeline(VisionSettings(), image_intrinsics(608, 800), CameraMount())
+        pipes[rule] = VisionPipeline(VisionSettings(method="scored"), image_intrinsics(608, 800), CameraMount())
         pipes[rule].apply_calibration(msgspec.structs.replace(cal, glare_rule=rule))
     for name in ("cam3_20190606_204534.jpg", "cam3_20190606_204536.jpg"):
         lab = next(lab for lab in rest if lab.image.endswith(name))
@@ -107,7 +107,7 @@ def _dark_ceiling_case(calib: dict[str, list[Label]], rest: list[Label], image: 
     rgb = read_rgb(ROBOCUP / lab.image)
     found = {}
     for fraction in (0.0, cal.ceiling_row_fraction):
-        pipe = VisionPipeline(VisionSettings(), image_intrinsics(608, 800), CameraMount())
+        pipe = VisionPipeline(VisionSettings(method="scored"), image_intrinsics(608, 800), CameraMount())
         pipe.apply_calibration(msgspec.structs.replace(cal, ceiling_row_fraction=fraction))
         found[fraction] = pipe.process_detailed(RgbdFrame(rgb, np.zeros((0, 0), np.uint16), 0.0, 0, pipe.intrinsics))
     return cal.ceiling_row_fraction, lab, found
@@ -203,7 +203,7 @@ def test_coarse_rectangle_rule_judges_a_blob_on_its_own_grid(monkeypatch: pytest
     rgb = read_rgb(ROBOCUP / lab.image)
 
     def target() -> object:
-        pipe = VisionPipeline(VisionSettings(), image_intrinsics(608, 800), CameraMount())
+        pipe = VisionPipeline(VisionSettings(method="scored"), image_intrinsics(608, 800), CameraMount())
         pipe.apply_calibration(cal)
         return pipe.process(RgbdFrame(rgb, np.zeros((0, 0), np.uint16), 0.0, 0, pipe.intrinsics)).target
 
@@ -234,7 +234,7 @@ def test_field_coloured_rule_rejects_a_carpet_patch_in_a_frame_without_a_ball() 
     rgb = read_rgb(ROBOCUP / lab.image)
     found = {}
     for rule in (False, True):
-        pipe = VisionPipeline(VisionSettings(), image_intrinsics(608, 800), CameraMount())
+        pipe = VisionPipeline(VisionSettings(method="scored"), image_intrinsics(608, 800), CameraMount())
         pipe.apply_calibration(msgspec.structs.replace(cal, field_coloured_rule=rule))
         found[rule] = pipe.process(RgbdFrame(rgb, np.zeros((0, 0), np.uint16), 0.0, 0, pipe.intrinsics)).target
     assert found[False].detected and found[False].radius_px > 40
@@ -270,12 +270,12 @@ def test_dark_headline_calibration_meets_an_exact_tie_and_takes_the_stricter_opt
 def test_learned_calibration_beats_plain_hsv_threshold(robocup_result: dict[str, object]) -> None:
     labels = read_labels(ROBOCUP / "ball_boxes_pixels.csv")
     _, rest = split_calibration(labels, 5)
-    plain = evaluate(ROBOCUP, rest, VisionSettings())
+    plain = evaluate(ROBOCUP, rest, VisionSettings(method="scored"))
     assert robocup_result["detection_rate"] > plain["detection_rate"] + 0.2  # type: ignore[operator]
 
 
 def kinect_pipeline() -> VisionPipeline:
-    return VisionPipeline(VisionSettings(), CameraIntrinsics(), CameraMount())
+    return VisionPipeline(VisionSettings(method="scored"), CameraIntrinsics(), CameraMount())
 
 
 def test_kinect_depth_decoded_in_metres_with_holes() -> None:

@@ -20,8 +20,9 @@ from pathlib import Path
 from qbotd.perception.colortable import ColourTable
 from qbotd.perception.evaluation import group_by_image, read_labels
 from qbotd.perception.frames import read_rgb
-from qbotd.perception.learning.samples import LabelledImage, build, colour_counts
+from qbotd.perception.learning.samples import LabelledImage, build, colour_counts, hard_negatives
 from qbotd.perception.modelfile import VerifierModel
+from qbotd.perception.verifier import Verifier
 
 LABELS_FILE = "ball_boxes_pixels.csv"
 
@@ -33,13 +34,16 @@ class Recipe:
     patch_px: int = 24
     context: float = 1.5
     ds: int = 2
-    top: int = 24
+    top: int = 16
     jitter: int = 6
     augment: float = 0.6
-    epochs: int = 14
+    epochs: int = 12
     seed: int = 0
     threshold: float = 0.5
     synthetic_frames: int = 120
+    hard_rounds: int = 1
+    hard_top: int = 48
+    hard_min_probability: float = 0.3
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,11 +97,27 @@ def fit(
     if progress is not None:
         progress("samples", samples.y.size, samples.y.size)
 
-    def on_epoch(epoch: int, epochs: int, _loss: float) -> None:
+    def on_epoch(epoch: int, epochs: int, loss: float) -> None:
         if progress is not None:
-            progress("epochs", epoch, epochs)
+            progress(f"epochs (loss {loss:.3f})", epoch, epochs)
 
     onnx = train(samples, patch_px=recipe.patch_px, epochs=recipe.epochs, seed=recipe.seed, threads=threads, progress=on_epoch)
+    model = VerifierModel(table.ball, table.background, onnx, recipe.patch_px, recipe.context, recipe.threshold)
+    if recipe.hard_rounds:
+        # Round two: the first network's confident mistakes on the training images join the
+        # negatives, and the network is trained again from the same seed.
+        verifier = Verifier(model)
+        mistakes = hard_negatives(
+            images, lambda rgb, props: [q for q, *_ in verifier.score(rgb, props, table)], table,
+            ds=recipe.ds, top=recipe.hard_top, min_probability=recipe.hard_min_probability,
+        )
+        samples = build(
+            images, table, patch_px=recipe.patch_px, context=recipe.context, ds=recipe.ds, top=recipe.top,
+            jitter=recipe.jitter, augment_p=recipe.augment, seed=recipe.seed, extra_negatives=mistakes,
+        )
+        if progress is not None:
+            progress("hard negatives", sum(len(m) for m in mistakes), samples.y.size)
+        onnx = train(samples, patch_px=recipe.patch_px, epochs=recipe.epochs, seed=recipe.seed, threads=threads, progress=on_epoch)
     training = {
         "recipe": asdict(recipe),
         "data": data,

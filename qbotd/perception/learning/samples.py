@@ -9,11 +9,12 @@ Pure numpy/OpenCV (no training stack), so crossval and training share it and tes
   colour histograms — what the generic :class:`~qbotd.perception.colortable.ColourTable` is
   learned from.
 * :func:`build`: for every image, its ``top`` proposals under a table, each labelled: positive if
-  its centre lies inside a ball box and its radius is within ×2 of the box's half side (the
+  its centre lies inside a ball box and its radius is within ×``SCALE_RANGE`` of the box's half side (the
   regression targets then point at that box's centre and size), ignored if inside a box at a
   wrong scale, negative otherwise — every session's own hard negatives.  Each ball also adds
   ``jitter`` windows around its true circle (centre ±``JITTER_CENTRE`` radii, radius ×e^±0.35),
-  so a ball the proposals missed still teaches the network.  Every sample's window is augmented
+  so a ball the proposals missed still teaches the network (and the corrections learn to
+  bring an off-centre window onto the ball).  Every sample's window is augmented
   with probability ``augment`` — brightness, white balance, blur, JPEG quality, scale, and
   (balls only) partial occlusion — with one seeded generator, positives and negatives alike (so
   an augmentation is never itself a cue).
@@ -22,7 +23,7 @@ Pure numpy/OpenCV (no training stack), so crossval and training share it and tes
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,13 +31,20 @@ import numpy.typing as npt
 
 from qbotd.perception.colortable import BINS, ColourTable, histogram
 from qbotd.perception.detector import shrink
-from qbotd.perception.proposals import propose
+from qbotd.perception.proposals import Proposal, propose
 from qbotd.perception.verifier import extract, network_input
 
 Box = tuple[float, float, float, float]
-JITTER_CENTRE = 0.25
+JITTER_CENTRE = 0.4
+JITTER_SCALE = 0.6
 SCALE_RANGE = 2.0
 """A proposal is a positive if its radius is within this factor of the ball's half side."""
+POSITIVE_CENTRE = 0.3
+POSITIVE_SCALE = 0.4
+"""A jittered window is a positive if its centre is within this many radii of the ball's and
+its log radius within this of the ball's; farther ones only teach the corrections
+(label ``REGRESSION_ONLY``)."""
+REGRESSION_ONLY = -1.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -49,7 +57,8 @@ class LabelledImage:
 
 @dataclass(frozen=True, slots=True)
 class Samples:
-    """Network inputs (N × 4 × p × p float32), labels (N: 1 ball, 0 not), targets (N × 3)."""
+    """Network inputs (N × 4 × p × p float32), labels (N: 1 ball, 0 not, ``REGRESSION_ONLY``),
+    correction targets (N × 3)."""
 
     x: npt.NDArray[np.float32]
     y: npt.NDArray[np.float32]
@@ -57,7 +66,7 @@ class Samples:
 
     @property
     def positives(self) -> int:
-        return int(self.y.sum())
+        return int((self.y > 0.5).sum())
 
 
 def ellipse_masks(shape: tuple[int, ...], boxes: Sequence[Box]) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
@@ -107,7 +116,7 @@ def augment(window: npt.NDArray[np.uint8], rng: np.random.Generator, *, occlude:
 
     out = window.astype(np.float32)
     out *= rng.uniform(0.55, 1.45)
-    out *= rng.uniform(0.85, 1.15, size=3).astype(np.float32)
+    out *= rng.uniform(0.8, 1.2, size=3).astype(np.float32)
     img = np.clip(out, 0, 255).astype(np.uint8)
     if rng.random() < 0.4:
         img = cv2.GaussianBlur(img, (0, 0), rng.uniform(0.5, 1.6))
@@ -125,6 +134,25 @@ def augment(window: npt.NDArray[np.uint8], rng: np.random.Generator, *, occlude:
     return img
 
 
+def hard_negatives(
+    images: Sequence[LabelledImage],
+    score: Callable[[npt.NDArray[np.uint8], list[Proposal]], list[float]],
+    table: ColourTable,
+    *,
+    ds: int,
+    top: int,
+    min_probability: float,
+) -> list[list[Proposal]]:
+    """Per image, the proposals outside every ball box that ``score`` (a trained verifier)
+    gives at least ``min_probability``: the mistakes a second round trains against."""
+    out: list[list[Proposal]] = []
+    for im in images:
+        props = [p for p in propose(table.scores(shrink(im.rgb, ds)), ds, top) if _match(p.u_px, p.v_px, p.radius_px, im.boxes)[0] == 0]
+        probs = score(im.rgb, props) if props else []
+        out.append([p for p, q in zip(props, probs, strict=True) if q >= min_probability])
+    return out
+
+
 def build(
     images: Sequence[LabelledImage],
     table: ColourTable,
@@ -136,16 +164,24 @@ def build(
     jitter: int,
     augment_p: float,
     seed: int,
+    extra_negatives: Sequence[Sequence[Proposal]] = (),
+    copies: int = 2,
 ) -> Samples:
-    """Samples of ``images`` under ``table`` (module doc), seeded."""
+    """Samples of ``images`` under ``table`` (module doc), seeded; ``extra_negatives`` (per
+    image, e.g. :func:`hard_negatives`) join them ``copies`` times each."""
     rng = np.random.default_rng(seed)
     xs: list[npt.NDArray[np.float32]] = []
     ys: list[float] = []
     ts: list[tuple[float, float, float]] = []
-    for im in images:
+    for k, im in enumerate(images):
         centres: list[tuple[float, float, float]] = []
         labels: list[float] = []
         targets: list[tuple[float, float, float]] = []
+        for p in extra_negatives[k] if k < len(extra_negatives) else ():
+            for _ in range(copies):
+                centres.append((p.u_px, p.v_px, p.radius_px))
+                labels.append(0.0)
+                targets.append((0.0, 0.0, 0.0))
         for p in propose(table.scores(shrink(im.rgb, ds)), ds, top):
             kind, box = _match(p.u_px, p.v_px, p.radius_px, im.boxes)
             if kind < 0:
@@ -156,18 +192,20 @@ def build(
         for box in im.boxes:
             half = max(box[2], box[3]) / 2.0
             for _ in range(jitter):
-                r = half * math.exp(rng.uniform(-0.35, 0.35))
+                r = half * math.exp(rng.uniform(-JITTER_SCALE, JITTER_SCALE))
                 u = box[0] + rng.uniform(-JITTER_CENTRE, JITTER_CENTRE) * r
                 v = box[1] + rng.uniform(-JITTER_CENTRE, JITTER_CENTRE) * r
                 centres.append((u, v, r))
-                labels.append(1.0)
-                targets.append(_targets(u, v, r, box))
+                t = _targets(u, v, r, box)
+                tight = math.hypot(t[0], t[1]) <= POSITIVE_CENTRE and abs(t[2]) <= POSITIVE_SCALE
+                labels.append(1.0 if tight else REGRESSION_ONLY)
+                targets.append(t)
         if not centres:
             continue
         windows = extract(im.rgb, centres, patch_px, context)
         for i, label in enumerate(labels):
             if rng.random() < augment_p:
-                windows[i] = augment(windows[i], rng, occlude=label > 0)
+                windows[i] = augment(windows[i], rng, occlude=label != 0)
         xs.append(network_input(windows, table))
         ys.extend(labels)
         ts.extend(targets)

@@ -4,8 +4,9 @@ daemon).
 The network (``NETWORK``, ~17 k parameters): three 3×3 convolutions (8, 16, 32 channels, each
 ReLU + 2×2 max-pool) on the 4 × 24 × 24 input, a 32-unit hidden layer and 4 outputs (logit, du,
 dv, dlog r; ``verifier`` module doc).  Loss: binary cross-entropy on the logit (positives weighted
-up to balance the classes, capped at ``MAX_POS_WEIGHT``) plus smooth-L1 on the corrections of
-the positives.  Adam, ``epochs`` passes, batch ``BATCH``; seeded (torch, numpy), deterministic
+up to balance the classes, capped at ``MAX_POS_WEIGHT``; windows labelled
+``samples.REGRESSION_ONLY`` left out) plus smooth-L1 on the corrections of every window on a
+ball.  Adam, ``epochs`` passes, batch ``BATCH``; seeded (torch, numpy), deterministic
 on the CPU with ``threads`` threads.  The trained network is exported to ONNX (opset 13, dynamic
 batch) for ``cv2.dnn``.
 """
@@ -13,6 +14,7 @@ batch) for ``cv2.dnn``.
 from __future__ import annotations
 
 import io
+import os
 from collections.abc import Callable
 from typing import Any
 
@@ -20,13 +22,15 @@ import numpy as np
 
 from qbotd.perception.learning.samples import Samples
 
-BATCH = 256
+BATCH = 64
 MAX_POS_WEIGHT = 4.0
 LEARNING_RATE = 3e-3
 REGRESSION_WEIGHT = 2.0
 
 
 def _torch() -> Any:
+    # On a shared machine OpenMP's spinning workers steal the CPU they wait for.
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     try:
         import torch
     except ImportError:
@@ -68,10 +72,10 @@ def train(
     x = torch.from_numpy(samples.x)
     y = torch.from_numpy(samples.y)
     t = torch.from_numpy(samples.target)
-    pos = float(samples.y.sum())
-    neg = float(samples.y.size - pos)
+    pos = float((samples.y > 0.5).sum())
+    neg = float((samples.y == 0).sum())
     pos_weight = torch.tensor(min(MAX_POS_WEIGHT, neg / max(pos, 1.0)))
-    bce = torch.nn.BCEWithLogitsLoss(pos_weight=pos_weight)
+    bce = torch.nn.BCEWithLogitsLoss(pos_weight=pos_weight, reduction="none")
     n = samples.y.size
     for epoch in range(epochs):
         net.train()
@@ -84,8 +88,9 @@ def train(
                 xb = torch.flip(xb, dims=[3])
                 tb = tb * torch.tensor([-1.0, 1.0, 1.0])
             out = net(xb)
-            loss = bce(out[:, 0], yb)
-            mask = yb > 0.5
+            labelled = yb >= 0
+            loss = (bce(out[:, 0], yb.clamp(min=0.0)) * labelled).sum() / labelled.sum().clamp(min=1)
+            mask = yb != 0
             if bool(mask.any()):
                 loss = loss + REGRESSION_WEIGHT * torch.nn.functional.smooth_l1_loss(out[mask, 1:4], tb[mask], beta=0.2)
             opt.zero_grad()
