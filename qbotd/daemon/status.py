@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 from typing import TYPE_CHECKING, Any
 
+from qbotd import __version__
 from qbotd.daemon.control_loop import percentile
 from qbotd.daemon.machine import FAULT
 from qbotd.perception.observation import ObstacleReport, TargetObservation
@@ -69,6 +70,7 @@ def build_status(d: Daemon) -> dict[str, Any]:
     camera = _camera(d)
     result: dict[str, Any] = {
         "robot_id": d.robot_id,
+        "version": __version__,
         "driver": d.driver.name,
         "mode": d.mode,
         "mode_since_s": now - machine.since_s if machine else 0.0,
@@ -77,7 +79,7 @@ def build_status(d: Daemon) -> dict[str, Any]:
         "fault": machine.fault_reason if machine and d.mode == FAULT else "",
         "ready": d.ready,
         "uptime_s": now - d.started_s,
-        "modes": sorted(machine.specs) if machine else [],
+        "modes": sorted(name for name, spec in machine.specs.items() if spec.operator) if machine else [],
         "pose": d.odometry.pose.as_dict() if d.odometry else None,
         "pose_frame": d.odometry.frame_id if d.odometry else None,
         "target": {**target_dict(latest.perception.target), "age_s": now - latest.done_s} if latest else None,

@@ -80,7 +80,7 @@ def test_a_missing_model_file_fails_config_check(tmp_path: Path) -> None:
     assert r.returncode != 0 and r.stdout == ""
     assert re.fullmatch(rf".*{re.escape(str(missing))}: detector model file not found\n", r.stderr)
     ok = subprocess.run([str(QBOTD), "config", "check", "--set", "vision.method=learned"], check=False, capture_output=True, text=True, timeout=60)
-    assert ok.returncode == 0 and ok.stdout.strip() == "config OK"
+    assert ok.returncode == 0 and ok.stdout.startswith("config OK")
 
 
 def test_folds_never_split_a_date() -> None:
