@@ -400,11 +400,13 @@ def _train(args: argparse.Namespace) -> int:
     folders, synth = _training_data(args, recipe)
     images = [im for f in folders for im in f.images] + synth
     data = " + ".join(str(p) for p in args.data) + f" + {len(synth)} synthetic renders"
-    with tqdm(total=recipe.epochs, desc="training", unit="epoch", disable=args.json) as bar:
+    with tqdm(total=recipe.epochs * (1 + recipe.hard_rounds), desc="training", unit="epoch", disable=args.json) as bar:
         def progress(stage: str, done: int, _total: int) -> None:
             if stage.startswith("epochs"):
                 bar.n = done
-                bar.refresh()
+                bar.set_postfix_str(stage.removeprefix("epochs ").strip("()"))
+            else:
+                bar.set_postfix_str(f"{stage}: {done}")
 
         try:
             model = fit(images, recipe, threads=args.threads, progress=progress, data=data)

@@ -21,6 +21,11 @@ from qbotd.perception.proposals import Proposal, propose
 from qbotd.perception.verifier import Verifier
 
 
+CENTRE_MARGIN = 1.4
+CENTRE_SCORE = 144
+"""Ball-coloured: at least one octave more likely ball than background (128 + 16)."""
+CENTRE_AREA = (0.5, 1.6)
+"""The coloured blob's area as a share of the network circle's for its centroid to be used."""
 REFINE = 4
 REFINE_MIN = 0.05
 """The second pass looks again at the ``REFINE`` most probable proposals with at least this
@@ -87,4 +92,33 @@ class LearnedDetector:
                 for s, (q, u, v, r) in zip(head, again, strict=True)
             ]
             scored = sorted(refined + scored[len(head):], key=lambda s: -s.probability)
+        if scored:
+            scored[0] = self._colour_centred(rgb, scored[0])
         return scored
+
+    def _colour_centred(self, rgb: npt.NDArray[np.uint8], s: Scored) -> Scored:
+        """The winner's centre and radius from its ball-coloured pixels at full resolution, when
+        they form one blob of about its size (``CENTRE_AREA``): the network's circle is good to a
+        few pixels, a big ball's pixels give its centroid to a fraction of one.  Otherwise (a
+        ball in shadow, half hidden, colour the table doubts) the network's circle stands."""
+        import cv2
+
+        h, w = rgb.shape[:2]
+        m = CENTRE_MARGIN * s.radius_px + 2.0
+        x0, y0 = max(0, int(s.u_px - m)), max(0, int(s.v_px - m))
+        x1, y1 = min(w, int(s.u_px + m) + 1), min(h, int(s.v_px + m) + 1)
+        if x1 - x0 < 3 or y1 - y0 < 3:
+            return s
+        mask = (self.table.scores(np.ascontiguousarray(rgb[y0:y1, x0:x1])) >= CENTRE_SCORE).astype(np.uint8)
+        count, labels, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        if count <= 1:
+            return s
+        k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+        area = float(stats[k, cv2.CC_STAT_AREA])
+        expected = np.pi * s.radius_px**2
+        u, v = float(cents[k][0]) + x0, float(cents[k][1]) + y0
+        if not (CENTRE_AREA[0] * expected <= area <= CENTRE_AREA[1] * expected) or (u - s.u_px) ** 2 + (v - s.v_px) ** 2 > (0.5 * s.radius_px) ** 2:
+            return s
+        bw, bh = int(stats[k, cv2.CC_STAT_WIDTH]), int(stats[k, cv2.CC_STAT_HEIGHT])
+        radius = max(float(np.sqrt(area / np.pi)), 0.5 * max(bw, bh))
+        return Scored(s.probability, u, v, radius, s.proposal)

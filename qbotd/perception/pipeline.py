@@ -66,6 +66,11 @@ NO_READING_FACTOR = 0.6
 SPHERE_MEDIAN_DEPTH = math.sqrt(0.5)
 """Median over a sphere's visible disc of (centre z − surface z), in radii: for uniformly spread
 pixels ρ² is uniform, so the median of √(R² − ρ²) is R·√½."""
+DEPTH_DISC = 0.8
+"""The learned method reads depth inside this share of its circle's radius (its rim mixes in
+the background behind the ball)."""
+DISC_MEDIAN_DEPTH = math.sqrt(1.0 - DEPTH_DISC**2 / 2.0)
+"""The median surface offset over that disc, in radii (see ``SPHERE_MEDIAN_DEPTH``)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -243,8 +248,10 @@ class VisionPipeline:
             return c
         s = self.settings
         x, y, w, h = c.bbox
-        inner = depth[y + h // 4 : y + h - h // 4, x + w // 4 : x + w - w // 4]
-        readings = inner[inner > 0]
+        patch = depth[y : y + h, x : x + w]
+        vv, uu = np.ogrid[y : y + h, x : x + w]
+        disc = (uu - c.u_px) ** 2 + (vv - c.v_px) ** 2 <= (DEPTH_DISC * c.radius_px) ** 2
+        readings = patch[disc & (patch > 0)]
         radius_m = 0.5 * s.target_diameter_m
         if readings.size < 3:
             far = _apparent_radius_px(intr, radius_m, s.depth_max_m + radius_m)
@@ -253,7 +260,9 @@ class VisionPipeline:
                 return replace(c, reason=f"no depth reading, yet a target beyond the {s.depth_max_m:g} m range would be smaller "
                                f"and one nearer than {s.depth_min_m:g} m bigger (radius {c.radius_px:.1f} px)")
             return replace(c, confidence=c.confidence * NO_READING_FACTOR)
-        z_centre = _median(readings) * 0.001 + SPHERE_MEDIAN_DEPTH * radius_m
+        # Pixels within DEPTH_DISC radii: ρ² is uniform up to (a·R)², so the median of the
+        # surface's offset in front of the centre plane is R·√(1 − a²/2).
+        z_centre = _median(readings) * 0.001 + DISC_MEDIAN_DEPTH * radius_m
         xo, yo = _centre_offsets(intr, c.u_px, c.v_px, z_centre, radius_m)
         range_m = math.sqrt(xo * xo + yo * yo + z_centre * z_centre)
         expected = _apparent_radius_px(intr, radius_m, range_m)

@@ -48,7 +48,7 @@ def extract(
             continue
         crop = rgb[cy0:cy1, cx0:cx1]
         if (cx0, cy0, cx1, cy1) != (x0, y0, x1, y1):
-            crop = cv2.copyMakeBorder(crop, cy0 - y0, y1 - cy1, cx0 - x0, x1 - cx1, cv2.BORDER_REPLICATE)
+            crop = np.asarray(cv2.copyMakeBorder(crop, cy0 - y0, y1 - cy1, cx0 - x0, x1 - cx1, cv2.BORDER_REPLICATE), np.uint8)
         interp = cv2.INTER_AREA if side > patch_px else cv2.INTER_LINEAR
         out[i] = cv2.resize(crop, (patch_px, patch_px), interpolation=interp)
     return out

@@ -162,7 +162,11 @@ class GeometricSensor:
         u, v = u0 + du, v0 + dv
         # Vision keeps a partly hidden ball's full width, so its radius is the whole ellipse's.
         radius = max(0.5, proj.radius_px + nz.radius_sigma_px * e[2])
-        confidence = min(1.0, vis.visible_fraction) * min(1.0, area / (5.0 * nz.min_area_px))
+        if self.vision.method == "learned":
+            # The verifier sees a ball in a window of it: half of one is as good as all of it.
+            confidence = min(1.0, 2.0 * vis.visible_fraction)
+        else:  # the scored method's shape × size confidence
+            confidence = min(1.0, vis.visible_fraction) * min(1.0, area / (5.0 * nz.min_area_px))
         rng_noisy = x_m = y_m = math.nan
         if nz.min_range_m <= proj.surface_z_m <= nz.max_range_m:
             rng = proj.range_m

@@ -345,6 +345,24 @@ async def test_startup_diagnostics_report_why_they_failed(tmp_path: Path) -> Non
 
 
 @pytest.mark.looptime
+async def test_a_truncated_detector_model_stops_startup_with_one_line(tmp_path: Path) -> None:
+    from qbotd.perception.modelfile import shipped_model_path
+
+    blob = shipped_model_path().read_bytes()
+    bad = tmp_path / "model.qbm"
+    bad.write_bytes(blob[: len(blob) // 3])
+    h = await start_daemon(robot_config(SINGLE, ("vision.method", "learned"), ("vision.model_file", str(bad))))
+    await h.wait_mode("fault", 10)
+    assert h.daemon.machine is not None
+    reason = h.daemon.machine.fault_reason
+    assert reason.startswith("startup: calibration/vision setup failed: ") and "\n" not in reason
+    assert f"{bad}: detector model file truncated" in reason
+    await asyncio.sleep(1.0)
+    assert h.wheel_speeds() == pytest.approx((0.0, 0.0), abs=1e-3)  # the wheels never moved
+    await h.stop()
+
+
+@pytest.mark.looptime
 async def test_every_mode_change_is_logged_with_its_cause(capsys: pytest.CaptureFixture[str]) -> None:
     h = await start_daemon(robot_config(SINGLE))
     await h.wait_mode("follow", 20)

@@ -84,11 +84,15 @@ def test_a_missing_model_file_fails_config_check(tmp_path: Path) -> None:
 
 
 def test_folds_never_split_a_date() -> None:
-    img = ()
-    folders = [Folder(Path("a"), name, img) for name in ("20190606/r2", "20190606/r4", "20230709/r5", "20240222/r1", "20250101/r3", "20250102/r1")]
+    from qbotd.perception.learning.samples import LabelledImage
+
+    def folder(name: str, n: int) -> Folder:
+        return Folder(Path("a"), name, tuple(LabelledImage(np.zeros((1, 1, 3), np.uint8), (), name.split("/")[0]) for _ in range(n)))
+
+    folders = [folder("20190606/r2", 40), folder("20190606/r4", 30), folder("20230709/r5", 70), folder("20240222/r1", 20), folder("20250101/r3", 10), folder("20250102/r1", 10)]
     folds = assign_folds(folders, 4)
-    assert sorted(d for f in folds for d in f) == sorted({f.group for f in folders})
-    assert all(folds)
+    assert sorted(d for f in folds for d in f) == sorted({f.group for f in folders})  # each date in one fold
+    assert all(folds) and ["20190606"] in folds  # its two folders stay together
     with pytest.raises(ValueError, match="between 2 and the number of dates"):
         assign_folds(folders, 6)
 

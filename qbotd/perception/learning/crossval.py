@@ -103,7 +103,9 @@ def crossval(
     progress: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Run the protocol of the module doc; the result dict."""
-    settings = msgspec.structs.replace(settings, method="learned", calibration_file="")
+    # The stills are scored as the model was trained: the recipe's downscale, whatever the
+    # robot's config says for its own camera.
+    settings = msgspec.structs.replace(settings, method="learned", calibration_file="", downscale=recipe.ds)
     folds = assign_folds(folders, k)
     pooled = {m: Tally() for m in MODES}
     per_set: dict[str, dict[str, Tally]] = {}

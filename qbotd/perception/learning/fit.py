@@ -97,9 +97,13 @@ def fit(
     if progress is not None:
         progress("samples", samples.y.size, samples.y.size)
 
-    def on_epoch(epoch: int, epochs: int, loss: float) -> None:
+    rounds = 1 + recipe.hard_rounds
+    done = [0]
+
+    def on_epoch(_epoch: int, _epochs: int, loss: float) -> None:
+        done[0] += 1
         if progress is not None:
-            progress(f"epochs (loss {loss:.3f})", epoch, epochs)
+            progress(f"epochs (loss {loss:.3f})", done[0], rounds * recipe.epochs)
 
     onnx = train(samples, patch_px=recipe.patch_px, epochs=recipe.epochs, seed=recipe.seed, threads=threads, progress=on_epoch)
     model = VerifierModel(table.ball, table.background, onnx, recipe.patch_px, recipe.context, recipe.threshold)

@@ -119,7 +119,7 @@ def augment(window: npt.NDArray[np.uint8], rng: np.random.Generator, *, occlude:
     out *= rng.uniform(0.8, 1.2, size=3).astype(np.float32)
     img = np.clip(out, 0, 255).astype(np.uint8)
     if rng.random() < 0.4:
-        img = cv2.GaussianBlur(img, (0, 0), rng.uniform(0.5, 1.6))
+        img = np.asarray(cv2.GaussianBlur(img, (0, 0), rng.uniform(0.5, 1.6)), np.uint8)
     if occlude and rng.random() < 0.3:
         p = img.shape[0]
         side = int(p * rng.uniform(0.25, 0.45))
