@@ -71,15 +71,17 @@ class LearnedDetector:
         else:
             self.table = self.generic.adapted(ball_counts, background_counts, bits)
 
-    def proposals(self, rgb: npt.NDArray[np.uint8], ds: int, top: int | None = None) -> list[Proposal]:
-        """Stage 1 only: the proposals of a full-resolution RGB frame."""
-        return propose(self.table.scores(shrink(rgb, ds)), ds, self.top if top is None else top)
+    def proposals(self, rgb: npt.NDArray[np.uint8], ds: int, top: int | None = None, *, coarse: bool = False) -> list[Proposal]:
+        """Stage 1 only: the proposals of a full-resolution RGB frame (``coarse``:
+        ``proposals.propose``'s levels for balls filling much of the frame too)."""
+        return propose(self.table.scores(shrink(rgb, ds)), ds, self.top if top is None else top, coarse=coarse)
 
-    def detect(self, rgb: npt.NDArray[np.uint8], ds: int, top: int | None = None) -> list[Scored]:
+    def detect(self, rgb: npt.NDArray[np.uint8], ds: int, top: int | None = None, *, coarse: bool = False) -> list[Scored]:
         """Every proposal of ``rgb``, verified, most probable first (module doc).  The
         ``REFINE`` most probable are verified once more on the window of their refined circle
-        (a proposal off the ball's centre or size sees the ball better there)."""
-        props = self.proposals(rgb, ds, top)
+        (a proposal off the ball's centre or size sees the ball better there).  ``coarse``: the
+        caller has depth to check a big candidate's size (``proposals.BIG_LEVEL``)."""
+        props = self.proposals(rgb, ds, top, coarse=coarse)
         scored = [
             Scored(q, u, v, r, p) for p, (q, u, v, r) in zip(props, self.verifier.score(rgb, props, self.table), strict=True)
         ]
@@ -115,7 +117,9 @@ class LearnedDetector:
             return s
         k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
         area = float(stats[k, cv2.CC_STAT_AREA])
-        expected = np.pi * s.radius_px**2
+        # The circle's area inside the image (a ball cut by the border shows only that part).
+        vv, uu = np.ogrid[y0:y1, x0:x1]
+        expected = float(np.count_nonzero((uu - s.u_px) ** 2 + (vv - s.v_px) ** 2 <= s.radius_px**2))
         u, v = float(cents[k][0]) + x0, float(cents[k][1]) + y0
         if not (CENTRE_AREA[0] * expected <= area <= CENTRE_AREA[1] * expected) or (u - s.u_px) ** 2 + (v - s.v_px) ** 2 > (0.5 * s.radius_px) ** 2:
             return s

@@ -45,7 +45,7 @@ from qbotd.perception.calibration import (
     glare_pixels,
     load_calibration,
 )
-from qbotd.perception.color import ColorModel
+from qbotd.perception.color import SCORE_OFFSET, ColorModel
 from qbotd.perception.detector import LearnedDetector
 from qbotd.perception.errors import FrameError
 from qbotd.perception.frames import check_depth, check_rgb
@@ -109,6 +109,7 @@ class VisionPipeline:
         self._obstacles: dict[CameraIntrinsics, ObstacleDetector] = {}
         self._proposer = _make_proposer(settings)
         self._learned: LearnedDetector | None = None
+        self._rgb_for_depth: npt.NDArray[np.uint8] = np.zeros((1, 1, 3), np.uint8)
         if settings.method == "learned":
             if model is None:
                 model = load_model(Path(settings.model_file) if settings.model_file else None)
@@ -215,7 +216,8 @@ class VisionPipeline:
         size; the next ones (at most ``REFINE_TOP``) if depth rejects it."""
         assert self._learned is not None
         threshold = self._learned.model.threshold
-        scored = self._learned.detect(rgb, ds)
+        self._rgb_for_depth = rgb
+        scored = self._learned.detect(rgb, ds, coarse=depth is not None)
         checked: list[Candidate] = []
         best: Candidate | None = None
         for s in scored[:REFINE_TOP]:
@@ -251,6 +253,11 @@ class VisionPipeline:
         patch = depth[y : y + h, x : x + w]
         vv, uu = np.ogrid[y : y + h, x : x + w]
         disc = (uu - c.u_px) ** 2 + (vv - c.v_px) ** 2 <= (DEPTH_DISC * c.radius_px) ** 2
+        if self._learned is not None:
+            # The ball's own pixels (more likely ball than background colour): a ball cut by
+            # the border or in front of a robot has other things inside its circle.
+            own = self._learned.table.scores(np.ascontiguousarray(self._rgb_for_depth[y : y + h, x : x + w])) > SCORE_OFFSET
+            disc &= own
         readings = patch[disc & (patch > 0)]
         radius_m = 0.5 * s.target_diameter_m
         if readings.size < 3:

@@ -30,7 +30,11 @@ that of its finest level).  Where the ring would not fit the level it is narrowe
 level's size."""
 BIG_LEVEL = 3
 BIG_QUOTA = 2
-"""Levels from ``BIG_LEVEL`` on (×8, ×16) add at most ``BIG_QUOTA`` proposals beyond ``top``."""
+"""Levels from ``BIG_LEVEL`` on (×8, ×16: radii of 56–160 px at ``ds`` = 2) add at most
+``BIG_QUOTA`` proposals beyond ``top``, and only when asked (``coarse``): the detector asks for
+them when the frame has depth, whose size check can tell a ball half a metre away from a big
+yellow wall — without depth nothing checks a region that size, and the verifier was trained on
+the finer levels' windows only (the training stills have no depth)."""
 FLOOR_OCTAVES = -3.0
 CEIL_OCTAVES = 4.0
 MIN_RESPONSE = 0.5
@@ -53,15 +57,18 @@ def octaves(scores: npt.NDArray[np.uint8]) -> npt.NDArray[np.float32]:
     return np.clip(out, FLOOR_OCTAVES, CEIL_OCTAVES, out=out)
 
 
-def propose(scores: npt.NDArray[np.uint8], ds: int, top: int, *, min_radius_px: float = 0.0) -> list[Proposal]:
+def propose(
+    scores: npt.NDArray[np.uint8], ds: int, top: int, *, min_radius_px: float = 0.0, coarse: bool = False
+) -> list[Proposal]:
     """The ``top`` proposals (module doc) of a score image at 1/``ds`` resolution, strongest
-    first; scales whose full-resolution radius is below ``min_radius_px`` are skipped."""
+    first; scales whose full-resolution radius is below ``min_radius_px`` are skipped.
+    ``coarse``: also the levels from ``BIG_LEVEL`` on (at most ``BIG_QUOTA`` more)."""
     import cv2
 
     level = octaves(scores)
     found: list[Proposal] = []
     big: list[Proposal] = []
-    for i, scales in enumerate(LEVEL_SCALES):
+    for i, scales in enumerate(LEVEL_SCALES if coarse else LEVEL_SCALES[:BIG_LEVEL]):
         if i > 0:
             h, w = level.shape
             if min(h, w) < 12:

@@ -51,7 +51,11 @@ def test_detect_synthetic_ball_text_and_json(tmp_path: Path) -> None:
     assert text.returncode == 0 and text.stdout.startswith("target at (500.0, 120.0) px")
     data = json.loads(run("detect", str(path), "--depth", str(dpath), "--json").stdout)
     assert data["detected"] is True and abs(data["u_px"] - 500) < 0.5 and data["bearing_rad"] < 0
-    z = 1.65 + 0.12 * 0.7071  # median surface depth + √½ r: the centre's optical z
+    from qbotd.perception.pipeline import DISC_MEDIAN_DEPTH
+
+    # The learned method (the config's) reads depth over 0.8 of the circle: the centre's optical z
+    # is the median surface depth + r·√(1 − 0.8²/2).
+    z = 1.65 + 0.12 * DISC_MEDIAN_DEPTH
     expected = float(np.linalg.norm([(500 - 319.5) / 525 * z, (120 - 239.5) / 525 * z, z]))
     assert abs(data["range_m"] - expected) < 0.01 and data["x_m"] > 1.5 and data["y_m"] < 0
 

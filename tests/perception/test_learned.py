@@ -125,3 +125,25 @@ def test_frames_of_the_wrong_shape_get_a_clear_error() -> None:
     for bad, what in ((np.zeros((480, 640), np.uint8), "H×W×3"), (np.zeros((480, 640, 3), np.float32), "uint8"), (np.zeros((240, 320, 3), np.uint8), "intrinsics")):
         with pytest.raises(FrameError, match=what):
             pipe.process(RgbdFrame(bad, np.zeros((0, 0), np.uint16), 0.0, 0, pipe.intrinsics))
+
+
+def test_synthetic_frames_it_never_trained_on_are_found_with_their_range() -> None:
+    """The issue's synthetic targets for the daemon's path (RGB-D, 0.5–4 m, three light levels,
+    distractors): detection ≥ 0.99 within 3 px, median range error ≤ 2 % (training used seed 1000 on)."""
+    import math
+
+    from qbotd.camera_model import CameraIntrinsics
+    from qbotd.world import synthetic
+
+    intr = CameraIntrinsics()
+    pipe = VisionPipeline(LEARNED, intr, CameraMount())
+    hits, errors = 0, []
+    frames = list(synthetic.frames(intr, 45, seed=3))
+    for i, f in enumerate(frames):
+        t = pipe.process(RgbdFrame(f.rgb, f.depth_mm, float(i), i, intr)).target
+        if t.detected and math.hypot(t.u_px - f.visible_u_px, t.v_px - f.visible_v_px) < 3:
+            hits += 1
+            if math.isfinite(t.range_m) and f.truth.projection is not None:
+                errors.append(abs(t.range_m - f.truth.projection.range_m) / f.truth.projection.range_m)
+    assert hits / len(frames) >= 0.99
+    assert len(errors) >= 0.8 * hits and float(np.median(errors)) <= 0.02
