@@ -195,11 +195,25 @@ class VisionPipeline:
             # A confirmed coarse detection: folded into the colour model by maintain(), before the
             # next frame (a copy: a driver may reuse its frame buffers).
             self._pending_fold = (rgb.copy(), best, frame.stamp_s)
+        return self._detection(frame, depth, intr, best, checked, len(proposals), ds, started)
+
+    def _detection(
+        self,
+        frame: RgbdFrame,
+        depth: npt.NDArray[np.uint16] | None,
+        intr: CameraIntrinsics,
+        best: Candidate | None,
+        checked: list[Candidate],
+        proposals: int,
+        ds: int,
+        started: float,
+    ) -> Detection:
+        """Stage 5 for either method: obstacles (the target's box cut out), the observation."""
         exclude = best.bbox if best is not None else None
         obstacles = self._obstacle_detector(intr).detect(depth, frame.stamp_s, exclude)
         elapsed_ms = (time.perf_counter() - started) * 1000.0
         target = self._observation(frame.stamp_s, best, checked, intr, elapsed_ms)
-        extras = {"candidates": float(len(proposals)), "downscale": float(ds)}
+        extras = {"candidates": float(proposals), "downscale": float(ds)}
         return Detection(Perception(target, obstacles, frame.seq, extras), best, tuple(checked))
 
     def _learned_detection(
@@ -234,12 +248,7 @@ class VisionPipeline:
             replace(_scored_candidate(s.u_px, s.v_px, s.radius_px, s.probability, rgb.shape), reason=f"verifier {s.probability:.2f}")
             for s in scored[len(checked):]
         )
-        exclude = best.bbox if best is not None else None
-        obstacles = self._obstacle_detector(intr).detect(depth, frame.stamp_s, exclude)
-        elapsed_ms = (time.perf_counter() - started) * 1000.0
-        target = self._observation(frame.stamp_s, best, checked, intr, elapsed_ms)
-        extras = {"candidates": float(len(scored)), "downscale": float(ds)}
-        return Detection(Perception(target, obstacles, frame.seq, extras), best, tuple(checked))
+        return self._detection(frame, depth, intr, best, checked, len(scored), ds, started)
 
     def _depth_check(self, c: Candidate, depth: npt.NDArray[np.uint16] | None, intr: CameraIntrinsics) -> Candidate:
         """Range from depth and the size check for a verified candidate: the median reading of

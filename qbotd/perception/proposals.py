@@ -120,14 +120,14 @@ def _peaks(llr: npt.NDArray[np.float32], r: float, factor: int, top: int) -> lis
     # inner − ring mean, the ring being the outer box without the inner one
     response = cv2.addWeighted(inner, 1.0 + a_in / (a_out - a_in), outer, -a_out / (a_out - a_in), 0.0)
     peaks = cv2.compare(response, cv2.dilate(response, np.ones((3, 3), np.uint8)), cv2.CMP_GE)
-    peaks = cv2.bitwise_and(peaks, cv2.compare(response, MIN_RESPONSE, cv2.CMP_GE))
-    peaks = cv2.bitwise_and(peaks, cv2.compare(inner, 0.0, cv2.CMP_GT))
+    peaks = cv2.bitwise_and(peaks, cv2.threshold(response, MIN_RESPONSE, 255, cv2.THRESH_BINARY)[1].astype(np.uint8))
+    peaks = cv2.bitwise_and(peaks, cv2.threshold(inner, 0.0, 255, cv2.THRESH_BINARY)[1].astype(np.uint8))
     where = cv2.findNonZero(peaks)
     if where is None:
         return []
-    xy = np.asarray(where).reshape(-1, 2)
+    xy = np.asarray(where, np.intp).reshape(-1, 2)
     us, vs = xy[:, 0], xy[:, 1]
-    values = response[vs, us]
+    values = np.asarray(response, np.float32)[vs, us]
     if values.size > 4 * top:
         keep = np.argpartition(-values, 4 * top)[: 4 * top]
         us, vs, values = us[keep], vs[keep], values[keep]
