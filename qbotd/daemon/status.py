@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Any
 from qbotd import __version__
 from qbotd.daemon.control_loop import percentile
 from qbotd.daemon.machine import FAULT
+from qbotd.logsetup import log_stats
 from qbotd.perception.observation import ObstacleReport, TargetObservation
 
 if TYPE_CHECKING:
@@ -48,6 +49,8 @@ def _camera(d: Daemon) -> dict[str, Any]:
         "frames": capture.received if capture else 0,
         "dropped_frames": capture.frames.dropped if capture else 0,
         "frame_errors": vision.frame_errors if vision else 0,
+        "repeated_frames": capture.repeated if capture else 0,
+        "invalid_streak": vision.invalid_streak if vision else 0,
         "camera_errors": capture.errors if capture else 0,
         "stalls": capture.stalls if capture else 0,
         "stalled": d.camera_stalled,
@@ -57,7 +60,25 @@ def _camera(d: Daemon) -> dict[str, Any]:
         "vision_ms_p99": percentile(vision.vision_ms, 99) if vision else None,
         "vision_latency_ms_p99": percentile(vision.latency_s, 99) * 1000.0 if vision else None,
         "perceptions_dropped": vision.perceptions.dropped if vision else 0,
+        # A camera that reports device facts (the Kinect: status, capture process, restarts).
+        "device": device_info() if callable(device_info := getattr(d.driver.camera, "info", None)) else None,
     }
+
+
+def telemetry_status(sink: object) -> list[dict[str, Any]]:
+    """One row per recording/streaming sink that keeps counters (a tee's members each)."""
+    members = getattr(sink, "sinks", None)
+    if members is not None:
+        return [row for member in members for row in telemetry_status(member)]
+    stats = getattr(sink, "stats", None)
+    if not callable(stats):
+        return []
+    s = stats()
+    return [{
+        "sink": type(sink).__name__, "written": s.written, "errors": s.errors, "last_error": s.last_error,
+        "dropped": s.dropped_queue + s.dropped_images + s.dropped_full, "disk_full": s.disk_full,
+        "summary_missing": s.summary_missing, "files": s.files[-1:],
+    }]
 
 
 def build_status(d: Daemon) -> dict[str, Any]:
@@ -101,6 +122,13 @@ def build_status(d: Daemon) -> dict[str, Any]:
         "base": d.driver.base.info(),
         "dropped_frames": camera["dropped_frames"],
         "recalibrations": d.counters.recalibrations,
+        "log": log_stats(),
+        "telemetry": telemetry_status(d.sink),
+        "calibration": {
+            "path": str(d.calibration_path()),
+            "save_errors": d.counters.calibration_save_errors,
+            "last_save_error": d.calibration_save_error,
+        },
     }
     for key, provider in d.status_sections.items():
         result[key] = provider()
