@@ -23,7 +23,7 @@ fakenect: Debian's fakenect (libfreenect 0.5.x) serves only 11-bit depth — ask
 ``DEPTH_REGISTERED`` aborts the process — and lacks ``freenect_camera_to_world``, a symbol
 ``libfreenect_sync`` references.  With ``LD_PRELOAD`` naming fakenect (the child inherits the
 environment), ``depth_mode="auto"`` requests 11-bit depth and the child converts it with
-:mod:`qbotd.drivers.qbot2.depth`, and the binding is imported with lazy symbol binding.  On a real
+:mod:`qbotd.codecs.kinect`, and the binding is imported with lazy symbol binding.  On a real
 Kinect "auto" means registered depth.
 """
 
@@ -40,11 +40,12 @@ import threading
 import time
 from typing import Literal
 
-from qbotd.camera_model import CameraIntrinsics
-from qbotd.drivers.contracts import RgbdFrame
+from qbotd.core.camera import CameraIntrinsics
+from qbotd.core.errors import QbotdError
+from qbotd.core.logsetup import get_logger
+from qbotd.core.robot import RgbdFrame
 from qbotd.drivers.qbot2.frame_ring import FAILED, FAULT, STARTING, FrameRing, RingFrame
 from qbotd.drivers.qbot2.kinect_child import DOORBELL, EXIT_UNAVAILABLE, INSTALL_HINT, fakenect_active
-from qbotd.logsetup import get_logger
 
 __all__ = ["CameraFault", "INSTALL_HINT", "KinectCamera", "KinectUnavailable", "fakenect_active"]
 
@@ -60,14 +61,14 @@ STOP_GRACE_S = 0.5
 """SIGTERM, then SIGKILL after this: a child stuck in libfreenect never runs its handler."""
 
 
-class KinectUnavailable(OSError):
+class KinectUnavailable(QbotdError, OSError):
     """The freenect module (or libfreenect) is not installed; the message says what to install.
 
     An ``OSError`` like a missing shared library, so ``qbotd run`` reports it in one line.
     """
 
 
-class CameraFault(RuntimeError):
+class CameraFault(QbotdError, RuntimeError):
     """The camera delivered no frame in time or is unplugged; the driver keeps retrying."""
 
 

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from qbotd.drivers.qbot2.depth import raw_to_mm
+from qbotd.codecs.kinect import raw_to_mm
 from qbotd.drivers.qbot2.frame_ring import FAILED, FAULT, OPENING, STARTING, FrameRing
 
 INSTALL_HINT = (

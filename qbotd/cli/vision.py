@@ -115,7 +115,7 @@ def _detect(args: argparse.Namespace) -> int:
     import cv2
     import numpy as np
 
-    from qbotd.drivers.contracts import RgbdFrame
+    from qbotd.core.robot import RgbdFrame
     from qbotd.perception.errors import FrameError
     from qbotd.perception.evaluation import image_intrinsics
     from qbotd.perception.frames import read_depth_mm, read_rgb
@@ -193,11 +193,7 @@ def _match_labels(images: list[Path], labels: list[Any]) -> list[tuple[Path, Any
 
 
 def _calibrate(args: argparse.Namespace) -> int:
-    from qbotd.perception.calibration import (
-        ColorCalibration,
-        learn_from_labels,
-        save_calibration,
-    )
+    from qbotd.perception.calibration import ColorCalibration, learn_from_labels, save_calibration
     from qbotd.perception.errors import FrameError
     from qbotd.perception.evaluation import read_labels
     from qbotd.perception.frames import read_rgb
@@ -373,7 +369,7 @@ def synthetic_images(count: int, seed: int) -> list[Any]:
     """The fake world's rendered Kinect frames as labelled images (the ball's visible disc)."""
     import math
 
-    from qbotd.camera_model import CameraIntrinsics
+    from qbotd.core.camera import CameraIntrinsics
     from qbotd.perception.learning.samples import LabelledImage
     from qbotd.world import synthetic
 
@@ -453,7 +449,7 @@ def _crossval(args: argparse.Namespace) -> int:
         raise CliError(str(exc)) from None
     result["seconds"] = round(time.monotonic() - started, 1)
     if args.output is not None:
-        from qbotd.jsonsafe import finite_json
+        from qbotd.core.jsonsafe import finite_json
 
         args.output.write_text(json.dumps(finite_json(result), indent=1) + "\n", encoding="utf-8")
     if args.json:

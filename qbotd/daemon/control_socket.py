@@ -35,8 +35,9 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from qbotd.jsonsafe import finite_json
-from qbotd.logsetup import get_logger
+from qbotd.core.errors import QbotdError
+from qbotd.core.jsonsafe import finite_json
+from qbotd.core.logsetup import get_logger
 
 MAX_REQUEST_BYTES = 4096
 IDLE_TIMEOUT_S = 10.0
@@ -47,16 +48,20 @@ Handler = Callable[[Mapping[str, Any]], Mapping[str, Any]]
 """A command: takes the request object, returns the result object or raises :class:`RequestError`."""
 
 
-class RequestError(Exception):
+class RequestError(QbotdError):
     """A request the daemon refuses; its message goes back to the client."""
 
 
-class SocketInUseError(Exception):
+class SocketInUseError(QbotdError):
     """Another live daemon already serves the socket path."""
 
+    exit_code = 2
 
-class SocketPathError(Exception):
+
+class SocketPathError(QbotdError):
     """The socket path cannot be used (too long for AF_UNIX, a file where a directory must be, …)."""
+
+    exit_code = 2
 
 
 def encode(obj: Mapping[str, Any]) -> bytes:
@@ -273,7 +278,7 @@ class ControlServer:
             writer.close()
 
 
-class DaemonNotRunning(Exception):
+class DaemonNotRunning(QbotdError):
     """No daemon answers on the socket."""
 
 

@@ -39,12 +39,12 @@ from typing import Any, TypeVar
 import numpy as np
 import numpy.typing as npt
 
-from qbotd.camera_model import CameraIntrinsics, CameraMount
-from qbotd.drivers.contracts import RgbdFrame
+from qbotd.core.camera import CameraIntrinsics, CameraMount
+from qbotd.core.robot import RgbdFrame
 from qbotd.perception.calibration import Box, ColorCalibration, learn_from_labels
 from qbotd.perception.errors import FrameError
 from qbotd.perception.frames import read_rgb
-from qbotd.perception.observation import TargetObservation
+from qbotd.core.observation import TargetObservation
 from qbotd.perception.pipeline import VisionPipeline
 from qbotd.perception.settings import VisionSettings
 

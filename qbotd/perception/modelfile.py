@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from qbotd.config.loader import ConfigError
+from qbotd.core.errors import ConfigError
 from qbotd.perception.colortable import BINS, TABLE_BITS
 
 MAGIC = b"QBOTDVM\n"

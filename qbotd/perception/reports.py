@@ -22,7 +22,7 @@ from typing import IO, Any
 import numpy as np
 import numpy.typing as npt
 
-from qbotd.jsonsafe import finite_json
+from qbotd.core.jsonsafe import finite_json
 from qbotd.perception.evaluation import ImageResult
 
 FIELDS = (

@@ -25,6 +25,7 @@ from typing import Any, Protocol
 import foxglove
 from foxglove.websocket import Capability, Client, Parameter, ServerListener
 
+from qbotd.core.errors import QbotdError
 from qbotd.telemetry.bridge import ImageSettings, ThreadedFoxgloveSink
 from qbotd.telemetry.convert import stamp_ns
 
@@ -32,7 +33,7 @@ DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
 
 
-class LiveServerError(Exception):
+class LiveServerError(QbotdError):
     """The server could not start (address in use, bad host)."""
 
 

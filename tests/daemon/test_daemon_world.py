@@ -10,11 +10,11 @@ from typing import Any
 
 import pytest
 
+from qbotd.core.geometry import Pose2D
 from qbotd.daemon.app import DaemonCrashed
 from qbotd.daemon.control_socket import RequestError
-from qbotd.geometry import Pose2D
-
-from daemon_harness import REPO, robot_config, start_daemon, write_scenario
+from qbotd.testing.checkout import REPO
+from qbotd.testing.daemon import HIDDEN_BALL, WALL_AHEAD, robot_config, start_daemon, write_scenario
 
 SINGLE = REPO / "config" / "scenarios" / "single.toml"
 
@@ -24,36 +24,6 @@ ROOM = """
     min_y_m = -3.0
     max_x_m = 3.0
     max_y_m = 3.0
-"""
-
-HIDDEN = """
-    name = "hidden"
-    description = "the ball lies behind a wall of boxes: nothing to find"
-    {ROOM}    [[robots]]
-    name = "qbot1"
-    [[boxes]]
-    x_m = 1.8
-    y_m = 0.0
-    size_x_m = 0.3
-    size_y_m = 1.6
-    height_m = 0.6
-    [target]
-    motion = { kind = "static", x_m = 2.4, y_m = 0.0 }
-""".replace("    {ROOM}", ROOM)
-
-WALL = """
-    name = "wall"
-    description = "a wall 0.6 m ahead of the robot"
-    [room]
-    min_x_m = -3.0
-    min_y_m = -3.0
-    max_x_m = 1.0
-    max_y_m = 3.0
-    [[robots]]
-    name = "qbot1"
-    x_m = 0.2
-    [target]
-    motion = { kind = "static", x_m = -2.0, y_m = 2.0 }
 """
 
 
@@ -111,7 +81,7 @@ async def test_nothing_found_for_detection_timeout_goes_to_recalibration_and_bac
     from qbotd.daemon.app import DaemonOptions
 
     h = await start_daemon(
-        robot_config(write_scenario(tmp_path, HIDDEN)),
+        robot_config(write_scenario(tmp_path, HIDDEN_BALL)),
         options=DaemonOptions(vision_inline=True, serve_socket=False, calibration_out=cal_out),
     )
     await h.wait_mode("detection", 10)
@@ -131,11 +101,11 @@ async def test_nothing_found_for_detection_timeout_goes_to_recalibration_and_bac
 
 @pytest.mark.looptime
 async def test_bumper_hit_stops_at_once_and_moves_to_stopped(tmp_path: Path) -> None:
-    h = await start_daemon(robot_config(write_scenario(tmp_path, WALL), ("modes.initial_mode", "manual")))
+    h = await start_daemon(robot_config(write_scenario(tmp_path, WALL_AHEAD), ("modes.initial_mode", "manual")))
     await h.wait_mode("manual", 10)
 
     def drive() -> None:
-        h.daemon._cmd_drive({"linear_mps": 0.3, "angular_radps": 0.0})
+        h.daemon.socket_commands["drive"]({"linear_mps": 0.3, "angular_radps": 0.0})
 
     drive()
     # Keep the command alive like `qbotd drive --duration` does, until the bumper stops it all.
@@ -153,7 +123,7 @@ async def test_bumper_hit_stops_at_once_and_moves_to_stopped(tmp_path: Path) -> 
     h.daemon.request_mode("manual")
     await h.wait_mode("manual", 2)
     for _ in range(10):
-        h.daemon._cmd_drive({"linear_mps": -0.2, "angular_radps": 0.0})
+        h.daemon.socket_commands["drive"]({"linear_mps": -0.2, "angular_radps": 0.0})
         await asyncio.sleep(0.1)
     assert not h.daemon.safety.triggered
     await h.stop()
@@ -163,7 +133,7 @@ async def test_bumper_hit_stops_at_once_and_moves_to_stopped(tmp_path: Path) -> 
 async def test_manual_command_expires_after_half_a_second() -> None:
     h = await start_daemon(robot_config(SINGLE, ("modes.initial_mode", "manual")))
     await h.wait_mode("manual", 10)
-    reply = h.daemon._cmd_drive({"linear_mps": 0.2, "angular_radps": 0.0})
+    reply = h.daemon.socket_commands["drive"]({"linear_mps": 0.2, "angular_radps": 0.0})
     assert reply["linear_mps"] == pytest.approx(0.2) and reply["expires_s"] == 0.5
     await asyncio.sleep(0.4)
     assert h.daemon.last_command.linear_mps == pytest.approx(0.2)
@@ -173,7 +143,7 @@ async def test_manual_command_expires_after_half_a_second() -> None:
     await asyncio.sleep(0.5)
     assert h.wheel_speeds() == pytest.approx((0.0, 0.0), abs=1e-3)
     with pytest.raises(RequestError, match="finite number"):
-        h.daemon._cmd_drive({"linear_mps": "fast"})
+        h.daemon.socket_commands["drive"]({"linear_mps": "fast"})
     await h.stop()
 
 
@@ -181,10 +151,10 @@ async def test_manual_command_expires_after_half_a_second() -> None:
 async def test_stalled_control_loop_is_stopped_by_the_base_watchdog() -> None:
     h = await start_daemon(robot_config(SINGLE, ("modes.initial_mode", "manual")))
     await h.wait_mode("manual", 10)
-    h.daemon._cmd_drive({"linear_mps": 0.0, "angular_radps": 1.0})
+    h.daemon.socket_commands["drive"]({"linear_mps": 0.0, "angular_radps": 1.0})
     await asyncio.sleep(0.3)
     assert abs(h.wheel_speeds()[1]) > 0.05
-    h.daemon._cmd_drive({"linear_mps": 0.0, "angular_radps": 1.0})
+    h.daemon.socket_commands["drive"]({"linear_mps": 0.0, "angular_radps": 1.0})
     h.daemon.inject_control_stall(1.0)  # the loop sends nothing for a second
     await asyncio.sleep(0.5)
     assert h.wheel_speeds() == pytest.approx((0.0, 0.0), abs=1e-3)

@@ -8,11 +8,11 @@ import cv2
 import numpy as np
 import pytest
 
-from qbotd.camera_model import CameraIntrinsics
-from qbotd.world import synthetic
+from qbotd.core.camera import CameraIntrinsics
 from qbotd.perception.blobs import components
 from qbotd.perception.overlay import RED, draw_overlay
-from tests.perception.helpers import frame, make_pipeline
+from qbotd.testing.vision import frame, make_pipeline
+from qbotd.world import synthetic
 
 YELLOW = (235, 205, 30)
 

@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qbotd.camera_model import CameraMount
-from qbotd.drivers.contracts import RgbdFrame
+from qbotd.core.camera import CameraMount
+from qbotd.core.robot import RgbdFrame
 from qbotd.perception.evaluation import group_by_image, image_intrinsics, in_box, read_labels
 from qbotd.perception.frames import read_depth_mm, read_rgb
 from qbotd.perception.learning.crossval import assign_folds
@@ -21,7 +21,7 @@ from qbotd.perception.learning.fit import Folder
 from qbotd.perception.modelfile import MAGIC, ModelFileError, load_model, shipped_model_path
 from qbotd.perception.pipeline import VisionPipeline
 from qbotd.perception.settings import VisionSettings
-from tests.perception.helpers import KINECT, QBOTD, REPO, ROBOCUP, needs_data
+from qbotd.testing.checkout import KINECT, QBOTD, REPO, ROBOCUP, needs_data
 
 VENUES = ROBOCUP.parent / "robocup-venues"
 LEARNED = VisionSettings(method="learned")
@@ -132,7 +132,7 @@ def test_synthetic_frames_it_never_trained_on_are_found_with_their_range() -> No
     distractors): detection ≥ 0.99 within 3 px, median range error ≤ 2 % (training used seed 1000 on)."""
     import math
 
-    from qbotd.camera_model import CameraIntrinsics
+    from qbotd.core.camera import CameraIntrinsics
     from qbotd.world import synthetic
 
     intr = CameraIntrinsics()

@@ -11,7 +11,7 @@ import cv2
 import pytest
 
 from qbotd.perception.evaluation import Label, Tally, group_by_image, judge, read_labels
-from tests.perception.helpers import QBOTD, ROBOCUP, needs_data
+from qbotd.testing.checkout import QBOTD, ROBOCUP, needs_data
 
 VENUES = ROBOCUP.parent / "robocup-venues"
 

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qbotd.camera_model import CameraMount
-from qbotd.drivers.contracts import RgbdFrame
+from qbotd.core.camera import CameraMount
+from qbotd.core.robot import RgbdFrame
 from qbotd.perception.evaluation import image_intrinsics
 from qbotd.perception.learning.fit import Recipe, fit, load_folders
 from qbotd.perception.learning.samples import REGRESSION_ONLY, build, colour_counts
@@ -17,7 +17,7 @@ from qbotd.perception.colortable import ColourTable
 from qbotd.perception.modelfile import load_model, save_model
 from qbotd.perception.pipeline import VisionPipeline
 from qbotd.perception.settings import VisionSettings
-from tests.perception.helpers import ROBOCUP, needs_data
+from qbotd.testing.checkout import ROBOCUP, needs_data
 
 pytest.importorskip("torch")
 

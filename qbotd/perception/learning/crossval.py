@@ -27,8 +27,8 @@ from typing import Any
 import msgspec
 import numpy as np
 
-from qbotd.camera_model import CameraMount
-from qbotd.drivers.contracts import RgbdFrame
+from qbotd.core.camera import CameraMount
+from qbotd.core.robot import RgbdFrame
 from qbotd.perception.calibration import ColorCalibration, learn_from_labels
 from qbotd.perception.evaluation import Tally, image_intrinsics
 from qbotd.perception.learning.fit import Folder, Recipe, fit
